@@ -1,0 +1,181 @@
+"""Gaits for parallel fin-ray mechanisms: eq (2)-(4) (harmonic) and eq (11) (non-harmonic).
+
+Each ray i is a rigid link of length ``r_i`` whose base joint sits at ``x_i`` on the fin's
+base line (x from the first joint, metres) and which swings through the absolute angle
+``theta_i(t)``; its tip's lateral displacement is ``r_i sin(theta_i)``.
+
+Eq (3), resolved (NOTES item 3). Printed as ``phi_i = phi_{i-1} - (2 pi / lambda) x_i``, read
+literally it sums absolute positions. The ray at ``x_i`` must carry the wave's phase at
+``x_i``, so in the recurrence ``x_i`` is the spacing ``x_i - x_{i-1}``; summed, with the
+first joint as the origin, ``phi_i = -d 2 pi x_i / lambda`` (d = +1 forward, -1 backward;
+conventions in ``diffgait.waves``). ``tests/test_gaits.py`` checks that the rays then
+reproduce eq (1) at their positions and that the literal reading does not.
+
+Ray angle (NOTES item 5). Two forms are offered:
+
+* ``angle="paper"``: ``theta_i = A_i W(2 pi f t + phi_i)`` with ``A_i = arcsin(f_e(x_i) / r_i)``
+  (eq 2, 4, and eq 11 read as an angle of that amplitude). A pure sinusoid per harmonic,
+  as the paper drives its servos; the tip meets the wave only at the peaks and zeros.
+* ``angle="exact"``: ``theta_i = arcsin(f(x_i, t) / r_i)``: the tip lies on the wave at every
+  instant. For peak ray angle ``A`` the two differ by at most
+  ``max_w |arcsin(sin(A) w) - A w|`` (0.07 deg at A = 15 deg, 0.54 deg at 30 deg,
+  1.9 deg at 45 deg, 4.7 deg at 60 deg; ``experiments/paper_figures.py`` prints the table).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from diffgait import nonharmonic, waves
+
+__all__ = [
+    "Rays",
+    "GaitParams",
+    "phase_lags",
+    "ray_amplitudes",
+    "check_gait",
+    "ray_angles",
+    "ray_tips",
+    "sample_times",
+    "safe_arcsin",
+    "ANGLE_FORMS",
+]
+
+ANGLE_FORMS = ("paper", "exact")
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Rays:
+    """Parallel fin rays: base positions ``x_i`` and lengths ``r_i``, both shape (n,), metres."""
+
+    positions: jax.Array
+    lengths: jax.Array
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class GaitParams:
+    """Everything that defines a gait of the body wave.
+
+    Leaves (reachable by a gradient): ``envelope`` (a pytree), ``wavelength`` (m),
+    ``frequency`` (Hz), ``m`` (shape parameter, or ``None`` for the pure sine of eq 1-4).
+    Static: ``harmonics`` (terms of eq 11; ``None`` with an m means the exact spline of
+    eq 9) and ``backward``.
+    """
+
+    envelope: waves.Envelope
+    wavelength: jax.Array
+    frequency: jax.Array
+    m: jax.Array | None = None
+    harmonics: int | None = dataclasses.field(default=None, metadata=dict(static=True))
+    backward: bool = dataclasses.field(default=False, metadata=dict(static=True))
+
+    def waveform(self, phase):
+        """The unit waveform W at ``phase`` (radians)."""
+        return waves.unit_waveform(phase, self.m, self.harmonics)
+
+
+def phase_lags(positions, wavelength, backward: bool = False):
+    """Eq (3) resolved: ``phi_i = -d 2 pi x_i / lambda`` (radians), positions in m."""
+    waves.check_positive("wavelength", wavelength, "m")
+    d = -1.0 if backward else 1.0
+    return -d * 2 * math.pi * jnp.asarray(positions) / wavelength
+
+
+def ray_amplitudes(envelope: waves.Envelope, rays: Rays):
+    """Eq (2): ``A_i = arcsin(|f_e(x_i)| / r_i)`` in radians, shape (n,)."""
+    _check_reach(envelope, rays, 1.0)
+    return safe_arcsin(jnp.abs(envelope(rays.positions)) / rays.lengths)
+
+
+def safe_arcsin(u):
+    """arcsin with its argument clipped just inside [-1, 1], so values and gradients stay finite."""
+    u = jnp.asarray(u)
+    lim = 1 - 4 * jnp.finfo(u.dtype).eps
+    return jnp.arcsin(jnp.clip(u, -lim, lim))
+
+
+def _check_reach(envelope, rays, peak):
+    amp = nonharmonic._concrete(envelope(rays.positions))
+    lengths = nonharmonic._concrete(rays.lengths)
+    positions = nonharmonic._concrete(rays.positions)
+    if amp is None or lengths is None or positions is None:
+        return
+    if np.any(~np.isfinite(lengths) | (lengths <= 0)):
+        i = int(np.argmax(~np.isfinite(lengths) | (lengths <= 0)))
+        raise ValueError(f"ray {i + 1} has length {float(lengths[i]) * 1e3:g} mm; a ray length must be > 0")
+    if np.any(~np.isfinite(amp)):
+        i = int(np.argmax(~np.isfinite(amp)))
+        raise ValueError(f"envelope is not finite at ray {i + 1} (x = {float(positions[i]) * 1e3:g} mm)")
+    reach = np.abs(amp) * peak
+    over = reach >= lengths
+    if np.any(over):
+        i = int(np.argmax(over))
+        extra = "" if peak == 1.0 else f" (envelope {abs(float(amp[i])) * 1e3:.4g} mm x waveform peak {peak:.4f})"
+        raise ValueError(
+            f"ray {i + 1} (x = {float(positions[i]) * 1e3:g} mm) is {float(lengths[i]) * 1e3:g} mm long but the wave "
+            f"reaches {float(reach[i]) * 1e3:.4g} mm there{extra}; arcsin is undefined: lower the envelope "
+            "or lengthen the ray"
+        )
+
+
+def check_gait(rays: Rays, params: GaitParams, angle: str = "paper") -> None:
+    """Validate concrete inputs (``ValueError`` naming the value); traced values pass."""
+    if angle not in ANGLE_FORMS:
+        raise ValueError(f"angle form {angle!r} is not one of {', '.join(ANGLE_FORMS)}")
+    waves.check_positive("wavelength", params.wavelength, "m")
+    waves.check_positive("frequency", params.frequency, "Hz")
+    if params.harmonics is not None and (int(params.harmonics) != params.harmonics or params.harmonics < 1):
+        raise ValueError(f"harmonics = {params.harmonics} must be a whole number >= 1")
+    peak = 1.0
+    if params.m is not None:
+        nonharmonic.check_m(params.m)
+        if angle == "exact":
+            m = nonharmonic._concrete(params.m)
+            if m is not None:
+                peak = nonharmonic.wave_peak(float(m), params.harmonics)
+    _check_reach(params.envelope, rays, peak)
+
+
+def ray_angles(t, rays: Rays, params: GaitParams, angle: str = "paper"):
+    """Absolute ray angles ``theta_i(t)`` in radians, eq (4) or eq (11).
+
+    Args:
+      t: times in s, any shape S.
+      rays: ray positions and lengths (m).
+      params: the gait (envelope, wavelength, frequency, waveform, direction).
+      angle: ``"paper"`` (``A_i W``) or ``"exact"`` (``arcsin(f / r_i)``); module doc.
+
+    Returns:
+      array of shape ``S + (n_rays,)``.
+    """
+    check_gait(rays, params, angle)
+    t = jnp.asarray(t)
+    phi = phase_lags(rays.positions, params.wavelength, params.backward)
+    phase = 2 * math.pi * params.frequency * t[..., None] + phi
+    w = params.waveform(phase)
+    ratio = params.envelope(rays.positions) / rays.lengths
+    if angle == "paper":
+        return safe_arcsin(ratio) * w
+    return safe_arcsin(ratio * w)
+
+
+def ray_tips(angles, rays: Rays):
+    """Lateral tip displacement ``r_i sin(theta_i)`` in m, same shape as ``angles``."""
+    return rays.lengths * jnp.sin(angles)
+
+
+def sample_times(frequency: float, rate: float, cycles: float = 1.0) -> np.ndarray:
+    """Sample instants ``k / rate`` covering ``cycles`` periods (end excluded), seconds."""
+    for name, value, unit in (("frequency", frequency, "Hz"), ("rate", rate, "Hz"), ("cycles", cycles, "")):
+        waves.check_positive(name, value, unit)
+    n = int(round(cycles * rate / frequency))
+    if n < 1:
+        raise ValueError(f"{cycles:g} cycle(s) at {frequency:g} Hz sampled at {rate:g} Hz give no samples")
+    return np.arange(n) / float(rate)
