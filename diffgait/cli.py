@@ -39,6 +39,11 @@ def _add_gait_options(p: argparse.ArgumentParser) -> None:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="diffgait", description="Gait planning for multi-joint robotic fish.")
     sub = parser.add_subparsers(dest="command", required=True)
+    _register_gait(sub)
+    return parser
+
+
+def _register_gait(sub) -> None:
     p = sub.add_parser("gait", help="write a preset's joint-angle table (degrees)")
     _add_gait_options(p)
     p.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="samples per second (default 50)")
@@ -47,7 +52,6 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output format (default: from --out's suffix, else csv)")
     p.add_argument("--out", default=None, metavar="FILE", help="write here (atomically) instead of stdout")
     p.set_defaults(run=_cmd_gait)
-    return parser
 
 
 def _gait_setup(args):
