@@ -19,9 +19,13 @@ so that, expanding,::
     B0 =  0
 
 Erratum: the printed eq (8) has ``B3 = -(2 t_m + T/2) / (t_m^2 (t_m - T/2)^2)``; the
-numerator must be ``2 t_m - T/2`` (equivalently ``B3 = (T/2 - 2 t_m) / ...``). With the
-printed B3 (and B2, B1 built from it as printed) the curve misses ``theta(t_m) = 1``,
-``theta'(t_m) = 0`` and ``theta(T/2) = 0``; see ``printed_spline_coefficients`` and the
+numerator must be ``2 t_m - T/2`` (equivalently ``B3 = (T/2 - 2 t_m) / ...``). The printed
+B2 and B1, written in terms of B3, encode ``theta(t_m) = 1`` and ``theta'(t_m) = 0`` for any B3,
+so the printed curve still peaks at 1 at ``t_m``; it is the fourth condition,
+``theta(T/2) = 0``, that the printed B3 breaks: it is off by ``-2h / (a^2 (h - a)^2)``, which
+gives ``theta(T/2) = -2 h^2 / a^2 = -T^2 / (2 t_m^2)`` (-8 at m = 1, between -4.5 and -18 over
+``M_RANGE``), so the half-wave dives far below zero before ``T/2`` and its odd expansion jumps
+there. See ``printed_spline_coefficients`` and the
 erratum test.
 
 Valid range of m: the hump stays in ``[0, 1]`` with a single maximum exactly when the

@@ -49,8 +49,12 @@ def test_printed_eq8_fails_the_conditions(m):
     """The erratum: eq (8) as printed misses theta(t_m) = 1, theta'(t_m) = 0, theta(T/2) = 0."""
     printed = [float(c) for c in dg.printed_spline_coefficients(m, 1.0)]
     residual = _conditions(printed, m, 1.0)
-    assert residual[0] == 0.0  # theta(0) = 0 holds
-    assert np.max(np.abs(residual[1:])) > 0.1
+    # theta(0) = 0, theta(t_m) = 1 and theta'(t_m) = 0 hold (B2, B1 are written to make them hold)
+    np.testing.assert_allclose(residual[:3], 0.0, atol=1e-9)
+    # theta(T/2) = 0 fails: the printed B3 gives theta(T/2) = -T^2 / (2 t_m^2)
+    tm = m / (2 * (m + 1))
+    assert residual[3] == pytest.approx(-1 / (2 * tm**2), rel=1e-9)
+    assert residual[3] < -4
     # the printed B2 and B1 relations hold once B3 is corrected (2 t_m + T/2 -> 2 t_m - T/2)
     b3, b2, b1, _ = (float(c) for c in dg.spline_coefficients(m, 1.0))
     tm = m / (2 * (m + 1))
