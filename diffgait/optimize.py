@@ -1,0 +1,619 @@
+"""Gradient-based gait optimisation: bounded parametrisations, a soft harmonic count, optax loops.
+
+What is tuned (all from unconstrained values ``u``, so any optax step stays in range):
+
+* the envelope at each ray, ``f_e(x_i) = (1 - margin) r_i sigmoid(u_i)``: positive and inside
+  the ray's reach ``r_i`` with a margin (eq 2 needs ``|f_e| < r_i``); the gait's envelope is a
+  ``waves.ControlPointEnvelope`` with a knot at each ray;
+* frequency and wavelength, ``v = exp(log lo + log(hi / lo) sigmoid(u))`` inside the preset's
+  ``frequency_range`` and ``wavelength_bounds`` (log-uniform, so a step is a relative change);
+* the shape parameter, ``m = exp(log 0.5 + log 4 sigmoid(u))`` inside ``nonharmonic.M_RANGE``;
+  symmetric in ``log m`` (``u -> -u`` maps m to 1/m, the mirror wave), ``u = 0`` is m = 1;
+* with ``waveform="gated"``, a **soft harmonic count**: the eq (11) series
+  ``sum_j g_j b_j(m) sin(j phase)`` with nested gates ``g_1 = 1``,
+  ``g_j = prod_{k=2..j} s_k``, ``s_k = clip(1.2 sigmoid(v_k) - 0.1, 0, 1)`` (a stretched
+  sigmoid that reaches 0 and 1 exactly). Nesting keeps the gates decreasing, so
+  ``sum_j g_j`` is a continuous count and "round" means "keep the harmonics whose gate is at
+  least 1/2", always a prefix ``1..n``. A cost per harmonic (``losses.harmonic_cost``) prices
+  the gates; ``rounded_gait`` gives the discrete gait of ``gaits.GaitParams``.
+
+The loop follows optax: ``init`` builds an ``OptState`` (NamedTuple) for several starts at
+once (start 0 from a given gait, the others seeded random perturbations of it in ``u``), and
+``run_chunk`` advances it ``chunk`` steps under ``lax.scan`` with the starts vmapped; no Python
+runs per step. The best feasible iterate of every start is tracked inside the scan.
+``optimise`` drives the chunks with an optional progress bar and atomic checkpoints (every
+chunk: raw parameters, optimiser state, best iterates, step, PRNG key, loss history), and
+resumes from one so that a killed and resumed run ends exactly where an uninterrupted run with
+the same seed ends (the chunk boundaries are multiples of ``chunk`` from step 0 in both).
+
+After the loop, ``finalise`` rounds the harmonic count and projects the gait onto the servo
+limits on a dense grid: each ray's amplitude is scaled by ``min(1, limit / peak)`` over its
+angle and angular-velocity limits (exact for ``angle="paper"``, where both scale linearly with
+``A_i``; conservative for ``"exact"``, by the convexity of arcsin), then a global amplitude
+factor is bisected if a power budget is still exceeded (power assumed to grow with amplitude).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import io
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from diffgait import _io, gaits, losses, nonharmonic, waves
+
+__all__ = [
+    "WAVEFORMS",
+    "OPTIMIZERS",
+    "GatedGaitParams",
+    "RawParams",
+    "GaitSpace",
+    "FitTerm",
+    "Problem",
+    "OptState",
+    "Result",
+    "make_optimizer",
+    "loss_terms",
+    "init",
+    "run_chunk",
+    "optimise",
+    "rounded_gait",
+    "project_to_limits",
+    "finalise",
+    "bounded",
+    "unbounded",
+    "CHECKPOINT_NAME",
+]
+
+WAVEFORMS = ("harmonic", "nonharmonic", "gated")
+OPTIMIZERS = ("adam", "adamw", "adabelief", "adamax", "amsgrad", "nadam", "radam", "lamb", "lion",
+              "yogi", "rmsprop", "adagrad", "novograd", "sgd")
+CHECKPOINT_NAME = "checkpoint.npz"
+_CHECKPOINT_FORMAT = "diffgait-optimize-checkpoint"
+_CHECKPOINT_VERSION = 1
+_GATE_STRETCH = (-0.1, 1.1)
+
+
+# ----------------------------------------------------------------------------- parametrisation
+
+
+def bounded(u, low: float, high: float):
+    """``exp(log low + log(high / low) sigmoid(u))``: any real u to a value in [low, high] (> 0)."""
+    lo, hi = math.log(low), math.log(high)
+    return jnp.clip(jnp.exp(lo + (hi - lo) * jax.nn.sigmoid(u)), low, high)
+
+
+def unbounded(v, low: float, high: float, eps: float = 1e-6):
+    """Inverse of ``bounded`` (eager), with v clipped just inside (low, high)."""
+    s = (np.log(np.asarray(v, dtype=float)) - math.log(low)) / (math.log(high) - math.log(low))
+    s = np.clip(s, eps, 1 - eps)
+    return np.log(s) - np.log1p(-s)
+
+
+def _stretched_sigmoid(v):
+    lo, hi = _GATE_STRETCH
+    return jnp.clip(lo + (hi - lo) * jax.nn.sigmoid(v), 0.0, 1.0)
+
+
+def _inverse_stretched(s):
+    lo, hi = _GATE_STRETCH
+    p = np.clip((np.asarray(s, dtype=float) - lo) / (hi - lo), 1e-6, 1 - 1e-6)
+    return np.log(p) - np.log1p(-p)
+
+
+@functools.partial(jax.tree_util.register_dataclass,
+                   data_fields=["envelope", "wavelength", "frequency", "m", "gates"],
+                   meta_fields=["harmonics", "backward"])
+@dataclasses.dataclass(frozen=True)
+class GatedGaitParams(gaits.GaitParams):
+    """A ``GaitParams`` whose eq (11) series is gated: ``W = sum_j gates_j b_j(m) sin(j phase)``.
+
+    ``gates`` (harmonics,) in [0, 1], a leaf; ``harmonics`` is the largest count (static).
+    Anything that draws the waveform through ``GaitParams.waveform`` (``gaits.ray_angles``)
+    sees the gated wave.
+    """
+
+    gates: jax.Array | None = None
+
+    def waveform(self, phase):
+        b = nonharmonic.harmonic_coefficients(self.m, self.harmonics) * self.gates
+        return nonharmonic.fourier_wave(phase, b)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class RawParams:
+    """Unconstrained leaves of a gait (see the module doc for each map).
+
+    ``envelope`` (n_rays,), ``wavelength`` (), ``frequency`` (), ``m`` (),
+    ``gates`` (harmonics - 1,) for ``waveform="gated"``, else (0,). Dimensionless.
+    """
+
+    envelope: jax.Array
+    wavelength: jax.Array
+    frequency: jax.Array
+    m: jax.Array
+    gates: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class GaitSpace:
+    """What is optimised and inside which bounds (static; plain floats and tuples).
+
+    ``positions``, ``lengths``: the rays, m. ``frequency_range`` Hz, ``wavelength_range`` m.
+    ``waveform``: ``"harmonic"`` (pure sine, eq 4), ``"nonharmonic"`` (``harmonics`` terms of
+    eq 11, m tuned) or ``"gated"`` (up to ``harmonics`` terms with a soft count).
+    ``reach_margin``: the envelope stays below ``(1 - reach_margin) r_i``.
+    """
+
+    positions: tuple[float, ...]
+    lengths: tuple[float, ...]
+    frequency_range: tuple[float, float]
+    wavelength_range: tuple[float, float]
+    waveform: str = "gated"
+    harmonics: int = 5
+    reach_margin: float = 0.1
+    backward: bool = False
+
+    def __post_init__(self):
+        if self.waveform not in WAVEFORMS:
+            raise ValueError(f"waveform {self.waveform!r} is not one of {', '.join(WAVEFORMS)}")
+        if len(self.positions) < 2 or len(self.positions) != len(self.lengths):
+            raise ValueError(f"a gait space needs at least two rays with a length each, got {len(self.positions)} "
+                             f"positions and {len(self.lengths)} lengths")
+        if int(self.harmonics) != self.harmonics or self.harmonics < 1:
+            raise ValueError(f"harmonics = {self.harmonics} must be a whole number >= 1")
+        if not 0 <= self.reach_margin < 1:
+            raise ValueError(f"reach margin {self.reach_margin:g} must lie in [0, 1)")
+        for name, (lo, hi), unit in (("frequency", self.frequency_range, "Hz"),
+                                     ("wavelength", self.wavelength_range, "m")):
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
+                raise ValueError(f"{name} range ({lo:g}, {hi:g}) {unit} must satisfy 0 < low < high")
+
+    @classmethod
+    def from_preset(cls, preset, *, waveform: str = "gated", harmonics: int = 5, reach_margin: float = 0.1,
+                    backward: bool = False, frequency_range=None, wavelength_range=None) -> "GaitSpace":
+        """The space of a preset's parallel rays, with its ``frequency_range`` and ``wavelength_bounds``."""
+        return cls(
+            positions=tuple(float(x) for x in preset.ray_positions),
+            lengths=tuple(float(r) for r in preset.ray_lengths),
+            frequency_range=tuple(float(v) for v in (frequency_range or preset.frequency_range)),
+            wavelength_range=tuple(float(v) for v in (wavelength_range or preset.wavelength_bounds)),
+            waveform=waveform, harmonics=int(harmonics), reach_margin=float(reach_margin), backward=backward,
+        )
+
+    @property
+    def n_gates(self) -> int:
+        return self.harmonics - 1 if self.waveform == "gated" else 0
+
+    def rays(self) -> gaits.Rays:
+        return gaits.Rays(jnp.asarray(self.positions), jnp.asarray(self.lengths))
+
+    def envelope_values(self, raw: RawParams):
+        """``f_e(x_i)`` (n,) m."""
+        r = jnp.asarray(self.lengths, dtype=raw.envelope.dtype)
+        return (1 - self.reach_margin) * r * jax.nn.sigmoid(raw.envelope)
+
+    def gates(self, raw: RawParams):
+        """Nested gates ``g_1 .. g_n`` (n,) in [0, 1], ``g_1 = 1`` (module doc)."""
+        s = _stretched_sigmoid(raw.gates)
+        return jnp.concatenate([jnp.ones((1,), s.dtype), jnp.cumprod(s)])
+
+    def m(self, raw: RawParams):
+        return bounded(raw.m, *nonharmonic.M_RANGE)
+
+    def to_gait(self, raw: RawParams) -> gaits.GaitParams:
+        """The gait of a raw point (traceable). Waveform per ``self.waveform``."""
+        envelope = waves.ControlPointEnvelope(self.envelope_values(raw), self.positions)
+        common = dict(envelope=envelope, wavelength=bounded(raw.wavelength, *self.wavelength_range),
+                      frequency=bounded(raw.frequency, *self.frequency_range), backward=self.backward)
+        if self.waveform == "harmonic":
+            return gaits.GaitParams(**common)
+        if self.waveform == "nonharmonic":
+            return gaits.GaitParams(**common, m=self.m(raw), harmonics=self.harmonics)
+        return GatedGaitParams(**common, m=self.m(raw), harmonics=self.harmonics, gates=self.gates(raw))
+
+    def from_gait(self, params: gaits.GaitParams, gate: float = 0.75) -> RawParams:
+        """A raw point whose gait matches ``params`` (eager; values clipped into the bounds).
+
+        The envelope is taken at the rays; m defaults to 1 for a harmonic gait; each gate
+        factor ``s_k`` starts at ``gate``.
+        """
+        values = np.abs(np.asarray(params.envelope(np.asarray(self.positions)), dtype=float))
+        cap = (1 - self.reach_margin) * np.asarray(self.lengths)
+        p = np.clip(values / cap, 1e-6, 1 - 1e-6)
+        m = 1.0 if params.m is None else float(params.m)
+        return RawParams(
+            envelope=jnp.asarray(np.log(p) - np.log1p(-p)),
+            wavelength=jnp.asarray(unbounded(float(params.wavelength), *self.wavelength_range)),
+            frequency=jnp.asarray(unbounded(float(params.frequency), *self.frequency_range)),
+            m=jnp.asarray(unbounded(m, *nonharmonic.M_RANGE)),
+            gates=jnp.asarray(np.full(self.n_gates, float(_inverse_stretched(gate)))),
+        )
+
+    def soft_count(self, raw: RawParams):
+        """Continuous harmonic count ``sum_j g_j`` (the fixed count unless gated)."""
+        if self.waveform == "gated":
+            return jnp.sum(self.gates(raw))
+        return jnp.asarray(1.0 if self.waveform == "harmonic" else float(self.harmonics))
+
+
+def rounded_gait(space: GaitSpace, raw: RawParams) -> gaits.GaitParams:
+    """The discrete gait of a raw point (eager): gated harmonics with ``g_j >= 1/2`` kept, full b_j."""
+    p = space.to_gait(raw)
+    if not isinstance(p, GatedGaitParams):
+        return p
+    n = int(np.sum(np.asarray(p.gates) >= 0.5))
+    return gaits.GaitParams(envelope=p.envelope, wavelength=p.wavelength, frequency=p.frequency,
+                            m=p.m, harmonics=max(n, 1), backward=p.backward)
+
+
+# ----------------------------------------------------------------------------- problem and loss
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class FitTerm:
+    """A waveform-fitting term: ``weight * losses.waveform_fit_loss`` against ``target`` (S, n) rad at ``times`` (S,) s."""
+
+    times: Any
+    target: Any
+    weight: float = 1.0
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Problem:
+    """An optimisation problem (hashed by identity: one compiled loop per problem object).
+
+    ``loss = -objective(gait) / objective_scale + penalty_weight * penalty
+    + fit.weight * fit + harmonic_cost * (soft count - 1)``.
+
+    ``objective``: a traceable ``GaitParams -> scalar``, larger is better (e.g.
+    ``hydro.objective`` bound to a name and a preset), or ``None``. ``limits``: servo limits
+    (``None``: unconstrained). ``power_fn``: ``GaitParams -> W`` for the power budget.
+    """
+
+    space: GaitSpace
+    objective: Callable | None = None
+    objective_scale: float = 1.0
+    limits: losses.ServoLimits | None = None
+    penalty_weight: float = 100.0
+    tolerance: float = 0.01
+    fit: FitTerm | None = None
+    harmonic_cost: float = 0.0
+    angle: str = "paper"
+    samples: int = 64
+    power_fn: Callable | None = None
+
+    def __post_init__(self):
+        if self.angle not in gaits.ANGLE_FORMS:
+            raise ValueError(f"angle form {self.angle!r} is not one of {', '.join(gaits.ANGLE_FORMS)}")
+        if self.objective is None and self.fit is None:
+            raise ValueError("a problem needs an objective or a waveform-fitting term")
+        for name in ("objective_scale", "penalty_weight", "tolerance", "harmonic_cost"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0) or (name == "objective_scale" and v == 0):
+                raise ValueError(f"{name} = {v:g} must be a finite number >= 0" + (" and not 0" if name == "objective_scale" else ""))
+
+
+def loss_terms(problem: Problem, raw: RawParams) -> dict:
+    """All terms of the loss at one raw point (traceable): a dict of scalars.
+
+    Keys: ``loss``, ``objective`` (raw objective, larger better), ``penalty``, ``fit``,
+    ``cost``, ``feasible`` (bool), ``m``, ``count`` (soft harmonic count).
+    """
+    space = problem.space
+    params = space.to_gait(raw)
+    rays = space.rays()
+    zero = jnp.zeros((), raw.frequency.dtype)
+    obj = zero if problem.objective is None else jnp.asarray(problem.objective(params), dtype=zero.dtype)
+    loss = -obj / problem.objective_scale
+    penalty, ok = zero, jnp.asarray(True)
+    if problem.limits is not None:
+        margins = losses.constraint_margins(rays, params, problem.limits, samples=problem.samples,
+                                            angle=problem.angle, power_fn=problem.power_fn)
+        penalty = losses.constraint_penalty(margins, rays, problem.limits, problem.tolerance)
+        ok = losses.feasible(margins)
+        loss = loss + problem.penalty_weight * penalty
+    fit = zero
+    if problem.fit is not None:
+        fit = losses.waveform_fit_loss(params, rays, problem.fit.times, problem.fit.target, problem.angle)
+        loss = loss + problem.fit.weight * fit
+    cost = zero
+    if space.waveform == "gated" and problem.harmonic_cost > 0:
+        cost = losses.harmonic_cost(space.gates(raw), problem.harmonic_cost)
+        loss = loss + cost
+    m = space.m(raw) if space.waveform != "harmonic" else jnp.ones((), zero.dtype)
+    return dict(loss=loss, objective=obj, penalty=penalty, fit=fit, cost=cost, feasible=ok, m=m,
+                count=space.soft_count(raw).astype(zero.dtype))
+
+
+# ----------------------------------------------------------------------------- optimiser loop
+
+
+@functools.lru_cache(maxsize=None)
+def make_optimizer(name: str = "adam", learning_rate: float = 0.05) -> optax.GradientTransformation:
+    """The optax transformation ``optax.<name>(learning_rate)`` (memoised, so loops reuse their compilation)."""
+    if name not in OPTIMIZERS:
+        raise ValueError(f"unknown optimiser {name!r}; known: {', '.join(OPTIMIZERS)}")
+    if not (math.isfinite(learning_rate) and learning_rate > 0):
+        raise ValueError(f"learning rate {learning_rate:g} must be a finite number > 0")
+    return getattr(optax, name)(learning_rate)
+
+
+class OptState(NamedTuple):
+    """Loop state; every leaf but ``step`` and ``key`` has a leading axis of starts."""
+
+    raw: RawParams
+    opt_state: Any
+    best_raw: RawParams
+    best_loss: jax.Array
+    step: jax.Array
+    key: jax.Array
+
+
+def init(problem: Problem, optimizer: optax.GradientTransformation, start: RawParams, *, starts: int = 1,
+         seed: int = 0, init_scale: float = 0.5) -> OptState:
+    """Initial state: start 0 at ``start``, starts 1.. at ``start + init_scale * N(0, 1)`` (seeded)."""
+    if int(starts) != starts or starts < 1:
+        raise ValueError(f"starts = {starts} must be a whole number >= 1")
+    if not (math.isfinite(init_scale) and init_scale >= 0):
+        raise ValueError(f"init scale {init_scale:g} must be a finite number >= 0")
+    key, sub = jax.random.split(jax.random.PRNGKey(int(seed)))
+    leaves, treedef = jax.tree_util.tree_flatten(start)
+    keys = jax.random.split(sub, len(leaves))
+    batched = []
+    for k, leaf in zip(keys, leaves):
+        leaf = jnp.asarray(leaf)
+        noise = init_scale * jax.random.normal(k, (starts,) + leaf.shape, dtype=leaf.dtype)
+        noise = noise.at[0].set(0.0)
+        batched.append(leaf[None] + noise)
+    raw = jax.tree_util.tree_unflatten(treedef, batched)
+    dtype = batched[0].dtype
+    with jax.numpy_dtype_promotion("standard"):  # optax's own arithmetic is not strict-clean
+        opt_state = jax.vmap(optimizer.init)(raw)
+    return OptState(raw=raw, opt_state=opt_state, best_raw=raw,
+                    best_loss=jnp.full((starts,), jnp.inf, dtype=dtype),
+                    step=jnp.zeros((), jnp.int32), key=key)
+
+
+@functools.partial(jax.jit, static_argnames=("problem", "optimizer", "chunk"))
+def run_chunk(state: OptState, total, *, problem: Problem, optimizer: optax.GradientTransformation,
+              chunk: int):
+    """Advance ``chunk`` steps (those at or past ``total`` are no-ops) under ``lax.scan``.
+
+    Returns ``(state, record)``; ``record`` maps ``loss``, ``objective``, ``penalty``, ``m``,
+    ``count`` to arrays of shape (chunk, starts) (rows past ``total`` are stale; trim them).
+    """
+    value_and_grad = jax.vmap(jax.value_and_grad(lambda r: _loss_aux(problem, r), has_aux=True))
+    total = jnp.asarray(total, dtype=state.step.dtype)
+
+    def body(s: OptState, _):
+        (loss, aux), grad = value_and_grad(s.raw)
+        with jax.numpy_dtype_promotion("standard"):  # optax mixes int counts with float decays
+            updates, opt_state = jax.vmap(optimizer.update)(grad, s.opt_state, s.raw)
+        raw = optax.apply_updates(s.raw, updates)
+        active = s.step < total
+        better = active & aux["feasible"] & (loss < s.best_loss)
+        pick = lambda new, old: jnp.where(better.reshape(better.shape + (1,) * (new.ndim - 1)), new, old)  # noqa: E731
+        keep = lambda new, old: jnp.where(active, new, old)  # noqa: E731
+        new = OptState(raw=jax.tree_util.tree_map(keep, raw, s.raw),
+                       opt_state=jax.tree_util.tree_map(keep, opt_state, s.opt_state),
+                       best_raw=jax.tree_util.tree_map(pick, s.raw, s.best_raw),
+                       best_loss=jnp.where(better, loss, s.best_loss),
+                       step=s.step + active.astype(s.step.dtype), key=s.key)
+        record = dict(loss=loss, objective=aux["objective"], penalty=aux["penalty"], m=aux["m"],
+                      count=aux["count"])
+        return new, record
+
+    return jax.lax.scan(body, state, None, length=chunk)
+
+
+def _loss_aux(problem, raw):
+    terms = loss_terms(problem, raw)
+    return terms["loss"], terms
+
+
+@dataclasses.dataclass(frozen=True)
+class Result:
+    """Outcome of ``optimise``: the best raw point over steps and starts, and the history.
+
+    ``raw`` (unbatched) and ``params`` (its gait, before rounding); ``start`` its index;
+    ``loss`` its loss; ``final_loss`` (starts,) of every start's best; ``history`` numpy arrays
+    (steps, starts) per recorded quantity; ``steps`` steps done; ``state`` the final OptState.
+    ``feasible_found``: False if no start ever met every constraint (then the best last iterate
+    is returned).
+    """
+
+    raw: RawParams
+    params: gaits.GaitParams
+    start: int
+    loss: float
+    final_loss: np.ndarray
+    history: dict
+    steps: int
+    state: OptState
+    feasible_found: bool
+
+
+def _take(tree, i):
+    return jax.tree_util.tree_map(lambda a: a[i], tree)
+
+
+def optimise(problem: Problem, start: RawParams, *, steps: int = 200, starts: int = 4, seed: int = 0,
+             optimizer: str | optax.GradientTransformation = "adam", learning_rate: float = 0.05,
+             init_scale: float = 0.5, chunk: int = 50, checkpoint=None, resume: bool = False,
+             fingerprint: dict | None = None, progress: bool = False, stop_after: int | None = None) -> Result:
+    """Minimise ``loss_terms(problem, .)["loss"]`` from ``starts`` starts for ``steps`` steps.
+
+    Args:
+      problem, start: the problem and the raw point of start 0 (``GaitSpace.from_gait``).
+      steps: total optimiser steps. starts: parallel starts (vmapped). seed: PRNG seed.
+      optimizer: an ``OPTIMIZERS`` name (with ``learning_rate``) or any optax transformation.
+      chunk: steps per compiled ``lax.scan`` call, and the checkpoint interval.
+      checkpoint: a directory; the state is written there atomically after every chunk.
+      resume: continue from the checkpoint in that directory (its settings must match).
+      fingerprint: JSON-able settings stored with the checkpoint and compared on resume.
+      progress: show a progress bar on stderr when it is a terminal.
+      stop_after: stop once this many steps are done (as if killed after that checkpoint).
+    """
+    steps, chunk = int(steps), int(chunk)
+    if steps < 0:
+        raise ValueError(f"steps = {steps} must be >= 0")
+    if chunk < 1:
+        raise ValueError(f"checkpoint interval (chunk) = {chunk} must be >= 1")
+    if isinstance(optimizer, str):
+        opt_label = {"optimizer": optimizer, "learning_rate": float(learning_rate)}
+        optimizer = make_optimizer(optimizer, float(learning_rate))
+    else:
+        opt_label = {"optimizer": "custom"}
+    state = init(problem, optimizer, start, starts=starts, seed=seed, init_scale=init_scale)
+    meta = {"format": _CHECKPOINT_FORMAT, "version": _CHECKPOINT_VERSION, "starts": int(starts), "seed": int(seed),
+            "chunk": chunk, "init_scale": float(init_scale), **opt_label,
+            "leaves": [[list(np.shape(a)), str(np.asarray(a).dtype)] for a in jax.tree_util.tree_leaves(state)],
+            **(fingerprint or {})}
+    names = ("loss", "objective", "penalty", "m", "count")
+    history = {k: np.zeros((0, int(starts))) for k in names}
+    path = None if checkpoint is None else Path(checkpoint) / CHECKPOINT_NAME
+    if path is not None:
+        if resume:
+            state, history = _load_checkpoint(path, state, meta)
+        elif path.exists():
+            raise ValueError(f"{path} already holds a checkpoint; pass --resume to continue it or choose another directory")
+    elif resume:
+        raise ValueError("resume needs a checkpoint directory")
+    done = int(state.step)
+    bar = _progress_bar(steps, done, progress)
+    try:
+        while done < steps and (stop_after is None or done < stop_after):
+            state, record = run_chunk(state, steps, problem=problem, optimizer=optimizer, chunk=chunk)
+            new = int(state.step)
+            history = {k: np.concatenate([history[k], np.asarray(record[k], dtype=float)[: new - done]]) for k in names}
+            if bar is not None:
+                bar.update(new - done)
+                bar.set_postfix(loss=f"{float(np.min(history['loss'][-1])):.4g}")
+            done = new
+            if path is not None:
+                _save_checkpoint(path, state, history, meta)
+    finally:
+        if bar is not None:
+            bar.close()
+    found = bool(np.any(np.isfinite(np.asarray(state.best_loss))))
+    if found:
+        best = np.asarray(state.best_loss)
+        i = int(np.argmin(best))
+        raw = _take(state.best_raw, i)
+    else:  # nothing feasible: the lowest last iterate
+        last = jax.vmap(lambda r: _loss_aux(problem, r)[0])(state.raw)
+        best = np.asarray(last)
+        i = int(np.nanargmin(best)) if np.any(np.isfinite(best)) else 0
+        raw = _take(state.raw, i)
+    return Result(raw=raw, params=problem.space.to_gait(raw), start=i, loss=float(best[i]), final_loss=best,
+                  history=history, steps=done, state=state, feasible_found=found)
+
+
+def _progress_bar(total, initial, enabled):
+    if not enabled or not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, desc="optimise", unit="step", file=sys.stderr, leave=False)
+
+
+def _save_checkpoint(path: Path, state: OptState, history: dict, meta: dict) -> None:
+    leaves = jax.tree_util.tree_leaves(state)
+    arrays = {f"leaf{i:04d}": np.asarray(a) for i, a in enumerate(leaves)}
+    arrays.update({f"history_{k}": v for k, v in history.items()})
+    arrays["meta"] = np.asarray(json.dumps(meta, sort_keys=True))
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    _io.atomic_write_bytes(path, buf.getvalue())
+
+
+def _load_checkpoint(path: Path, template: OptState, meta: dict):
+    if not path.exists():
+        raise ValueError(f"no checkpoint to resume: {path} does not exist")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+        saved = json.loads(str(data["meta"]))
+    except Exception as e:  # a truncated, foreign or corrupt file
+        raise ValueError(f"{path} is not a readable diffgait checkpoint ({type(e).__name__})") from None
+    if saved.get("format") != _CHECKPOINT_FORMAT:
+        raise ValueError(f"{path} is not a diffgait optimise checkpoint")
+    if saved.get("version") != _CHECKPOINT_VERSION:
+        raise ValueError(f"{path} has checkpoint version {saved.get('version')!r}; this diffgait reads version "
+                         f"{_CHECKPOINT_VERSION}: start a new run in another directory")
+    for key in sorted(set(saved) | set(meta)):
+        if saved.get(key) != meta.get(key):
+            raise ValueError(f"checkpoint {path} was written with {key} = {json.dumps(saved.get(key))}, this run has "
+                             f"{key} = {json.dumps(meta.get(key))}; resume with the same settings or use another directory")
+    leaves, treedef = jax.tree_util.tree_flatten(template)
+    loaded = [jnp.asarray(data[f"leaf{i:04d}"], dtype=jnp.asarray(a).dtype) for i, a in enumerate(leaves)]
+    history = {k[len("history_"):]: v for k, v in data.items() if k.startswith("history_")}
+    return jax.tree_util.tree_unflatten(treedef, loaded), history
+
+
+# ----------------------------------------------------------------------------- finishing
+
+
+def project_to_limits(rays: gaits.Rays, params: gaits.GaitParams, limits: losses.ServoLimits, *,
+                      angle: str = "paper", samples: int = 1024, power_fn: Callable | None = None,
+                      safety: float = 1e-6) -> gaits.GaitParams:
+    """Scale the ray amplitudes (eagerly) until every servo limit holds on a ``samples`` grid.
+
+    Per ray, ``s_i = min(1, angle_i / peak|theta_i|, speed / peak|theta_i'|) (1 - safety)``; the
+    amplitude ``A_i`` becomes ``s_i A_i`` (``angle="paper"``) or ``f_e`` becomes ``s_i f_e``
+    (``"exact"``). Then, with a power budget, a global factor is bisected (30 halvings). The
+    envelope returned is a ``ControlPointEnvelope`` at the rays.
+    """
+    x = np.asarray(rays.positions, dtype=float)
+    r = np.asarray(rays.lengths, dtype=float)
+    fe = np.asarray(params.envelope(rays.positions), dtype=float)
+    t = losses.cycle_times(params.frequency, samples)
+    theta, rate = losses.ray_angle_rates(t, rays, params, angle)
+    peak = np.max(np.abs(np.asarray(theta)), axis=0)
+    peak_rate = np.max(np.abs(np.asarray(rate)), axis=0)
+    with np.errstate(divide="ignore"):
+        s = np.minimum.reduce([np.ones_like(r), np.asarray(limits.angle) / peak, limits.speed / peak_rate])
+    s = s * (1 - safety)
+
+    def scaled(factor):
+        if angle == "paper":
+            values = r * np.sin(factor * np.arcsin(np.clip(fe / r, -1, 1)))
+        else:
+            values = factor * fe
+        return dataclasses.replace(params, envelope=waves.ControlPointEnvelope(jnp.asarray(values), tuple(x)))
+
+    out = scaled(s)
+    if limits.power is not None and power_fn is not None and float(power_fn(out)) > limits.power:
+        lo, hi = 0.0, 1.0
+        for _ in range(30):
+            mid = (lo + hi) / 2
+            lo, hi = (mid, hi) if float(power_fn(scaled(s * mid))) <= limits.power else (lo, mid)
+        out = scaled(s * lo)
+    return out
+
+
+def finalise(problem: Problem, raw: RawParams, *, samples: int = 1024) -> tuple[gaits.GaitParams, dict]:
+    """The exportable gait of a raw point: harmonics rounded, projected onto the limits.
+
+    Returns ``(params, margins)`` with the margins on a ``samples``-point grid (numpy).
+    """
+    params = rounded_gait(problem.space, raw)
+    rays = problem.space.rays()
+    if problem.limits is None:
+        return params, {}
+    params = project_to_limits(rays, params, problem.limits, angle=problem.angle, samples=samples,
+                               power_fn=problem.power_fn)
+    margins = losses.constraint_margins(rays, params, problem.limits, samples=samples, angle=problem.angle,
+                                        power_fn=problem.power_fn)
+    return params, {k: np.asarray(v) for k, v in margins.items()}
