@@ -32,13 +32,14 @@ the implicit form is the default.
 
 Joint harmonics. Over one period ``T = 1/f`` each joint angle is periodic; its sine series
 ``theta_i(t) = c_i + sum_j A_ij sin(2 pi j f t + phi_ij)`` gives the paper's drive
-``theta_i = A^s_i sin(2 pi f t + phi^s_i)`` (Sec. IV) as the first term. For an odd unit
-waveform (the sine, and the non-harmonic wave of eq 9) the wave satisfies
+``theta_i = A^s_i sin(2 pi f t + phi^s_i)`` (Sec. IV) as the first term. For the sine, and
+the non-harmonic wave at m = 1 (a symmetric hump), the wave satisfies
 ``f(x, t + T/2) = -f(x, t)``, so the chain mirrors every half period and the even harmonics
-and the mean vanish; the higher odd harmonics carry what the arcsin-like geometry adds
-(``JointHarmonics.higher_fraction``). Backward swimming mirrors forward in phase:
-``f_back(x, t) = -f_fwd(x, -t)``, hence ``theta_back(t) = -theta_fwd(-t)``, the same
-amplitudes and negated phases.
+and the mean vanish; the higher odd harmonics carry what the chain's geometry adds to the
+wave (``JointHarmonics.higher_fraction``). For m != 1 the wave loses that symmetry and the
+joints carry even harmonics too. Every unit waveform here is odd, ``W(-u) = -W(u)``, so
+backward swimming mirrors forward in phase: ``f_back(x, t) = -f_fwd(x, -t)``, hence
+``theta_back(t) = -theta_fwd(-t)``: the same amplitudes, negated phases.
 
 The manta (``robots.PRESETS["manta"]``): the flapping chain sits on the middle ray. Chosen
 rule (the paper does not say): the chain rides on the undulating ray, so the middle ray's
