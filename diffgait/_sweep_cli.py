@@ -1,0 +1,98 @@
+"""``diffgait sweep``: the command-line edge of ``diffgait.sweep`` (mm, Hz and user units here).
+
+Kept apart from ``diffgait.sweep`` so that building the parser imports no JAX (the CLI turns on
+float64 before any array is made).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+__all__ = ["add_arguments", "run"]
+
+_AXES = ("m", "wavelength_mm", "frequency_hz", "amplitude_mm", "harmonics")  # = diffgait.sweep.AXES
+
+
+def add_arguments(p) -> None:
+    """The ``diffgait sweep`` options on an argparse parser."""
+    p.add_argument("--preset", required=True, help="robot preset with parallel rays (knifefish8, manta)")
+    p.add_argument("--grid", action="append", default=[], metavar="NAME=LO:HI:N",
+                   help="a swept parameter: NAME=LO:HI:N (N values, ends included) or NAME=V1,V2,...; NAME one of "
+                        + ", ".join(_AXES) + "; repeat for more axes")
+    p.add_argument("--random", type=int, default=None, metavar="N",
+                   help="N seeded random points per harmonic count, uniform within each --grid axis's range")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
+    p.add_argument("--objective", default="speed",
+                   help="speed, thrust, efficiency (surrogate hydrodynamics), rms_angle, servo_margin, or fit:FILE "
+                        "(a gait JSON/CSV as 'diffgait gait' writes); larger is better (default speed)")
+    p.add_argument("--backward", action="store_true", help="sweep backward-swimming gaits")
+    p.add_argument("--max-memory", default="1GB", metavar="SIZE",
+                   help="memory one compiled chunk may use, e.g. 512MB, 2GiB (default 1GB)")
+    p.add_argument("--chunk", type=int, default=None, metavar="N", help="points per chunk (default: from --max-memory)")
+    p.add_argument("--out", default="sweep.npz", metavar="FILE",
+                   help="results (npz; plus a CSV beside it for small sweeps); default sweep.npz")
+    p.add_argument("--figure", default=None, metavar="PNG", help="objective map (default: --out with .png)")
+    p.add_argument("--resume", action="store_true", help="keep finished chunks of the same sweep under FILE.parts")
+    p.add_argument("--top", type=int, default=5, metavar="K", help="best points to print (default 5)")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar on stderr (default: when stderr is a terminal)")
+    d = p.add_argument_group("several machines (jax.distributed)")
+    d.add_argument("--coordinator", default=None, metavar="HOST:PORT", help="address of process 0")
+    d.add_argument("--num-processes", type=int, default=None, metavar="P", help="number of processes")
+    d.add_argument("--process-id", type=int, default=None, metavar="I", help="this process, 0..P-1")
+
+
+def run(args) -> int:
+    """Run ``diffgait sweep`` from parsed arguments: sweep, print the best points, write the map."""
+    import jax
+
+    from diffgait import robots
+    from diffgait.sweep import AXES, CSV_LIMIT, _parts_dir, make_objective, make_space, plot_map, run_sweep
+
+    if args.coordinator is not None or args.num_processes is not None or args.process_id is not None:
+        if None in (args.coordinator, args.num_processes, args.process_id):
+            raise ValueError("--coordinator, --num-processes and --process-id go together")
+        jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
+    if args.top < 0:
+        raise ValueError(f"--top {args.top} must be >= 0")
+    if not args.grid:
+        raise ValueError("nothing to sweep: give at least one --grid NAME=... (" + ", ".join(AXES) + ")")
+    preset = robots.get_preset(args.preset)
+    space = make_space(preset, args.grid, random=args.random, seed=args.seed, backward=args.backward)
+    objective = make_objective(args.objective, preset)
+    out = Path(args.out)
+    if out.suffix.lower() != ".npz":
+        raise ValueError(f"--out {args.out!r} must end in .npz")
+    t0 = time.perf_counter()
+    result = run_sweep(space, objective, out=out, max_memory=args.max_memory, chunk_size=args.chunk,
+                       resume=args.resume, progress=args.progress)
+    dt = time.perf_counter() - t0
+    if jax.process_index() != 0:
+        print(f"process {jax.process_index()}: {len(result.computed)} chunk(s) written under {_parts_dir(out)}")
+        return 0
+    n = space.n_points
+    unit = f" ({objective.unit})" if objective.unit else ""
+    devices = len(jax.local_devices())
+    print(f"{n} points ({'random, seed ' + str(space.seed) if space.random else 'grid'}), objective "
+          f"{objective.name}{unit}, {result.meta['n_chunks']} chunk(s) of {result.meta['chunk_size']}, "
+          f"{len(result.computed)} computed now, {devices} device(s), {dt:.2f} s")
+    cols = [c for c in result.columns if c != "index"]
+    best = result.best(args.top)
+    if best:
+        widths = [max(len(c), 12) for c in cols]
+        print("  ".join(["rank"] + [c.rjust(w) for c, w in zip(cols, widths)]))
+        for r, row in enumerate(best, 1):
+            print("  ".join([f"{r:4d}"] + [_fmt(row[c]).rjust(w) for c, w in zip(cols, widths)]))
+    fig = Path(args.figure) if args.figure else out.with_suffix(".png")
+    plot_map(result, fig)
+    wrote = [str(out)] + ([str(out.with_suffix(".csv"))] if n <= CSV_LIMIT else []) + [str(fig)]
+    print("wrote " + ", ".join(wrote))
+    return 0
+
+
+def _fmt(v) -> str:
+    if isinstance(v, int):
+        return str(v)
+    return f"{v:.6g}"
