@@ -38,6 +38,7 @@ __all__ = [
     "constraint_penalty",
     "feasible",
     "harmonic_cost",
+    "margins_numpy",
 ]
 
 
@@ -55,10 +56,20 @@ class ServoLimits:
 
     @classmethod
     def from_preset(cls, preset, power: float | None = None) -> "ServoLimits":
-        """The preset's ray limits and servo speed (``robots.Preset.ray_limits``, ``speed_limit``)."""
+        """The preset's joint limits and servo speed (``robots.Preset.ray_limits``, ``speed_limit``).
+
+        For a preset with a serial chain, the limits of every column of its joint table
+        (``chain.preset_joint_limits``).
+        """
         if power is not None and not (math.isfinite(power) and power > 0):
             raise ValueError(f"power budget {power:g} W must be a finite number > 0")
-        return cls(tuple(float(a) for a in preset.ray_limits), float(preset.speed_limit), power)
+        if preset.kind == "parallel":
+            angle = preset.ray_limits
+        else:
+            from diffgait import chain
+
+            angle = chain.preset_joint_limits(preset)
+        return cls(tuple(float(a) for a in angle), float(preset.speed_limit), power)
 
 
 def cycle_times(frequency, samples: int):
@@ -67,14 +78,20 @@ def cycle_times(frequency, samples: int):
     return jnp.arange(samples, dtype=frequency.dtype) / (samples * frequency)
 
 
-def ray_angle_rates(t, rays: gaits.Rays, params, angle: str = "paper"):
-    """Ray angles and their time derivatives, both shape ``t.shape + (n,)``, rad and rad/s.
+def ray_angle_rates(t, rays: gaits.Rays, params, angle: str = "paper", joint_angles: Callable | None = None):
+    """Joint angles and their time derivatives, both shape ``t.shape + (J,)``, rad and rad/s.
 
-    ``d theta_i / dt`` is exact: each sample of ``gaits.ray_angles`` depends on its own instant
-    only, so a forward-mode derivative with a tangent of ones in ``t`` is the elementwise rate.
+    The angles are ``gaits.ray_angles`` (J = n rays) unless ``joint_angles(t, params)`` is
+    given (e.g. ``chain.preset_angles`` bound to a preset with a serial chain).
+    ``d theta / dt`` is exact: each sample depends on its own instant only, so a forward-mode
+    derivative with a tangent of ones in ``t`` is the elementwise rate.
     """
     t = jnp.asarray(t)
-    return jax.jvp(lambda s: gaits.ray_angles(s, rays, params, angle), (t,), (jnp.ones_like(t),))
+    if joint_angles is None:
+        fn = lambda s: gaits.ray_angles(s, rays, params, angle)  # noqa: E731
+    else:
+        fn = lambda s: joint_angles(s, params)  # noqa: E731
+    return jax.jvp(fn, (t,), (jnp.ones_like(t),))
 
 
 def waveform_fit_loss(params, rays: gaits.Rays, t, target, angle: str = "paper"):
@@ -89,18 +106,21 @@ def waveform_fit_loss(params, rays: gaits.Rays, t, target, angle: str = "paper")
 
 
 def constraint_margins(rays: gaits.Rays, params, limits: ServoLimits, *, samples: int = 64,
-                       angle: str = "paper", power_fn: Callable | None = None) -> dict:
+                       angle: str = "paper", power_fn: Callable | None = None,
+                       joint_angles: Callable | None = None) -> dict:
     """Margins (limit - value) of every servo constraint, by name.
 
     Returns a dict with
-      ``"angle"``: (n,) rad, ``limit_i - max_t |theta_i(t)|``;
-      ``"angular_velocity"``: (n,) rad/s, ``speed - max_t |theta_i'(t)|``;
+      ``"angle"``: (J,) rad, ``limit_i - max_t |theta_i(t)|``;
+      ``"angular_velocity"``: (J,) rad/s, ``speed - max_t |theta_i'(t)|``;
       ``"reach"``: (n,) m, ``r_i - |f_e(x_i)|`` (the arcsin of eq 2 needs it positive);
       ``"power"``: () W, ``budget - power_fn(params)``, only when both are given.
-    The maxima are taken over ``samples`` instants of one period (module doc).
+    The joints are the rays (J = n) or the columns of ``joint_angles(t, params)``
+    (``ray_angle_rates``); ``limits.angle`` has one entry per joint. The maxima are taken over
+    ``samples`` instants of one period (module doc).
     """
     t = cycle_times(params.frequency, samples)
-    theta, rate = ray_angle_rates(t, rays, params, angle)
+    theta, rate = ray_angle_rates(t, rays, params, angle, joint_angles)
     lim = jnp.asarray(limits.angle, dtype=theta.dtype)
     out = {
         "angle": lim - jnp.max(jnp.abs(theta), axis=0),

@@ -279,6 +279,8 @@ class Problem:
     ``objective``: a traceable ``GaitParams -> scalar``, larger is better (e.g.
     ``hydro.objective`` bound to a name and a preset), or ``None``. ``limits``: servo limits
     (``None``: unconstrained). ``power_fn``: ``GaitParams -> W`` for the power budget.
+    ``joint_angles``: ``(t, GaitParams) -> (S, J)`` rad, the joint table the servo limits
+    apply to, when it is not the rays' (``chain.preset_angles`` for the manta).
     """
 
     space: GaitSpace
@@ -292,6 +294,7 @@ class Problem:
     angle: str = "paper"
     samples: int = 64
     power_fn: Callable | None = None
+    joint_angles: Callable | None = None
 
     def __post_init__(self):
         if self.angle not in gaits.ANGLE_FORMS:
@@ -319,7 +322,8 @@ def loss_terms(problem: Problem, raw: RawParams) -> dict:
     penalty, ok = zero, jnp.asarray(True)
     if problem.limits is not None:
         margins = losses.constraint_margins(rays, params, problem.limits, samples=problem.samples,
-                                            angle=problem.angle, power_fn=problem.power_fn)
+                                            angle=problem.angle, power_fn=problem.power_fn,
+                                            joint_angles=problem.joint_angles)
         penalty = losses.constraint_penalty(margins, rays, problem.limits, problem.tolerance)
         ok = losses.feasible(margins)
         loss = loss + problem.penalty_weight * penalty
@@ -567,24 +571,28 @@ def _load_checkpoint(path: Path, template: OptState, meta: dict):
 
 def project_to_limits(rays: gaits.Rays, params: gaits.GaitParams, limits: losses.ServoLimits, *,
                       angle: str = "paper", samples: int = 1024, power_fn: Callable | None = None,
-                      safety: float = 1e-6) -> gaits.GaitParams:
-    """Scale the ray amplitudes (eagerly) until every servo limit holds on a ``samples`` grid.
+                      joint_angles: Callable | None = None, safety: float = 1e-6) -> gaits.GaitParams:
+    """Scale the gait (eagerly) until the servo limits hold on a ``samples`` grid.
 
-    Per ray, ``s_i = min(1, angle_i / peak|theta_i|, speed / peak|theta_i'|) (1 - safety)``; the
-    amplitude ``A_i`` becomes ``s_i A_i`` (``angle="paper"``) or ``f_e`` becomes ``s_i f_e``
-    (``"exact"``). Then, with a power budget, a global factor is bisected (30 halvings). The
-    envelope returned is a ``ControlPointEnvelope`` at the rays.
+    1. Rays (when the joints are the rays): per ray,
+       ``s_i = min(1, angle_i / peak|theta_i|, speed / peak|theta_i'|) (1 - safety)``; the
+       amplitude ``A_i`` becomes ``s_i A_i`` (``angle="paper"``, exact) or ``f_e`` becomes
+       ``s_i f_e`` (``"exact"``, conservative by the convexity of arcsin).
+    2. Any joint still over the speed limit (a chain's joint, whose wave is fixed): the
+       frequency is scaled by ``min(speed / peak|theta'|)``; over a period the angles do not
+       depend on f and the rates are proportional to it, so this is exact.
+    3. With a power budget, a global amplitude factor is bisected (30 halvings).
+    Angle limits on chain joints cannot be met by scaling and are left to the margins.
+    The envelope returned is a ``ControlPointEnvelope`` at the rays.
     """
     x = np.asarray(rays.positions, dtype=float)
     r = np.asarray(rays.lengths, dtype=float)
     fe = np.asarray(params.envelope(rays.positions), dtype=float)
-    t = losses.cycle_times(params.frequency, samples)
-    theta, rate = losses.ray_angle_rates(t, rays, params, angle)
-    peak = np.max(np.abs(np.asarray(theta)), axis=0)
-    peak_rate = np.max(np.abs(np.asarray(rate)), axis=0)
-    with np.errstate(divide="ignore"):
-        s = np.minimum.reduce([np.ones_like(r), np.asarray(limits.angle) / peak, limits.speed / peak_rate])
-    s = s * (1 - safety)
+
+    def peaks(p):
+        t = losses.cycle_times(p.frequency, samples)
+        theta, rate = losses.ray_angle_rates(t, rays, p, angle, joint_angles)
+        return np.max(np.abs(np.asarray(theta)), axis=0), np.max(np.abs(np.asarray(rate)), axis=0)
 
     def scaled(factor):
         if angle == "paper":
@@ -593,7 +601,17 @@ def project_to_limits(rays: gaits.Rays, params: gaits.GaitParams, limits: losses
             values = factor * fe
         return dataclasses.replace(params, envelope=waves.ControlPointEnvelope(jnp.asarray(values), tuple(x)))
 
+    s = np.ones_like(r)
+    if joint_angles is None:
+        peak, peak_rate = peaks(params)
+        with np.errstate(divide="ignore"):
+            s = np.minimum.reduce([s, np.asarray(limits.angle) / peak, limits.speed / peak_rate]) * (1 - safety)
     out = scaled(s)
+    peak_rate = peaks(out)[1]
+    if np.any(peak_rate > limits.speed):
+        factor = float(np.min(limits.speed / peak_rate)) * (1 - safety)
+        out = dataclasses.replace(out, frequency=jnp.asarray(float(out.frequency) * factor))
+        params = dataclasses.replace(params, frequency=out.frequency)
     if limits.power is not None and power_fn is not None and float(power_fn(out)) > limits.power:
         lo, hi = 0.0, 1.0
         for _ in range(30):
@@ -613,7 +631,7 @@ def finalise(problem: Problem, raw: RawParams, *, samples: int = 1024) -> tuple[
     if problem.limits is None:
         return params, {}
     params = project_to_limits(rays, params, problem.limits, angle=problem.angle, samples=samples,
-                               power_fn=problem.power_fn)
+                               power_fn=problem.power_fn, joint_angles=problem.joint_angles)
     margins = losses.constraint_margins(rays, params, problem.limits, samples=samples, angle=problem.angle,
-                                        power_fn=problem.power_fn)
+                                        power_fn=problem.power_fn, joint_angles=problem.joint_angles)
     return params, {k: np.asarray(v) for k, v in margins.items()}

@@ -1,0 +1,444 @@
+"""An optimisation job, as ``diffgait optimize`` runs it: config, baseline, run, outputs.
+
+A job optimises one preset's gait for one surrogate objective (``diffgait.hydro.objective``:
+``speed``, the self-propelled speed in m/s; ``thrust``, N at ``speed_m_s``; ``efficiency``,
+Froude efficiency at the self-propelled speed) under the servo limits, and compares it with
+the paper's analytic gait for the same preset (the harmonic gait of eq 4 at the preset's
+envelope, wavelength and frequency; m = 1 is the pure sine's non-harmonic counterpart).
+
+Config file (TOML, every key optional, flat; command-line flags override it). Keys, types and
+defaults are ``JobConfig``'s fields; lengths in mm, frequencies in Hz, power in W at this edge::
+
+    preset = "knifefish8"        objective = "speed"        model = "fin"   # or "reactive"
+    steps = 200   starts = 4   seed = 0   optimizer = "adam"   learning_rate = 0.05
+    init_scale = 0.5             checkpoint_every = 50
+    waveform = "gated"           harmonics = 5              harmonic_cost = 0.005
+    reach_margin = 0.1           angle = "paper"            backward = false
+    frequency_range_hz = [0.25, 2.0]     wavelength_range_mm = [160.0, 1120.0]
+    speed_m_s = 0.0              power_budget_w = 0.5
+    penalty_weight = 100.0       constraint_tolerance = 0.01   samples = 64
+    fit_target = "fish.json"     fit_weight = 1.0
+
+``fit_target`` is a joint-angle table written by ``diffgait gait`` (JSON with ``time_s`` and
+``angles_deg``, or its CSV); the fit term ``fit_weight * sum (theta - target)^2 / sum target^2``
+keeps the gait near it. Unknown keys and wrong types are one-line errors.
+
+The objective enters the loss divided by the baseline's magnitude, so one learning rate suits
+every objective and preset; the harmonic cost is in the same units (a fraction of the
+baseline's objective per harmonic beyond the first).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import math
+import sys
+import tomllib
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+
+from diffgait import _io, gaits, losses, optimize, robots, waves
+
+__all__ = ["JobConfig", "load_config", "build_problem", "run_job", "write_outputs", "OBJECTIVE_UNITS"]
+
+OBJECTIVE_UNITS = {"speed": "m/s", "thrust": "N", "efficiency": ""}
+
+
+@dataclasses.dataclass(frozen=True)
+class JobConfig:
+    """Settings of a job (module doc). User units: mm, Hz, W."""
+
+    preset: str = "knifefish8"
+    objective: str = "speed"
+    model: str | None = None
+    speed_m_s: float | None = None
+    steps: int = 200
+    starts: int = 4
+    seed: int = 0
+    optimizer: str = "adam"
+    learning_rate: float = 0.05
+    init_scale: float = 0.5
+    checkpoint_every: int = 50
+    waveform: str = "gated"
+    harmonics: int = 5
+    harmonic_cost: float = 0.005
+    reach_margin: float = 0.1
+    angle: str = "paper"
+    backward: bool = False
+    frequency_range_hz: tuple[float, float] | None = None
+    wavelength_range_mm: tuple[float, float] | None = None
+    power_budget_w: float | None = None
+    penalty_weight: float = 100.0
+    constraint_tolerance: float = 0.01
+    samples: int = 64
+    fit_target: str | None = None
+    fit_weight: float = 1.0
+
+    def __post_init__(self):
+        from diffgait import hydro
+
+        robots.get_preset(self.preset)
+        if self.objective not in hydro.OBJECTIVES:
+            raise ValueError(f"unknown objective {self.objective!r}; known objectives: {', '.join(hydro.OBJECTIVES)}")
+        if self.model is not None and self.model not in hydro.MODELS:
+            raise ValueError(f"unknown hydrodynamic model {self.model!r}; known: {', '.join(hydro.MODELS)}")
+        if self.optimizer not in optimize.OPTIMIZERS:
+            raise ValueError(f"unknown optimiser {self.optimizer!r}; known: {', '.join(optimize.OPTIMIZERS)}")
+        if self.waveform not in optimize.WAVEFORMS:
+            raise ValueError(f"waveform {self.waveform!r} is not one of {', '.join(optimize.WAVEFORMS)}")
+        if self.angle not in gaits.ANGLE_FORMS:
+            raise ValueError(f"angle form {self.angle!r} is not one of {', '.join(gaits.ANGLE_FORMS)}")
+        for name, low in (("steps", 0), ("starts", 1), ("checkpoint_every", 1), ("harmonics", 1), ("samples", 8)):
+            if getattr(self, name) < low:
+                raise ValueError(f"{name} = {getattr(self, name)} must be >= {low}")
+        for name in ("learning_rate", "fit_weight", "penalty_weight"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} = {v:g} must be a finite number > 0")
+        for name in ("init_scale", "harmonic_cost", "constraint_tolerance"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} = {v:g} must be a finite number >= 0")
+        if self.power_budget_w is not None and not (math.isfinite(self.power_budget_w) and self.power_budget_w > 0):
+            raise ValueError(f"power_budget_w = {self.power_budget_w:g} must be a finite number > 0")
+        if self.speed_m_s is not None and not math.isfinite(self.speed_m_s):
+            raise ValueError(f"speed_m_s = {self.speed_m_s} must be a finite number")
+        for name in ("frequency_range_hz", "wavelength_range_mm"):
+            v = getattr(self, name)
+            if v is not None and not (len(v) == 2 and all(math.isfinite(x) for x in v) and 0 < v[0] < v[1]):
+                raise ValueError(f"{name} = {list(v)} must be [low, high] with 0 < low < high")
+
+    def replace(self, **changes) -> "JobConfig":
+        """A copy with the changes whose value is not None (command-line overrides)."""
+        return dataclasses.replace(self, **{k: v for k, v in changes.items() if v is not None})
+
+
+def _type_of(field: dataclasses.Field):
+    """(python types accepted, description) for a JobConfig field, from its annotation."""
+    ann = str(field.type)
+    base = ann.replace(" | None", "")
+    table = {"str": ((str,), "a string"), "int": ((int,), "an integer"), "float": ((int, float), "a number"),
+             "bool": ((bool,), "true or false"), "tuple[float, float]": ((list,), "a list of two numbers")}
+    return table[base], "None" in ann
+
+
+def load_config(path) -> JobConfig:
+    """Read a TOML job file (module doc); ``ValueError`` naming any unknown key or wrong type."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            doc = tomllib.load(f)
+    except tomllib.TOMLDecodeError as e:
+        raise ValueError(f"config {path}: not valid TOML ({e})") from None
+    fields = {f.name: f for f in dataclasses.fields(JobConfig)}
+    values = {}
+    for key, value in doc.items():
+        if key not in fields:
+            raise ValueError(f"config {path}: unknown key {key!r}; known keys: {', '.join(fields)}")
+        (types, what), _ = _type_of(fields[key])
+        ok = isinstance(value, types) and not (isinstance(value, bool) and bool not in types)
+        if ok and types == (list,):
+            ok = len(value) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+            value = tuple(float(v) for v in value) if ok else value
+        if not ok:
+            raise ValueError(f"config {path}: {key} must be {what}, got {type(value).__name__} {value!r}")
+        values[key] = float(value) if float in types and not isinstance(value, tuple) else value
+    return JobConfig(**values)
+
+
+# ----------------------------------------------------------------------------- problem
+
+
+def _load_target(path: str, n_columns: int):
+    """(times s, angles rad) of a gait table file (JSON or CSV as ``diffgait gait`` writes)."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as e:
+        raise ValueError(f"fit target {path}: {e.strerror}") from None
+    try:
+        if p.suffix.lower() == ".json":
+            doc = json.loads(text)
+            t = np.asarray(doc["time_s"], dtype=float)
+            a = np.asarray(doc["angles_deg"], dtype=float)
+        else:
+            rows = list(csv.reader(io.StringIO(text)))
+            data = np.asarray(rows[1:], dtype=float)
+            t, a = data[:, 0], data[:, 1:]
+    except (KeyError, ValueError, IndexError, TypeError):
+        raise ValueError(f"fit target {path} is not a gait table (time_s and angles in degrees)") from None
+    if a.ndim != 2 or a.shape[1] != n_columns or a.shape[0] != t.shape[0] or t.size < 2:
+        raise ValueError(f"fit target {path} has angles of shape {list(a.shape)}; this preset needs "
+                         f"{n_columns} joint columns, one row per time")
+    return t, np.radians(a)
+
+
+def _joint_angles(preset, angle):
+    if preset.kind == "parallel":
+        return None
+    from diffgait import chain
+
+    return lambda t, p: chain.preset_angles(t, preset, p, angle)
+
+
+def build_problem(config: JobConfig):
+    """``(preset, problem, baseline GaitParams, baseline objective)`` of a job."""
+    from diffgait import hydro
+
+    preset = robots.get_preset(config.preset)
+    if len(preset.ray_positions) < 2:
+        raise ValueError(f"preset {preset.name!r} has no parallel fin rays to optimise (kind {preset.kind}); "
+                         f"optimisable presets: {', '.join(n for n, p in robots.PRESETS.items() if len(p.ray_positions) >= 2)}")
+    space = optimize.GaitSpace.from_preset(
+        preset, waveform=config.waveform, harmonics=config.harmonics, reach_margin=config.reach_margin,
+        backward=config.backward, frequency_range=config.frequency_range_hz,
+        wavelength_range=None if config.wavelength_range_mm is None else tuple(v / 1000 for v in config.wavelength_range_mm))
+    name, model, speed = config.objective, config.model, config.speed_m_s
+
+    def objective(p):
+        return hydro.objective(name, preset, p, model=model, speed=speed)
+
+    power_fn = None
+    if config.power_budget_w is not None:
+        def power_fn(p):
+            if name == "thrust":
+                return hydro.evaluate(preset, p, speed=speed, model=model).power
+            return hydro.evaluate(preset, p, self_propelled=True, model=model).power
+
+    baseline = preset.gait_params(backward=config.backward)
+    base_value = float(objective(baseline))
+    scale = abs(base_value) if abs(base_value) > 1e-12 else 1.0
+    fit = None
+    if config.fit_target is not None:
+        t, target = _load_target(config.fit_target, len(preset.ray_positions))
+        fit = optimize.FitTerm(jnp.asarray(t), jnp.asarray(target), config.fit_weight)
+    problem = optimize.Problem(
+        space, objective=objective, objective_scale=scale,
+        limits=losses.ServoLimits.from_preset(preset, config.power_budget_w),
+        penalty_weight=config.penalty_weight, tolerance=config.constraint_tolerance, fit=fit,
+        harmonic_cost=config.harmonic_cost, angle=config.angle, samples=config.samples, power_fn=power_fn,
+        joint_angles=_joint_angles(preset, config.angle))
+    return preset, problem, baseline, base_value
+
+
+# ----------------------------------------------------------------------------- report
+
+
+def params_json(preset, params: gaits.GaitParams, angle: str) -> dict:
+    """A gait's parameters in user units (mm, Hz, deg) for the JSON report."""
+    fe = np.asarray(params.envelope(jnp.asarray(preset.ray_positions)), dtype=float)
+    amp = np.degrees(np.arcsin(np.clip(np.abs(fe) / np.asarray(preset.ray_lengths), 0, 1)))
+    return {
+        "waveform": "harmonic" if params.m is None else "nonharmonic",
+        "m": None if params.m is None else float(params.m),
+        "harmonics": params.harmonics,
+        "frequency_hz": float(params.frequency),
+        "wavelength_mm": float(params.wavelength) * 1000.0,
+        "waves_on_fin": (max(preset.ray_positions) - min(preset.ray_positions)) / float(params.wavelength),
+        "direction": "backward" if params.backward else "forward",
+        "angle_form": angle,
+        "envelope_at_rays_mm": (fe * 1000.0).round(6).tolist(),
+        "ray_amplitudes_deg": amp.round(6).tolist(),
+        "envelope": waves.describe_envelope(params.envelope),
+    }
+
+
+def constraints_json(problem: optimize.Problem, params, samples: int = 1024) -> dict:
+    """Each servo limit, the gait's peak and the margin (limit - peak), in deg, deg/s, mm, W."""
+    rays = problem.space.rays()
+    lim = problem.limits
+    t = losses.cycle_times(params.frequency, samples)
+    theta, rate = losses.ray_angle_rates(t, rays, params, problem.angle, problem.joint_angles)
+    peak = np.max(np.abs(np.asarray(theta)), axis=0)
+    peak_rate = np.max(np.abs(np.asarray(rate)), axis=0)
+    fe = np.abs(np.asarray(params.envelope(rays.positions), dtype=float))
+    r = np.asarray(rays.lengths, dtype=float)
+    out = {
+        "angle_deg": {"limit": np.degrees(lim.angle).tolist(), "peak": np.degrees(peak).tolist(),
+                      "margin": np.degrees(np.asarray(lim.angle) - peak).tolist()},
+        "angular_velocity_deg_s": {"limit": math.degrees(lim.speed), "peak": np.degrees(peak_rate).tolist(),
+                                   "margin": np.degrees(lim.speed - peak_rate).tolist()},
+        "reach_mm": {"limit": (r * 1000).tolist(), "peak": (fe * 1000).tolist(), "margin": ((r - fe) * 1000).tolist()},
+    }
+    if lim.power is not None and problem.power_fn is not None:
+        p = float(problem.power_fn(params))
+        out["power_w"] = {"limit": lim.power, "peak": p, "margin": lim.power - p}
+    out["satisfied"] = bool(all(np.min(v["margin"]) >= 0 for v in out.values() if isinstance(v, dict)))
+    return out
+
+
+def joint_table(preset, params, angle, rate: float = 50.0):
+    """(times s, joint names, angles rad (S, J)) over one period of a gait."""
+    from diffgait import chain
+
+    t = gaits.sample_times(float(params.frequency), rate, 1.0)
+    return t, chain.preset_joint_names(preset), np.asarray(chain.preset_angles(t, preset, params, angle))
+
+
+def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progress: bool = False,
+            stop_after: int | None = None) -> dict:
+    """Run a job; returns the report (``"json"``: the JSON document) and the objects behind it."""
+    import diffgait
+    from diffgait import hydro
+
+    preset, problem, baseline, base_value = build_problem(config)
+    start = problem.space.from_gait(baseline)
+    fingerprint = {"diffgait_version": diffgait.__version__, "preset": preset.name,
+                   "config": {k: v for k, v in dataclasses.asdict(config).items() if k != "steps"}}
+    result = optimize.optimise(problem, start, steps=config.steps, starts=config.starts, seed=config.seed,
+                               optimizer=config.optimizer, learning_rate=config.learning_rate,
+                               init_scale=config.init_scale, chunk=config.checkpoint_every, checkpoint=checkpoint,
+                               resume=resume, fingerprint=fingerprint, progress=progress, stop_after=stop_after)
+    soft_value = float(problem.objective(result.params))
+    final, _ = optimize.finalise(problem, result.raw)
+    value = float(problem.objective(final))
+    optimised = params_json(preset, final, config.angle)
+    optimised["soft_harmonic_count"] = float(problem.space.soft_count(result.raw))
+    if isinstance(result.params, optimize.GatedGaitParams):
+        optimised["gates"] = np.asarray(result.params.gates, dtype=float).round(6).tolist()
+    doc = {
+        "preset": preset.name,
+        "objective_name": config.objective,
+        "objective_unit": OBJECTIVE_UNITS[config.objective],
+        "model": config.model or hydro.default_model(preset),
+        "baseline": {"objective": base_value, "params": params_json(preset, baseline, config.angle),
+                     "constraints": constraints_json(problem, baseline)},
+        "optimised": {"objective": value, "objective_before_rounding": soft_value, "params": optimised},
+        "improvement": {"absolute": value - base_value,
+                        "relative": (value - base_value) / abs(base_value) if base_value != 0 else None},
+        "constraints": constraints_json(problem, final),
+        "steps": result.steps,
+        "seed": config.seed,
+        "starts": config.starts,
+        "best_start": result.start,
+        "feasible_iterate_found": result.feasible_found,
+        "final_loss_per_start": np.asarray(result.final_loss, dtype=float).tolist(),
+        "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(config).items()},
+    }
+    return {"json": doc, "preset": preset, "problem": problem, "baseline": baseline, "final": final,
+            "result": result}
+
+
+def summary_table(doc: dict) -> str:
+    """A short text table of a report."""
+    unit = doc["objective_unit"]
+    b, o = doc["baseline"], doc["optimised"]
+    rel = doc["improvement"]["relative"]
+    lines = [f"{doc['preset']}: maximise {doc['objective_name']}{f' ({unit})' if unit else ''}, "
+             f"{doc['steps']} steps x {doc['starts']} starts, seed {doc['seed']}",
+             f"{'':10s} {'objective':>11s} {'m':>6s} {'n':>3s} {'f Hz':>6s} {'lambda mm':>10s} {'max A deg':>10s}"]
+    for label, d in (("baseline", b), ("optimised", o)):
+        p = d["params"]
+        m = "-" if p["m"] is None else f"{p['m']:.3f}"
+        n = "-" if p["harmonics"] is None else str(p["harmonics"])
+        lines.append(f"{label:10s} {d['objective']:11.5g} {m:>6s} {n:>3s} {p['frequency_hz']:6.3f} "
+                     f"{p['wavelength_mm']:10.1f} {max(p['ray_amplitudes_deg']):10.2f}")
+    lines.append(f"improvement {doc['improvement']['absolute']:+.5g}" + ("" if rel is None else f" ({100 * rel:+.1f} %)")
+                 + f"; constraints {'all satisfied' if doc['constraints']['satisfied'] else 'VIOLATED'}")
+    return "\n".join(lines) + "\n"
+
+
+def write_outputs(job: dict, out) -> list[Path]:
+    """Write ``result.json``, ``gait.csv`` (degrees) and ``loss.png``, ``gait.png`` into ``out``."""
+    out = Path(out)
+    doc, preset = job["json"], job["preset"]
+    angle = doc["config"]["angle"]
+    _io.atomic_write_text(out / "result.json", json.dumps(doc, indent=2) + "\n")
+    t, names, angles = joint_table(preset, job["final"], angle)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["time_s"] + [f"{j}_deg" for j in names])
+    for ti, row in zip(t, np.degrees(angles)):
+        w.writerow([f"{ti:.6f}"] + [f"{v:.6f}" for v in row])
+    _io.atomic_write_text(out / "gait.csv", buf.getvalue())
+    paths = [out / "result.json", out / "gait.csv"]
+    paths += _figures(job, out)
+    return paths
+
+
+def _figures(job: dict, out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    doc, preset, result = job["json"], job["preset"], job["result"]
+    angle = doc["config"]["angle"]
+    h = result.history
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
+    steps = np.arange(1, h["loss"].shape[0] + 1)
+    for k in range(h["loss"].shape[1]):
+        best = k == result.start
+        kw = dict(lw=1.8 if best else 0.9, alpha=1.0 if best else 0.5, label=f"start {k}" + (" (best)" if best else ""))
+        ax[0].plot(steps, h["loss"][:, k], **kw)
+        ax[1].plot(steps, h["objective"][:, k], **kw)
+    ax[1].axhline(doc["baseline"]["objective"], color="k", ls="--", lw=1, label="analytic baseline")
+    ax[1].axhline(doc["optimised"]["objective"], color="C3", ls=":", lw=1.2, label="final (rounded, projected)")
+    ax[0].set(xlabel="step", ylabel="loss (penalised, normalised)", title="loss")
+    unit = doc["objective_unit"]
+    ax[1].set(xlabel="step", ylabel=f"{doc['objective_name']}{f' ({unit})' if unit else ''}", title="objective")
+    ax[1].legend(fontsize=7)
+    fig.suptitle(f"{preset.name}: optimise {doc['objective_name']}")
+    fig.tight_layout()
+    loss_png = out / "loss.png"
+    _save(fig, loss_png)
+    plt.close(fig)
+
+    base, final = job["baseline"], job["final"]
+    fig, ax = plt.subplots(1, 3, figsize=(14, 3.8))
+    phase = np.linspace(0, 2 * np.pi, 400)
+    ax[0].plot(np.degrees(phase), np.asarray(base.waveform(jnp.asarray(phase))), "k--", label="baseline (sine)")
+    lab = "optimised" + ("" if final.m is None else f" (m = {float(final.m):.2f}, n = {final.harmonics})")
+    ax[0].plot(np.degrees(phase), np.asarray(final.waveform(jnp.asarray(phase))), "C3", label=lab)
+    ax[0].set(xlabel="phase (deg)", ylabel="unit waveform W", title="waveform over one cycle")
+    ax[0].legend(fontsize=8)
+    x = np.asarray(preset.ray_positions)
+    xs = np.linspace(x.min(), x.max(), 200)
+    for p, style, label in ((base, "k--", "baseline"), (final, "C3", "optimised")):
+        y = np.asarray(waves.body_wave(xs, 0.0, p.envelope, p.wavelength, p.frequency, m=p.m,
+                                       harmonics=p.harmonics, backward=p.backward))
+        ax[1].plot(xs * 1000, y * 1000, style, label=f"{label} wave at t = 0")
+        tips = np.asarray(gaits.ray_tips(gaits.ray_angles(0.0, preset.rays(), p, angle), preset.rays()))
+        ax[1].plot(x * 1000, tips * 1000, "o", color=style[0] if style[0] != "C" else "C3", ms=4)
+    ax[1].set(xlabel="x along the fin (mm)", ylabel="lateral displacement (mm)", title="fin at t = 0 (dots: ray tips)")
+    ax[1].legend(fontsize=8)
+    for p, style, label in ((base, "--", "baseline"), (final, "-", "optimised")):
+        t, names, a = joint_table(preset, p, angle)
+        for j in range(a.shape[1]):
+            ax[2].plot(t * float(p.frequency), np.degrees(a[:, j]), style, color=f"C{j % 10}", lw=1,
+                       label=names[j] if label == "optimised" else None)
+    ax[2].set(xlabel="time (periods)", ylabel="joint angle (deg)", title="joint angles (dashed: baseline)")
+    ax[2].legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    gait_png = out / "gait.png"
+    _save(fig, gait_png)
+    plt.close(fig)
+    return [loss_png, gait_png]
+
+
+def _save(fig, path: Path) -> None:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    _io.atomic_write_bytes(path, buf.getvalue())
+
+
+def command(args) -> int:
+    """``diffgait optimize`` (flags override the config file)."""
+    config = load_config(args.config) if args.config else JobConfig()
+    config = config.replace(preset=args.preset, objective=args.objective, steps=args.steps, starts=args.starts,
+                            seed=args.seed)
+    if args.resume and not args.checkpoint:
+        raise ValueError("--resume needs --checkpoint DIR")
+    job = run_job(config, checkpoint=args.checkpoint, resume=args.resume, progress=not args.quiet)
+    if args.out:
+        write_outputs(job, args.out)
+    if args.json:
+        sys.stdout.write(json.dumps(job["json"], indent=2) + "\n")
+    elif not args.quiet:
+        sys.stdout.write(summary_table(job["json"]))
+    return 0
