@@ -1,0 +1,159 @@
+"""``diffgait fit``: recording -> fitted wave (JSON, figure) -> optional robot gait table.
+
+mm, degrees and Hz at this edge; SI and body lengths inside (``diffgait.data``, ``diffgait.fit``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+import sys
+from pathlib import Path
+
+__all__ = ["register", "run"]
+
+
+def register(sub) -> None:
+    """Add the ``fit`` sub-command to an argparse sub-parser collection."""
+    from diffgait.data import FORMATS
+
+    p = sub.add_parser("fit", help="fit the paper's wave (eq 10-11) to a recorded fish midline",
+                       description="Fit frequency, wavelength, envelope, m and harmonics to tracked midlines; "
+                                   "optionally map the wave onto a robot preset's rays.")
+    p.add_argument("file", help="recording: midline CSV, SLEAP CSV, DeepLabCut CSV/H5, .npy/.npz, tail angles")
+    p.add_argument("--format", choices=FORMATS, default="auto", help="file format (default: auto-detect)")
+    p.add_argument("--fps", type=float, default=None, metavar="F",
+                   help="frames per second (required where the file stores none)")
+    p.add_argument("--scale", type=float, default=None, metavar="MM_PER_PX",
+                   help="mm per pixel (or per file unit) for unscaled data; without it lengths stay in body lengths")
+    p.add_argument("--keypoints", default=None, metavar="A,B,...",
+                   help="midline keypoints head to tail (SLEAP/DLC); A+B is the midpoint of two")
+    p.add_argument("--frames", default=None, metavar="START:END",
+                   help="frame range (file frame numbers, END excluded); default: the steady stretch, found")
+    p.add_argument("--min-score", type=float, default=0.3, metavar="S",
+                   help="mask points scored below S (SLEAP score, DLC likelihood; default 0.3)")
+    p.add_argument("--fill-gaps", type=int, default=0, metavar="N",
+                   help="interpolate gaps of up to N frames (default 0: masked only)")
+    p.add_argument("--points", type=int, default=20, metavar="N", help="arc-length stations (default 20)")
+    p.add_argument("--harmonics", type=int, default=3, metavar="N", help="terms of eq (10) (default 3)")
+    p.add_argument("--phase-degree", type=int, default=1, metavar="D",
+                   help="degree of the phase function along the body (1: constant wavelength)")
+    p.add_argument("--segment-length", type=float, default=None, metavar="MM",
+                   help="tail-angle files: segment length in mm")
+    p.add_argument("--degrees", action="store_true", help="tail-angle files: angles in degrees (default radians)")
+    p.add_argument("--relative", action="store_true", help="tail-angle files: angles relative to the previous segment")
+    p.add_argument("--unit", choices=("mm", "m", "px", "unit"), default="unit",
+                   help="npy/npz files: coordinate unit (default: unscaled)")
+    p.add_argument("--to-preset", default=None, metavar="P",
+                   help="map the fitted wave onto preset P's rays within its servo limits; write its gait table")
+    p.add_argument("--angle", choices=("paper", "exact"), default="paper", help="ray-angle form for --to-preset")
+    p.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="gait table samples per second")
+    p.add_argument("--cycles", type=float, default=1.0, metavar="N", help="gait table periods")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="write fit.json, fit.png (and gait_<preset>.csv) here")
+    p.add_argument("--json", action="store_true", help="print the JSON report on stdout")
+    p.set_defaults(run=run)
+
+
+def _gait_csv(t, names, angles_rad) -> str:
+    import numpy as np
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["time_s"] + [f"{j}_deg" for j in names])
+    for ti, row in zip(t, np.degrees(angles_rad)):
+        w.writerow([f"{ti:.6f}"] + [f"{v:.6f}" for v in row])
+    return buf.getvalue()
+
+
+def run(args: argparse.Namespace) -> int:
+    """Execute ``diffgait fit`` (errors are ``ValueError``: one line, exit 2, via ``cli.main``)."""
+    import math as _m
+
+    from diffgait import data, fit, robots
+    from diffgait._io import atomic_write_text
+
+    for name, v in (("--points", args.points), ("--harmonics", args.harmonics), ("--phase-degree", args.phase_degree)):
+        if v < 1 or (name == "--points" and v < 3):
+            raise ValueError(f"{name} {v} is too small (--points >= 3, --harmonics >= 1, --phase-degree >= 1)")
+    if args.fill_gaps < 0:
+        raise ValueError(f"--fill-gaps {args.fill_gaps} must be >= 0")
+    if not _m.isfinite(args.min_score):
+        raise ValueError(f"--min-score {args.min_score} must be a finite number")
+    preset = robots.get_preset(args.to_preset) if args.to_preset else None
+    seg = None if args.segment_length is None else args.segment_length * 1e-3
+    rec = data.load(args.file, args.format, fps=args.fps, keypoints=args.keypoints, min_score=args.min_score,
+                    unit=args.unit, segment_length=seg, degrees=args.degrees, relative=args.relative)
+    mid = data.preprocess(rec, mm_per_unit=args.scale, frames=data.parse_frames(args.frames),
+                          max_gap=args.fill_gaps, n_points=args.points)
+    res = fit.fit_midlines(mid, harmonics=args.harmonics, phase_degree=args.phase_degree)
+    rep = fit.fit_report(res)
+    attribution = data.attribution_for(args.file)
+    if attribution:
+        rep["attribution"] = attribution
+    gait_text = None
+    if preset is not None:
+        pg = fit.to_preset(res, preset, angle=args.angle, rate=args.rate, cycles=args.cycles)
+        gp = pg.params
+        if preset.kind == "parallel":
+            joint_names, limits = list(preset.ray_names), list(preset.ray_limits)
+        else:
+            from diffgait import chain
+
+            joint_names, limits = chain.preset_joint_names(preset), list(chain.preset_joint_limits(preset))
+        rep["to_preset"] = {
+            "preset": preset.name, "angle_form": args.angle,
+            "frequency_hz": float(gp.frequency), "wavelength_mm": float(gp.wavelength) * 1e3,
+            "m": float(gp.m), "harmonics": gp.harmonics, "direction": "backward" if gp.backward else "forward",
+            "amplitude_factor": pg.amplitude_factor, "frequency_factor": pg.frequency_factor,
+            "peak_angles_deg": [float(v) for v in (180 / math.pi) * abs(pg.angles).max(axis=0)],
+            "joints": joint_names,
+            "limits_deg": [math.degrees(v) for v in limits],
+            "gait_table": f"gait_{preset.name}.csv" if args.out else None,
+            "notes": list(pg.notes),
+        }
+        gait_text = _gait_csv(pg.t, joint_names, pg.angles)
+    text = json.dumps(rep, indent=1, allow_nan=False) + "\n"
+    if args.out:
+        out = Path(args.out)
+        atomic_write_text(out / "fit.json", text)
+        from diffgait import fitplot
+
+        fitplot.plot_fit(res, out / "fit.png", title=Path(args.file).name, caption=attribution or "")
+        if gait_text is not None:
+            atomic_write_text(out / f"gait_{preset.name}.csv", gait_text)
+    if args.json:
+        sys.stdout.write(text)
+    else:
+        _summary(rep, args.out)
+        if gait_text is not None and not args.out:
+            sys.stdout.write(gait_text)
+    return 0
+
+
+def _summary(rep, out) -> None:
+    def g(v, f="{:.4g}"):
+        return "-" if v is None else f.format(v)
+
+    rows = [
+        ("source", rep["source"]),
+        ("frames used", f"{rep['frames_used']['first']}..{rep['frames_used']['last']} ({rep['frames_used']['count']})"),
+        ("frequency", f"{rep['frequency_hz']:.4g} Hz"),
+        ("wavelength", f"{rep['wavelength_body_lengths']:.4g} L ({g(rep['wavelength_mm'])} mm)"),
+        ("body length", f"{g(rep['body_length_mm'])} mm"),
+        ("tail amplitude", f"{rep['tail_amplitude_body_lengths']:.4g} L"),
+        ("m", f"{rep['m']:.4g} ({rep['harmonics']} harmonics, {rep['direction']})"),
+        ("R^2", f"{rep['r2']:.4f}"),
+        ("RMS", f"{rep['rms_body_lengths']:.4g} L ({g(rep['rms_mm'])} mm)"),
+    ]
+    if "to_preset" in rep:
+        tp = rep["to_preset"]
+        rows.append(("to preset", f"{tp['preset']}: {tp['frequency_hz']:.4g} Hz, lambda {tp['wavelength_mm']:.4g} mm, "
+                                  f"amplitude x{tp['amplitude_factor']:.3g}"))
+    if out:
+        rows.append(("written", str(out)))
+    w = max(len(r[0]) for r in rows)
+    sys.stdout.write("".join(f"{k:<{w}}  {v}\n" for k, v in rows))
