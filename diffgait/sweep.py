@@ -294,7 +294,9 @@ def make_space(preset: str | robots.Preset, grid=(), *, random: int | None = Non
 
 
 def _reference_amplitude(preset: robots.Preset) -> float:
-    amp = np.abs(np.asarray(preset.envelope(np.asarray(preset.ray_positions)), dtype=float))
+    """Largest ``|f_e(x_i)|`` of the preset's own envelope over its rays, m (a Python float)."""
+    with jax.ensure_compile_time_eval():
+        amp = np.abs(np.asarray(preset.envelope(np.asarray(preset.ray_positions)), dtype=float))
     ref = float(np.max(amp))
     if not ref > 0:
         raise ValueError(f"preset {preset.name!r} has a zero envelope at its rays; amplitude_mm cannot scale it")
@@ -640,6 +642,8 @@ def _chunks(space: Space, chunk: int) -> list[tuple[int, int, int]]:
 def _chunk_fn(objective: Objective, space: Space, harmonics, chunk: int, devices: tuple, batch: int):
     """Compiled ``indices (chunk,) -> (rows (chunk, n_axes), values (chunk,))``, sharded over ``devices``.
 
+    The compiled function takes ``(indices, seed)``; ``space.seed`` is ignored here (callers
+    pass a space with seed 0), so a new seed does not recompile.
     Each device maps over its share in micro-batches of ``batch`` points (``lax.map`` of a
     ``vmap``): the compiled per-point code is the same for every chunk size and device count,
     so the numbers are too (bit for bit), and XLA temporaries scale with ``batch``, not ``chunk``.
@@ -653,10 +657,8 @@ def _chunk_fn(objective: Objective, space: Space, harmonics, chunk: int, devices
     if space.random is not None:
         lo = np.asarray([a.low for a in space.axes], dtype=dtype)
         hi = np.asarray([a.high for a in space.axes], dtype=dtype)
-        key = jax.random.key(space.seed)
-
-        def rows_of(i):
-            u = jax.random.uniform(jax.random.fold_in(key, i), (n_axes,), dtype=dtype)
+        def rows_of(i, seed):
+            u = jax.random.uniform(jax.random.fold_in(jax.random.key(seed), i), (n_axes,), dtype=dtype)
             return jnp.asarray(lo) + u * jnp.asarray(hi - lo)
     else:
         sizes = [len(a.values) for a in space.axes]
@@ -665,25 +667,25 @@ def _chunk_fn(objective: Objective, space: Space, harmonics, chunk: int, devices
         for k, a in enumerate(space.axes):
             table[k, : len(a.values)] = a.values
 
-        def rows_of(i):
+        def rows_of(i, seed):
             idx = (i // jnp.asarray(strides, itype)) % jnp.asarray(sizes, itype)
             return jnp.asarray(table)[jnp.arange(n_axes), idx]
 
-    def point(i):
-        row = rows_of(i)
+    def point(i, seed):
+        row = rows_of(i, seed)
         value = objective(point_params(space, row, harmonics))
         return row, jnp.asarray(value).astype(dtype)
 
-    def local(idx):  # this device's share, a multiple of batch
-        return jax.lax.map(jax.vmap(point), idx.reshape(-1, batch))
-
-    def flat(idx):
-        rows, values = local(idx)
+    def flat(idx, seed):  # this device's share, a multiple of batch, in micro-batches
+        rows, values = jax.lax.map(jax.vmap(lambda i: point(i, seed)), idx.reshape(-1, batch))
         return rows.reshape(idx.shape[0], n_axes), values.reshape(idx.shape[0])
 
-    fn = jax.jit(jax.shard_map(flat, mesh=mesh, in_specs=spec, out_specs=(spec, spec)),
-                 in_shardings=shard, out_shardings=(shard, shard))
-    compiled = fn.lower(jax.ShapeDtypeStruct((chunk,), itype, sharding=shard)).compile()
+    whole = NamedSharding(mesh, PartitionSpec())
+    fn = jax.jit(jax.shard_map(flat, mesh=mesh, in_specs=(spec, PartitionSpec()), out_specs=(spec, spec),
+                               check_vma=False),
+                 in_shardings=(shard, whole), out_shardings=(shard, shard))
+    compiled = fn.lower(jax.ShapeDtypeStruct((chunk,), itype, sharding=shard),
+                        jax.ShapeDtypeStruct((), itype, sharding=whole)).compile()
     return compiled, shard
 
 
@@ -702,33 +704,41 @@ def _round(n: int, k: int) -> int:
 
 
 def _choose_chunk(objective, space, devices, max_memory, chunk_size, max_chunk, batch) -> int:
-    """Points per chunk, a multiple of ``batch`` x devices: ``chunk_size`` rounded up if given,
-    else the largest within ``max_chunk`` whose compiled footprint fits ``max_memory``."""
+    """Points per chunk, a multiple of ``batch`` x devices and at least twice that: ``chunk_size``
+    rounded up if given, else the largest within ``max_chunk`` whose compiled footprint fits
+    ``max_memory``."""
+    space = dataclasses.replace(space, seed=0)  # the seed is a runtime argument
     unit = batch * len(devices)
+    smallest = 2 * unit  # two micro-batches per device: XLA inlines a one-trip loop, which changes the code
     h = None if space.harmonics is None else max(space.harmonics)
-    group = -(-space.group_size // unit) * unit
-    compiled, _ = _chunk_fn(objective, space, h, unit, devices, batch)
-    base = _footprint(compiled)
-    if base is not None and base > max_memory:
-        raise ValueError(
-            f"memory budget of {max_memory} bytes is too small: the smallest chunk ({unit} points) needs "
-            f"{base} bytes, {base / unit:.0f} per point; raise --max-memory to at least {base}"
-        )
+    group = max(smallest, -(-space.group_size // unit) * unit)
     if chunk_size is not None:
         if int(chunk_size) != chunk_size or chunk_size < 1:
             raise ValueError(f"chunk size {chunk_size} must be a whole number >= 1")
-        chunk = -(-int(chunk_size) // unit) * unit
+        chunk = max(smallest, -(-int(chunk_size) // unit) * unit)
     else:
+        compiled, _ = _chunk_fn(objective, space, h, smallest, devices, batch)
+        base = _footprint(compiled)
+        _check_fits(base, smallest, max_memory)
         itemsize = jnp.dtype(jnp.result_type(float)).itemsize
         per_point = 2 * (len(space.axes) + 2) * itemsize  # index in; rows and value out, and their stacking
-        cap = max_chunk if base is None else unit + int((max_memory - base) // per_point)
-        chunk = min(group, _round(min(cap, max_chunk), unit))
+        cap = max_chunk if base is None else smallest + int((max_memory - base) // per_point)
+        chunk = max(smallest, min(group, _round(min(cap, max_chunk), unit)))
     while True:
         compiled, _ = _chunk_fn(objective, space, h, chunk, devices, batch)
         size = _footprint(compiled)
-        if size is None or size <= max_memory or chunk <= unit:
+        if size is None or size <= max_memory:
             return chunk
-        chunk = _round(chunk // 2, unit)
+        _check_fits(size if chunk <= smallest else None, smallest, max_memory)
+        chunk = max(smallest, _round(chunk // 2, unit))
+
+
+def _check_fits(size, points, max_memory) -> None:
+    if size is not None and size > max_memory:
+        raise ValueError(
+            f"memory budget of {max_memory} bytes is too small: the smallest chunk ({points} points) needs "
+            f"{size} bytes, {size / points:.0f} per point; raise --max-memory to at least {size}"
+        )
 
 
 class _Progress:
@@ -882,11 +892,14 @@ def run_sweep(space: Space, objective: Objective | Callable, *, out=None, max_me
 
     itype = jnp.result_type(int)
 
+    unseeded = dataclasses.replace(space, seed=0)
+    seed = np.asarray(space.seed, dtype=itype)
+
     def launch(k):
         g, start, stop = plan[k]
-        compiled, shard = _chunk_fn(objective, space, space.groups[g], chunk, devices, batch)
+        compiled, shard = _chunk_fn(objective, unseeded, space.groups[g], chunk, devices, batch)
         idx = np.minimum(np.arange(start, start + chunk), stop - 1).astype(itype)
-        return compiled(jax.device_put(idx, shard))
+        return compiled(jax.device_put(idx, shard), jax.device_put(seed, NamedSharding(shard.mesh, PartitionSpec())))
 
     computed = []
     pending = launch(todo[0]) if todo else None
