@@ -323,16 +323,20 @@ def test_cli_sweep(tmp_path, capsys, monkeypatch):
 
 
 def test_two_devices_in_a_subprocess_give_the_same_numbers(tmp_path):
-    out = tmp_path / "two.npz"
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", DIFFGAIT_CACHE_DIR="off",
-               JAX_PLATFORMS="cpu")
-    proc = subprocess.run([sys.executable, "-m", "diffgait"] + CLI_ARGS + ["--out", str(out), "--chunk", "512"],
-                          capture_output=True, text=True, env=env, timeout=120)
-    assert proc.returncode == 0, proc.stderr
-    assert "2 device(s)" in proc.stdout
-    space = sweep.make_space(PRESET, CLI_ARGS[4:7:2])
-    one = sweep.run_sweep(space, RMS)
-    two = sweep.load_result(out)
-    assert len(jax.local_devices()) == 1
-    for c in one.columns:
-        np.testing.assert_array_equal(two.columns[c], one.columns[c])
+    runs = {}
+    for n in (1, 2):
+        out = tmp_path / f"dev{n}.npz"
+        env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={n}", DIFFGAIT_CACHE_DIR="off",
+                   JAX_PLATFORMS="cpu")
+        proc = subprocess.run([sys.executable, "-m", "diffgait"] + CLI_ARGS + ["--out", str(out), "--chunk", "600"],
+                              capture_output=True, text=True, env=env, timeout=120)
+        assert proc.returncode == 0, proc.stderr
+        assert f"{n} device(s)" in proc.stdout
+        runs[n] = sweep.load_result(out)
+    assert runs[2].meta["chunk_size"] == 1024  # 600 rounded up to 2 x 256 points per device
+    for c in runs[1].columns:
+        np.testing.assert_array_equal(runs[2].columns[c], runs[1].columns[c])
+    # the in-process API agrees too (to float32 rounding: the presets' envelopes are built when the
+    # package is imported, before the command line turns float64 on)
+    one = sweep.run_sweep(sweep.make_space(PRESET, CLI_ARGS[4:7:2]), RMS)
+    np.testing.assert_allclose(runs[2].columns["objective"], one.columns["objective"], rtol=1e-7)
