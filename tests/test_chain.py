@@ -263,3 +263,35 @@ def test_preset_tables_serial_and_manta():
     np.testing.assert_allclose(table[:, 2], flap[:, 1], atol=1e-14)
     lim = C.preset_joint_limits(MANTA)
     assert lim[1] == min(MANTA.ray_limits[1], MANTA.chain.joint_limits[0]) and lim.shape == (4,)
+
+
+def test_paper_serial_example_quick(tmp_path, capsys):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "experiments" / "paper_serial_example.py"
+    spec = importlib.util.spec_from_file_location("paper_serial_example", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.main(["--quick", "--out", str(tmp_path)])
+    for name in ("fig11_serial_chain.png", "serial_joint_angles.png"):
+        assert (tmp_path / name).stat().st_size > 10_000
+    doc = json_load(tmp_path / "paper_serial_example.json")
+    # each printed number is reproduced, to its printed rounding, by its closed-form reading
+    for key, printed in doc["printed"].items():
+        assert doc["reconstruction"][key]["value"] == pytest.approx(printed, abs=0.005), key
+    ours = doc["ours_eq12_as_printed"]
+    fwd = doc["ours_forward"]
+    # the exact chain: relative amplitudes well below the printed second one, phases mirrored by direction
+    assert 9.0 < ours["relative_A_deg"][0] < 10.0 and 20.0 < ours["relative_A_deg"][1] < 25.0
+    np.testing.assert_allclose(fwd["relative_A_deg"], ours["relative_A_deg"], rtol=1e-9)
+    np.testing.assert_allclose(fwd["relative_phi_deg"], [-p for p in ours["relative_phi_deg"]], atol=1e-6)
+    gaps = ours["joint_off_wave_max_mm"]
+    assert gaps["exact"] < 1e-6 and gaps["first_harmonic"] < 5.0 < 50.0 < gaps["printed"]
+    assert "reconstructed" in capsys.readouterr().out
+
+
+def json_load(path):
+    import json
+
+    return json.loads(path.read_text())
