@@ -651,7 +651,7 @@ def load_tail_angles(path, fps=None, segment_length=None, degrees=False, relativ
         if not np.all(np.isfinite(seg) & (seg > 0)):
             _fail(p, f"segment length {segment_length} must be > 0")
         unit = "m"
-    steps = seg * np.stack([np.cos(ang), np.sin(ang)], axis=-1)  # (F, S, 2)
+    steps = seg[:, None] * np.stack([np.cos(ang), np.sin(ang)], axis=-1)  # (F, S, 2)
     bad = np.cumsum(~np.isfinite(ang), axis=1) > 0
     xy = np.concatenate([np.zeros((ang.shape[0], 1, 2)), np.cumsum(np.nan_to_num(steps), axis=1)], axis=1)
     mask = np.concatenate([np.ones((ang.shape[0], 1), bool), ~bad], axis=1)
@@ -794,7 +794,8 @@ def dominant_frequency(y, mask, fps, fmin=None):
     Masked samples are interpolated in time, each column's mean removed, a Hann window applied,
     the FFT zero-padded 8x. The power is weighted by f^2 (the spectrum of the lateral velocity),
     so that slow postural changes and turns, large in displacement but slow, do not outweigh
-    the tail beat. The peak is refined by a parabola through the log power. ``fmin`` (Hz;
+    the tail beat; the peak so chosen is then located on the unweighted power (the weight would
+    bias it upward) and refined by a parabola through the log power. ``fmin`` (Hz;
     default two cycles over the record) excludes drift.
     """
     F = y.shape[0]
@@ -807,10 +808,13 @@ def dominant_frequency(y, mask, fps, fmin=None):
     n = 8 * int(2 ** math.ceil(math.log2(F)))
     power = (np.abs(np.fft.rfft(z, n=n, axis=0)) ** 2).sum(axis=1)
     freqs = np.fft.rfftfreq(n, 1.0 / fps)
-    power = power * freqs ** 2
     fmin = 2.0 * fps / F if fmin is None else fmin
     power[freqs < fmin] = 0
-    k = int(np.argmax(power))
+    k = int(np.argmax(power * freqs ** 2))
+    while 0 < k < power.size - 1 and power[k + 1] > power[k]:  # climb to the unweighted peak
+        k += 1
+    while 0 < k < power.size - 1 and power[k - 1] > power[k]:
+        k -= 1
     if 0 < k < power.size - 1 and np.all(power[k - 1:k + 2] > 0):
         a, b, c = np.log(power[k - 1:k + 2])
         k = k + 0.5 * (a - c) / (a - 2 * b + c)
