@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import io
 import json
 import math
@@ -39,6 +40,7 @@ import sys
 import tomllib
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -187,7 +189,23 @@ def _joint_angles(preset, angle):
 
 
 def build_problem(config: JobConfig):
-    """``(preset, problem, baseline GaitParams, baseline objective)`` of a job."""
+    """``(preset, problem, baseline GaitParams, baseline objective)`` of a job.
+
+    Jobs that differ only in ``steps`` share one ``Problem`` object, hence one compiled loop
+    (``optimize.run_chunk`` is keyed on the problem's identity); a job with a fit target reads
+    its file afresh every time.
+    """
+    if config.fit_target is not None:
+        return _build_problem(config)
+    return _build_problem_shared(dataclasses.replace(config, steps=0))
+
+
+@functools.lru_cache(maxsize=8)
+def _build_problem_shared(config: JobConfig):
+    return _build_problem(config)
+
+
+def _build_problem(config: JobConfig):
     from diffgait import hydro
 
     preset = robots.get_preset(config.preset)
@@ -200,11 +218,13 @@ def build_problem(config: JobConfig):
         wavelength_range=None if config.wavelength_range_mm is None else tuple(v / 1000 for v in config.wavelength_range_mm))
     name, model, speed = config.objective, config.model, config.speed_m_s
 
+    @jax.jit  # traced inside the loop anyway; jitted, the eager evaluations are fast too
     def objective(p):
         return hydro.objective(name, preset, p, model=model, speed=speed)
 
     power_fn = None
     if config.power_budget_w is not None:
+        @jax.jit
         def power_fn(p):
             if name == "thrust":
                 return hydro.evaluate(preset, p, speed=speed, model=model).power
