@@ -122,11 +122,15 @@ def _poly(c, X):
 
 def wave_model(p: WaveParams, X, t, *, posture: bool = True):
     """Lateral displacement Y(X, t) / L of the module doc; X, t broadcast (X in body lengths, t in s)."""
+    return _model(p, X, t, -1.0 if p.backward else 1.0, posture)
+
+
+def _model(p: WaveParams, X, t, d, posture=True):
+    """``wave_model`` with the direction ``d`` (+1 forward, -1 backward) as a value, not static."""
     X = jnp.asarray(X)
     t = jnp.asarray(t)
     j = jnp.arange(1, p.wavenumber.shape[0] + 1, dtype=p.wavenumber.dtype)
     spatial = jnp.sum(p.wavenumber * X[..., None] ** j, axis=-1)
-    d = -1.0 if p.backward else 1.0
     theta = 2 * math.pi * p.frequency * t - d * 2 * math.pi * spatial + p.phase0
     y = p.gait_envelope()(X) * waves.unit_waveform(theta, p.m, p.harmonics)
     return y + _poly(p.offset, X) if posture else y
@@ -227,15 +231,15 @@ def _raw(p: WaveParams, scale) -> _Raw:
                 u=u_from_m(p.m), phase0=p.phase0, offset=p.offset / amp)
 
 
-def _loss(raw, scale, X, t, Y, W, harmonics, backward):
-    p = _natural(raw, scale, harmonics, backward)
-    r = (wave_model(p, X, t[:, None]) - Y) / scale[0]
+def _loss(raw, scale, X, t, Y, W, harmonics, d):
+    p = _natural(raw, scale, harmonics, False)
+    r = (_model(p, X, t[:, None], d) - Y) / scale[0]
     return jnp.sum(W * r * r) / jnp.sum(W)
 
 
-def _run(raw0, scale, X, t, Y, W, harmonics, backward, adam_steps, lbfgs_steps, lr):
+def _run(raw0, scale, X, t, Y, W, d, harmonics, adam_steps, lbfgs_steps, lr):
     def loss(z):
-        return _loss(z, scale, X, t, Y, W, harmonics, backward)
+        return _loss(z, scale, X, t, Y, W, harmonics, d)
 
     adam = optax.adam(optax.cosine_decay_schedule(lr, max(adam_steps, 1)))
 
@@ -260,7 +264,16 @@ def _run(raw0, scale, X, t, Y, W, harmonics, backward, adam_steps, lbfgs_steps, 
 
 
 _run_starts = jax.jit(jax.vmap(_run, in_axes=(0, None, None, None, None, None, None, None, None, None, None)),
-                      static_argnames=("harmonics", "backward", "adam_steps", "lbfgs_steps"))
+                      static_argnames=("harmonics", "adam_steps", "lbfgs_steps"))
+
+_FRAME_BUCKET = 32
+
+
+def _padded(a, rows):
+    """``a`` padded with zero rows to ``rows`` (the loss weight of a padded row is 0), so that
+    recordings of similar length share one compiled fit."""
+    a = np.asarray(a, dtype=float)
+    return np.concatenate([a, np.zeros((rows - a.shape[0],) + a.shape[1:])], axis=0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -377,11 +390,15 @@ def fit_midlines(mid: _data.Midlines, *, harmonics: int = 3, envelope_degree: in
     starts = jnp.asarray(np.asarray(starts, dtype=float))
     batch = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, starts.shape + jnp.shape(a)), r0)
     batch = batch._replace(u=starts)
-    X = jnp.asarray(np.where(mid.mask, mid.x, 0.0))
-    Y = jnp.asarray(np.where(mid.mask, mid.y, 0.0))
-    W = jnp.asarray(mid.mask.astype(float))
-    z, final, hist = _run_starts(batch, scale, X, jnp.asarray(mid.t), Y, W, p0.harmonics, p0.backward,
-                                 int(adam_steps), int(lbfgs_steps), learning_rate)
+    rows = -(-mid.t.size // _FRAME_BUCKET) * _FRAME_BUCKET
+    X = jnp.asarray(_padded(np.where(mid.mask, mid.x, 0.0), rows))
+    Y = jnp.asarray(_padded(np.where(mid.mask, mid.y, 0.0), rows))
+    W = jnp.asarray(_padded(mid.mask, rows))
+    t = jnp.asarray(_padded(mid.t, rows))
+    d = jnp.asarray(-1.0 if p0.backward else 1.0)
+    with jax.numpy_dtype_promotion("standard"):  # optax mixes int step counts with float decays
+        z, final, hist = _run_starts(batch, scale, X, t, Y, W, d, p0.harmonics, int(adam_steps), int(lbfgs_steps),
+                                     jnp.asarray(float(learning_rate)))
     final = np.asarray(final)
     best = int(np.nanargmin(np.where(np.isfinite(final), final, np.inf)))
     zb = jax.tree_util.tree_map(lambda a: a[best], z)
