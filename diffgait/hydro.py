@@ -1,0 +1,604 @@
+"""Surrogate hydrodynamics: thrust, power, Froude efficiency and self-propelled speed.
+
+The paper stops at kinematics ("dynamics and energy-efficiency" are left to future work). Two
+cheap, differentiable stand-ins for the water are offered; both are surrogates, not CFD.
+
+Frame and signs. x runs along the body from the head end toward the tail (``diffgait.waves``);
+the robot swims head first, i.e. toward -x, at the signed speed ``U`` (m/s, > 0 forward).
+In the body's frame the water streams past at ``+U`` along x. ``thrust`` is the mean force on
+the robot along its heading (-x), so it is > 0 when it pushes the robot forward; a negative
+``U`` or thrust means backward. ``power`` is the mean rate of work the actuators do on the
+water (W). The Froude efficiency is ``eta = thrust U / power`` where ``power > 0`` and the
+model is inside its assumptions, else 0 (no useful propulsion is then defined).
+
+Reactive model (``model="reactive"``): Lighthill's small-amplitude elongated-body theory
+(Lighthill 1960, J Fluid Mech 9:305; 1970, J Fluid Mech 44:265). For the lateral motion
+``h(x, t)`` evaluated at the trailing edge, with the virtual mass per length
+``m = pi rho s^2 / 4`` (``s``: span at the trailing edge, ``Preset.tail_span``)::
+
+    T = (m / 2) [ <h_t^2> - U^2 <h_x^2> ]          P = m U < h_t (h_t + U h_x) >
+
+(``< >``: the mean over one period). ``h_x`` is the full slope, so a growing envelope's slope
+enters (it lowers T at U > 0 and leaves P unchanged, so it lowers eta; Cheng and Blickhan 1994,
+J Exp Biol 192:169). For ``h = a sin(k x - w t)`` and ``V = w / k``:
+``T = (m a^2 w^2 / 4)(1 - U^2/V^2)``, ``P = (m U a^2 w^2 / 2)(1 - U/V)``, ``eta = (1 + U/V)/2``.
+Direction: T depends on V^2 and does not see which way the wave runs. The theory assumes the
+wave sheds at the end it travels toward. Chosen treatment: the trailing edge is the end the
+wave travels toward (the tail for a forward gait, the head for ``backward=True``), and the
+formulas are applied in the mirrored frame there, so with ``d = +1`` (forward) or ``-1``::
+
+    T = d (m / 2) [ <h_t^2> - U^2 <h_x^2> ]        P = d m U < h_t (h_t + U h_x) >
+
+(the mirror flips x, so ``h_x``, ``U`` and the force all change sign; ``U h_x`` does not). A
+backward gait therefore pushes backward at U = 0 and its self-propelled speed is < 0, never
+forward. The theory holds for ``d U >= 0``; for a speed the other way the thrust formula is
+extended as is (even in U) and the efficiency is 0.
+
+Where h comes from. A parallel-ray fin: the ideal body wave ``f(x, t)`` (eq 1, 10) at the
+trailing ray (an elongated-body reading of a ribbon fin whose tips follow the wave; crude, the
+ray's base does not move). A serial chain (``paper-serial``): the chain's ACTUAL tip
+(``diffgait.chain.chain_joints``): ``h_t`` the tip's lateral velocity, ``h_x = tan psi`` with
+psi the last link's absolute angle (``reactive_tip``); a backward gait sheds at the chain's
+base (x = 0). The manta's chain flaps along its ray's span (``diffgait.chain``, module doc),
+not along the swimming direction, so it is not an elongated body: the manta is evaluated on
+its undulating fin.
+
+Fin model (``model="fin"``): a quasi-steady resistive blade-element model of the membrane swept
+by the parallel rays. Ray i (base at ``x_i`` on the fin's base line, length ``r_i``) turns by
+``theta_i(t)`` about the x axis (eq 4 / 11, ``gaits.ray_angles``). Between rays the membrane's
+ray angle ``theta(x, t)`` and span ``r(x)`` are interpolated linearly in x (``membrane="rays"``,
+the robot's membrane; its difference from the ruled surface between the ray tips is second
+order in the angle step between rays), or taken from the continuous gait at every x
+(``membrane="wave"``, the limit of many rays). With ``e_r = (0, sin theta, cos theta)`` (base to
+tip) and ``e_th = (0, cos theta, -sin theta)``, the point at distance ``s`` along the local ray
+is ``P = (x, s sin theta, s cos theta)``, so::
+
+    P_t = s theta_t e_th,    P_x = e_x + s theta_x e_th,    P_s = e_r,
+    n = (e_th - s theta_x e_x) / q,    q = sqrt(1 + s^2 theta_x^2),    dA = q dx ds.
+
+Relative to the water the element moves at ``P_t - U e_x``; its normal velocity is
+``v_n = s g / q`` with ``g = theta_t + U theta_x`` (rad/s; the resistive analogue of Lighthill's
+``h_t + U h_x``: the ray's angular rate, the wave's slope along the fin and the speed). The
+quadratic normal-force law ``dF = -(1/2) rho C_N |v_n| v_n n dA`` (``C_N``:
+``Preset.fin_normal_coefficient``) gives per length of fin, the span integrated in closed form
+(``I3 = int_0^r s^3 / (1 + theta_x^2 s^2) ds``, ``J2 = int_0^r s^2 / (1 + theta_x^2 s^2) ds``)::
+
+    thrust   (-x)             = -(1/2) rho C_N |g| g theta_x I3
+    power    (-dF . P_t)      =  (1/2) rho C_N |g| g theta_t I3
+    lateral  (+y, tip sweep)  = -(1/2) rho C_N |g| g cos(theta) J2
+    vertical (+z, base to tip)=  (1/2) rho C_N |g| g sin(theta) J2
+
+An optional tangential term ``dF_t = -(1/2) rho C_T |v_t| v_t t dA`` (``t = P_x / q``,
+``v_t = (s^2 theta_t theta_x - U) / q``; ``Preset.fin_tangential_coefficient``, default 0) adds
+skin friction; its span integral is done by Gauss-Legendre quadrature. Identities that the
+tests check: ``power - thrust U = int (1/2) rho (C_N |v_n|^3 + C_T |v_t|^3) dA >= 0``, so
+``eta <= 1``; ``g = 0`` everywhere when a constant-amplitude wave travels at ``V = U``
+(continuous membrane), so the thrust vanishes there; at ``U = 0``, ``g = theta_t ~ f``, so the
+thrust scales as ``f^2``; reversing the wave reverses ``theta_x`` and the thrust (a resistive
+fin has no preferred end). Assumptions: quasi-steady forces (no added mass, no wake memory,
+no interaction between elements or with the body), rigid rays, one fin, no fin-body gap.
+
+Resolution and convergence. The time mean uses ``time_samples`` uniform instants per period
+(the periodic trapezoid rule); the fin length uses ``subdivisions`` midpoint cells per ray
+spacing. The x integrand ``|g| g ...`` is only C^1 (its second derivative jumps where g
+changes sign), so the midpoint rule is second order in the cell size; the time rule converges
+faster (third order or better for this integrand). Doubling both resolutions shrinks the
+difference to the converged value about 4 times (order 2, ``tests/test_hydro.py``). The
+defaults (64 instants, 8 cells) are within 1e-3 relative thrust of the converged value for the
+presets' gaits (``experiments/surrogate_maps.py`` prints the study).
+
+Self-propelled speed: the U where thrust equals the body drag ``D = (1/2) rho C_D S U |U|``
+(``Preset.drag_coefficient``, ``Preset.drag_area``). ``g(U) = thrust(U) - D(U)`` is strictly
+decreasing on the bracket ``[0, sqrt(thrust(0) / c)]`` (or its mirror for thrust(0) < 0, with
+``c = rho C_D S / 2``): the fin's thrust decreases in U everywhere (``d thrust / dU =
+-rho C_N int |g| theta_x^2 I3 <= 0``), Lighthill's as ``-U^2`` for d U >= 0. A safeguarded
+Newton-bisection finds the root, wrapped in ``jax.lax.custom_root`` so gradients come from the
+implicit function theorem, ``dU = -(dg/dparams) / (dg/dU)``. A gait with no net thrust at U = 0
+gets U = 0 (and efficiency 0), never NaN. Cost of transport: ``power / (mass g U)``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from diffgait import gaits, nonharmonic, waves
+
+__all__ = [
+    "OBJECTIVES",
+    "MODELS",
+    "MEMBRANES",
+    "TIME_SAMPLES",
+    "SUBDIVISIONS",
+    "GRAVITY",
+    "Performance",
+    "virtual_mass",
+    "lighthill",
+    "reactive_tip",
+    "reactive_wave",
+    "span_integrals",
+    "fin_loads",
+    "fin_kinematics",
+    "body_drag",
+    "check_hydro",
+    "check_speed",
+    "default_model",
+    "performance_fn",
+    "performance",
+    "solve_self_propelled",
+    "self_propelled_speed",
+    "evaluate",
+    "cost_of_transport",
+    "objective",
+]
+
+OBJECTIVES = ("speed", "thrust", "efficiency")
+"""Names ``objective`` accepts; larger is better for each."""
+MODELS = ("reactive", "fin")
+MEMBRANES = ("rays", "wave")
+TIME_SAMPLES = 32
+"""Default instants per period (time mean)."""
+SUBDIVISIONS = 16
+"""Default midpoint cells per ray spacing (fin-length integral)."""
+SPAN_NODES = 8
+"""Gauss-Legendre nodes across the span for the optional tangential term."""
+GRAVITY = 9.80665
+"""m/s^2, for the cost of transport."""
+
+
+class Performance(NamedTuple):
+    """Mean loads over one period at the speed ``speed``.
+
+    thrust: N along the heading (-x). power: W, actuators on the water. efficiency: Froude,
+    ``thrust speed / power`` (0 where undefined). speed: m/s along the heading (the U used).
+    lateral, vertical: N, mean side force (+y, the rays' tip sweep at rest) and force along the
+    rays' rest direction (+z, base to tip); ``None`` for the reactive model.
+    """
+
+    thrust: jax.Array
+    power: jax.Array
+    efficiency: jax.Array
+    speed: jax.Array
+    lateral: jax.Array | None = None
+    vertical: jax.Array | None = None
+
+
+# ---- validation ------------------------------------------------------------------------------
+
+
+def _check_nonnegative(name, value, unit):
+    v = nonharmonic._concrete(value)
+    if v is None:
+        return
+    if np.any(~np.isfinite(v) | (v < 0)):
+        raise ValueError(f"{name} = {float(np.ravel(v)[0]):g} {unit} must be a finite number >= 0")
+
+
+def check_speed(speed) -> None:
+    """``ValueError`` unless a concrete speed (m/s, signed) is finite; traced values pass."""
+    v = nonharmonic._concrete(speed)
+    if v is not None and np.any(~np.isfinite(v)):
+        raise ValueError(f"speed = {float(np.ravel(v)[0])} m/s must be a finite number")
+
+
+def check_hydro(preset) -> None:
+    """``ValueError`` naming the first bad hydrodynamic field of a preset (module doc)."""
+    for name, unit in (("water_density", "kg/m^3"), ("drag_coefficient", ""), ("drag_area", "m^2"),
+                       ("tail_span", "m"), ("fin_normal_coefficient", ""), ("mass", "kg")):
+        waves.check_positive(f"preset {preset.name!r} {name}", getattr(preset, name), unit)
+    _check_nonnegative(f"preset {preset.name!r} fin_tangential_coefficient", preset.fin_tangential_coefficient, "")
+    check_speed(preset.nominal_speed)
+
+
+def default_model(preset) -> str:
+    """``"fin"`` for a preset with parallel rays, ``"reactive"`` for a serial one."""
+    return "fin" if len(preset.ray_positions) >= 2 else "reactive"
+
+
+def _model(preset, model):
+    model = default_model(preset) if model is None else model
+    if model not in MODELS:
+        raise ValueError(f"hydrodynamic model {model!r} is not one of {', '.join(MODELS)}")
+    if model == "fin" and len(preset.ray_positions) < 2:
+        raise ValueError(f"preset {preset.name!r} has {len(preset.ray_positions)} parallel ray(s); "
+                         "the fin model needs at least 2 (use --model reactive)")
+    return model
+
+
+def _float(x, like=None):
+    x = jnp.asarray(x)
+    if not jnp.issubdtype(x.dtype, jnp.floating):
+        x = x.astype(jnp.result_type(float) if like is None else like.dtype)
+    return x
+
+
+def _efficiency(thrust, speed, power, valid=True):
+    """``thrust speed / power`` where power > 0 and ``valid``, else 0 (gradient-safe)."""
+    ok = (power > 0) & valid
+    return jnp.where(ok, thrust * speed / jnp.where(ok, power, 1.0), 0.0)
+
+
+# ---- reactive model (Lighthill) ---------------------------------------------------------------
+
+
+def virtual_mass(span, density):
+    """Lighthill's virtual mass per length ``m = pi rho s^2 / 4`` (kg/m), span s in m."""
+    waves.check_positive("span", span, "m")
+    waves.check_positive("water density", density, "kg/m^3")
+    return math.pi * density * jnp.asarray(span) ** 2 / 4
+
+
+def lighthill(h_t, h_x, speed, mass, direction: int = 1) -> Performance:
+    """Lighthill's mean thrust, power and efficiency from trailing-edge samples.
+
+    Args:
+      h_t: lateral velocity of the trailing edge, m/s, shape ``(..., n)``: n instants spread
+        uniformly over one period (the mean is the periodic trapezoid rule).
+      h_x: slope of the lateral motion there (dimensionless), same shape.
+      speed: U, m/s along the heading; broadcasts with the leading axes.
+      mass: virtual mass per length, kg/m (``virtual_mass``).
+      direction: +1 if the wave travels toward +x (the trailing edge is at the tail), -1 if it
+        travels toward the head (module doc, mirrored frame).
+
+    Returns:
+      ``Performance`` (thrust N, power W, efficiency, speed), ``lateral``/``vertical`` None.
+    """
+    d = float(direction)
+    if d not in (1.0, -1.0):
+        raise ValueError(f"direction = {direction} must be +1 or -1")
+    check_speed(speed)
+    h_t = jnp.asarray(h_t)
+    h_x = jnp.asarray(h_x)
+    u = _float(speed, h_t)
+    ht2 = jnp.mean(h_t * h_t, axis=-1)
+    hx2 = jnp.mean(h_x * h_x, axis=-1)
+    htx = jnp.mean(h_t * h_x, axis=-1)
+    thrust = d * mass / 2 * (ht2 - u * u * hx2)
+    power = d * mass * u * (ht2 + u * htx)
+    eff = _efficiency(thrust, u, power, valid=d * u >= 0)
+    return Performance(thrust, power, eff, u * jnp.ones_like(thrust))
+
+
+def reactive_tip(tip_velocity, tip_slope, speed, mass, direction: int = 1) -> Performance:
+    """Lighthill on a serial chain's tip: lateral tip velocity (m/s) and the last link's slope
+    ``tan psi`` over one period (shape ``(n,)``, uniform instants). Same as ``lighthill``."""
+    return lighthill(tip_velocity, tip_slope, speed, mass, direction)
+
+
+def _period_times(frequency, samples: int):
+    f = _float(frequency)
+    return jnp.arange(int(samples), dtype=f.dtype) / (int(samples) * f)
+
+
+def reactive_wave(h: Callable, trailing_edge, frequency, speed, mass, *, direction: int = 1,
+                  samples: int = TIME_SAMPLES) -> Performance:
+    """Lighthill on a differentiable lateral motion ``h(x, t)`` (m; elementwise in x and t).
+
+    ``h_t`` and ``h_x`` at ``x = trailing_edge`` (m) come from forward-mode autodiff at
+    ``samples`` instants over one period ``1 / frequency`` (Hz); the rest as ``lighthill``.
+    """
+    t = _period_times(frequency, samples)
+    x = jnp.full_like(t, trailing_edge)
+    ones = jnp.ones_like(t)
+    h_t = jax.jvp(lambda tt: h(x, tt), (t,), (ones,))[1]
+    h_x = jax.jvp(lambda xx: h(xx, t), (x,), (ones,))[1]
+    return lighthill(h_t, h_x, speed, mass, direction)
+
+
+# ---- fin model (resistive blade elements) ------------------------------------------------------
+
+_SERIES_TERMS = 12
+_SMALL_Z = 0.1
+
+
+def _series(z, denom):
+    n = np.arange(_SERIES_TERMS)
+    c = ((-1.0) ** n / denom(n)).tolist()
+    out = jnp.zeros_like(z) + c[-1]
+    for ck in reversed(c[:-1]):  # Horner over a fixed, static term count (not a data loop)
+        out = out * z + ck
+    return out
+
+
+def span_integrals(span, slope):
+    """The span integrals of the fin model, in closed form (module doc).
+
+    ``I3 = int_0^r s^3 / (1 + a s^2) ds = r^4 (z - log1p z) / (2 z^2)`` and
+    ``J2 = int_0^r s^2 / (1 + a s^2) ds = r^3 (sqrt z - arctan sqrt z) / z^(3/2)`` with
+    ``a = slope^2`` (slope = theta_x, rad/m), ``r = span`` (m), ``z = a r^2``; power series
+    below ``z = 0.1`` keep them accurate (and differentiable) at small slope. Returns
+    ``(I3 m^4, J2 m^3)``, broadcast shapes.
+    """
+    r = jnp.asarray(span)
+    z = (slope * r) ** 2
+    small = z < _SMALL_Z
+    zs = jnp.where(small, 1.0, z)
+    phi = jnp.where(small, _series(z, lambda n: 2.0 * (n + 2)), (zs - jnp.log1p(zs)) / (2 * zs * zs))
+    rz = jnp.sqrt(zs)
+    psi = jnp.where(small, _series(z, lambda n: 2.0 * n + 3), (rz - jnp.arctan(rz)) / (zs * rz))
+    return r**4 * phi, r**3 * psi
+
+
+def fin_loads(theta, theta_t, theta_x, span, weights, speed, *, density, normal_coefficient,
+              tangential_coefficient: float = 0.0, span_nodes: int = SPAN_NODES) -> Performance:
+    """Mean loads of a resistive fin from its angle field (module doc, fin model).
+
+    Args:
+      theta, theta_t, theta_x: membrane ray angle (rad), its rate (rad/s) and its slope along
+        the fin (rad/m) at the quadrature nodes, shape ``(n_t, n_q)``: n_t uniform instants over
+        one period, n_q nodes along the fin.
+      span: local ray length r(x), m, shape ``(n_q,)``; weights: quadrature weights along x, m.
+      speed: U, m/s along the heading (scalar).
+      density: kg/m^3. normal_coefficient: C_N. tangential_coefficient: C_T (a Python float,
+        static; 0 skips the term).
+
+    Returns:
+      ``Performance``: thrust N, power W, efficiency, speed, lateral N, vertical N.
+    """
+    check_speed(speed)
+    theta = jnp.asarray(theta)
+    u = _float(speed, theta)
+    g = theta_t + u * theta_x
+    i3, j2 = span_integrals(span, theta_x)
+    fq = 0.5 * density * normal_coefficient * jnp.abs(g) * g
+    thrust = -fq * theta_x * i3
+    power = fq * theta_t * i3
+    lateral = -fq * jnp.cos(theta) * j2
+    vertical = fq * jnp.sin(theta) * j2
+    if float(tangential_coefficient) != 0.0:
+        node, wt = np.polynomial.legendre.leggauss(int(span_nodes))
+        sig = jnp.asarray((node + 1) / 2, dtype=theta.dtype)
+        ws = jnp.asarray(wt / 2, dtype=theta.dtype)
+        r = jnp.asarray(span)
+        s = r[..., None] * sig  # (n_q, n_s)
+        ds = r[..., None] * ws
+        tx = theta_x[..., None]
+        tt = theta_t[..., None]
+        vt = (s * s * tt * tx - u) / jnp.sqrt(1 + (s * tx) ** 2)
+        ft = 0.5 * density * float(tangential_coefficient) * jnp.abs(vt) * vt * ds
+        thrust = thrust + jnp.sum(ft, axis=-1)
+        power = power + jnp.sum(ft * s * s * tt * tx, axis=-1)
+        lateral = lateral - jnp.sum(ft * s * tx * jnp.cos(theta)[..., None], axis=-1)
+        vertical = vertical + jnp.sum(ft * s * tx * jnp.sin(theta)[..., None], axis=-1)
+    w = jnp.asarray(weights)
+
+    def mean(q):
+        return jnp.mean(jnp.sum(q * w, axis=-1), axis=0)
+
+    thrust, power, lateral, vertical = mean(thrust), mean(power), mean(lateral), mean(vertical)
+    return Performance(thrust, power, _efficiency(thrust, u, power), u, lateral, vertical)
+
+
+def _cells(positions, subdivisions: int):
+    """Midpoint nodes along the fin: segment index per node, fraction xi in the segment, and
+    the node positions and weights (m). ``positions`` (n,) increasing, m."""
+    x = jnp.asarray(positions)
+    n_sub = int(subdivisions)
+    xi = (jnp.arange(n_sub, dtype=x.dtype) + 0.5) / n_sub  # (n_sub,)
+    dx = jnp.diff(x)  # (n_seg,)
+    nodes = (x[:-1, None] + dx[:, None] * xi).reshape(-1)
+    weights = jnp.repeat(dx / n_sub, n_sub)
+    return xi, nodes, weights
+
+
+def fin_kinematics(rays: gaits.Rays, params: gaits.GaitParams, *, angle: str = "paper",
+                   membrane: str = "rays", time_samples: int = TIME_SAMPLES,
+                   subdivisions: int = SUBDIVISIONS):
+    """The fin's angle field at the quadrature nodes: ``(theta, theta_t, theta_x, span, weights)``.
+
+    ``theta`` etc. have shape ``(time_samples, (n_rays - 1) * subdivisions)`` (rad, rad/s,
+    rad/m); ``span`` and ``weights`` ``(n_q,)`` in m. ``membrane="rays"`` interpolates the rays'
+    angles (and rates, lengths) linearly between neighbours; ``"wave"`` evaluates the gait's
+    angle law at every node (the continuous fin). Ray positions must increase.
+    """
+    if membrane not in MEMBRANES:
+        raise ValueError(f"membrane {membrane!r} is not one of {', '.join(MEMBRANES)}")
+    gaits.check_gait(rays, params, angle)
+    pos = nonharmonic._concrete(rays.positions)
+    if pos is not None and (pos.size < 2 or np.any(np.diff(pos) <= 0)):
+        raise ValueError(f"ray positions {np.round(pos * 1e3, 3).tolist()} mm must be at least two, increasing")
+    t = _period_times(params.frequency, time_samples)
+    ones = jnp.ones_like(t)
+    xi, nodes, weights = _cells(rays.positions, subdivisions)
+    lengths = jnp.asarray(rays.lengths)
+    if membrane == "rays":
+        th, th_t = jax.jvp(lambda tt: gaits.ray_angles(tt, rays, params, angle), (t,), (ones,))
+
+        def lerp(q):
+            return (q[..., :-1, None] * (1 - xi) + q[..., 1:, None] * xi).reshape(q.shape[:-1] + (-1,))
+
+        dx = jnp.diff(jnp.asarray(rays.positions))
+        th_x = jnp.repeat(jnp.diff(th, axis=-1) / dx, int(subdivisions), axis=-1)
+        return lerp(th), lerp(th_t), th_x, lerp(lengths), weights
+    positions = jnp.asarray(rays.positions)
+
+    def field(x, tt):
+        r = jnp.interp(x, positions, lengths)
+        return gaits.ray_angles(tt, gaits.Rays(x, r), params, angle)
+
+    th, th_t = jax.jvp(lambda tt: field(nodes, tt), (t,), (ones,))
+    th_x = jax.jvp(lambda x: field(x, t), (nodes,), (jnp.ones_like(nodes),))[1]
+    return th, th_t, th_x, jnp.interp(nodes, positions, lengths), weights
+
+
+# ---- presets: thrust(U), drag, self-propulsion -----------------------------------------------
+
+
+def body_drag(speed, preset):
+    """Body drag ``(1/2) rho C_D S U |U|`` in N, opposing the signed speed U (m/s)."""
+    return 0.5 * preset.water_density * preset.drag_coefficient * preset.drag_area * speed * jnp.abs(speed)
+
+
+def _chain_tip(preset, params, samples):
+    """Lateral tip velocity and last-link slope of the preset's serial chain over one period."""
+    from diffgait import chain as chain_mod
+
+    ch = chain_mod.preset_chain(preset)
+    cp = chain_mod.chain_params(preset, params)
+    chain_mod.check_chain(ch, cp)
+    t = _period_times(params.frequency, samples)
+    joints, d_joints = jax.jvp(lambda tt: chain_mod.chain_joints(tt, ch, cp), (t,), (jnp.ones_like(t),))
+    tip_velocity = d_joints[:, -1, 1]
+    link = joints[:, -1, :] - joints[:, -2, :]
+    return tip_velocity, link[:, 1] / link[:, 0]
+
+
+def performance_fn(preset, params: gaits.GaitParams, *, model: str | None = None, angle: str = "paper",
+                   membrane: str = "rays", time_samples: int = TIME_SAMPLES,
+                   subdivisions: int = SUBDIVISIONS) -> Callable:
+    """``U -> Performance`` for a preset and gait: the kinematics are computed once, the
+    hydrodynamics per speed (cheap), so a root finder can call it often.
+
+    ``model``: ``"reactive"``, ``"fin"`` or None (``default_model``). The other options set the
+    fin's angle form, membrane and the resolution (module doc).
+    """
+    check_hydro(preset)
+    model = _model(preset, model)
+    rho = preset.water_density
+    if model == "fin":
+        th, th_t, th_x, span, w = fin_kinematics(preset.rays(), params, angle=angle, membrane=membrane,
+                                                 time_samples=time_samples, subdivisions=subdivisions)
+
+        def at(speed):
+            return fin_loads(th, th_t, th_x, span, w, speed, density=rho,
+                             normal_coefficient=preset.fin_normal_coefficient,
+                             tangential_coefficient=preset.fin_tangential_coefficient)
+
+        return at
+    mass = virtual_mass(preset.tail_span, rho)
+    d = -1 if params.backward else 1
+    if preset.kind == "serial" and not params.backward:
+        h_t, h_x = _chain_tip(preset, params, time_samples)
+    else:
+        if preset.kind == "serial":
+            edge = 0.0
+        else:
+            gaits.check_gait(preset.rays(), params, "paper")
+            edge = min(preset.ray_positions) if params.backward else max(preset.ray_positions)
+
+        def h(x, t):
+            return waves.body_wave(x, t, params.envelope, params.wavelength, params.frequency,
+                                   m=params.m, harmonics=params.harmonics, backward=params.backward)
+
+        t = _period_times(params.frequency, time_samples)
+        x = jnp.full_like(t, edge)
+        ones = jnp.ones_like(t)
+        h_t = jax.jvp(lambda tt: h(x, tt), (t,), (ones,))[1]
+        h_x = jax.jvp(lambda xx: h(xx, t), (x,), (ones,))[1]
+
+    def at(speed):
+        return lighthill(h_t, h_x, speed, mass, d)
+
+    return at
+
+
+def performance(preset, params: gaits.GaitParams, speed=None, *, model: str | None = None,
+                **options) -> Performance:
+    """Mean loads at the signed speed (m/s; default ``preset.nominal_speed``)."""
+    speed = preset.nominal_speed if speed is None else speed
+    check_speed(speed)
+    return performance_fn(preset, params, model=model, **options)(speed)
+
+
+def solve_self_propelled(thrust: Callable, drag_factor, *, iterations: int = 8):
+    """The U (m/s) with ``thrust(U) = drag_factor U |U|``, differentiable by the IFT.
+
+    ``thrust``: ``U -> N``, non-increasing on the bracket (module doc); ``drag_factor``:
+    ``(1/2) rho C_D S`` in kg/m, > 0. The root lies in ``[0, sqrt(thrust(0) / c)]`` (or its
+    mirror). ``iterations`` (static) safeguarded Newton steps from the bracket's midpoint
+    refine it: a Newton step that leaves the current bracket is replaced by bisection, and the
+    bracket shrinks on the sign of each residual. A fixed count (no data-dependent loop) keeps
+    the cost predictable under vmap; Newton converges quadratically, so 8 steps reach float64
+    precision for the presets' gaits (6 sufficed over 2000 random knifefish8 gaits; tested). ``jax.lax.custom_root`` supplies the gradient.
+    ``thrust(0) = 0`` gives U = 0 exactly, with finite (zero) gradients.
+    """
+    waves.check_positive("drag factor", drag_factor, "kg/m")
+
+    def g(u):
+        return thrust(u) - drag_factor * u * jnp.abs(u)
+
+    def solve(f, u0):
+        f0 = f(jnp.zeros_like(u0))
+        bound = jnp.sqrt(jnp.abs(f0) / drag_factor)
+        sgn = jnp.where(f0 >= 0, 1.0, -1.0)
+        # f decreasing: f(lo) >= 0 >= f(hi)
+        lo = jnp.minimum(0.0, sgn * bound)
+        hi = jnp.maximum(0.0, sgn * bound)
+
+        def body(_, state):
+            a, b, u = state
+            fu, du = jax.jvp(f, (u,), (jnp.ones_like(u),))
+            a = jnp.where(fu >= 0, u, a)
+            b = jnp.where(fu >= 0, b, u)
+            newton = u - fu / jnp.where(du < 0, du, -1.0)
+            inside = (du < 0) & (newton >= a) & (newton <= b)
+            return a, b, jnp.where(inside, newton, 0.5 * (a + b))
+
+        _, _, u = jax.lax.fori_loop(0, int(iterations), body, (lo, hi, 0.5 * (lo + hi)))
+        return jnp.where(bound > 0, u, 0.0)
+
+    def tangent_solve(lin, y):
+        slope = lin(jnp.ones_like(y))
+        ok = slope < 0
+        return jnp.where(ok, y / jnp.where(ok, slope, -1.0), 0.0)
+
+    dt = jax.eval_shape(thrust, jnp.zeros(())).dtype
+    return jax.lax.custom_root(g, jnp.zeros((), dtype=dt), solve, tangent_solve)
+
+
+def self_propelled_speed(preset, params: gaits.GaitParams, *, model: str | None = None, **options):
+    """Self-propelled speed (m/s, signed along the heading): thrust = body drag (module doc)."""
+    return _self_propelled(performance_fn(preset, params, model=model, **options), preset)
+
+
+def _self_propelled(at, preset):
+    c = 0.5 * preset.water_density * preset.drag_coefficient * preset.drag_area
+    return solve_self_propelled(lambda u: at(u).thrust, c)
+
+
+def evaluate(preset, params: gaits.GaitParams, *, speed=None, self_propelled: bool = False,
+             model: str | None = None, **options) -> Performance:
+    """``Performance`` at ``speed`` (default nominal), or at the self-propelled speed."""
+    at = performance_fn(preset, params, model=model, **options)
+    if self_propelled:
+        return at(_self_propelled(at, preset))
+    speed = preset.nominal_speed if speed is None else speed
+    check_speed(speed)
+    return at(speed)
+
+
+def cost_of_transport(perf: Performance, mass):
+    """Dimensionless ``power / (mass g |U|)``; ``inf`` at U = 0 (mass in kg)."""
+    waves.check_positive("mass", mass, "kg")
+    u = jnp.abs(perf.speed)
+    return jnp.where(u > 0, perf.power / (mass * GRAVITY * jnp.where(u > 0, u, 1.0)), jnp.inf)
+
+
+def objective(name: str, preset, params: gaits.GaitParams, *, model: str | None = None, speed=None):
+    """A scalar figure of merit for an optimiser or a sweep; larger is better.
+
+    Args:
+      name: ``"speed"`` (self-propelled speed, m/s along the heading), ``"thrust"`` (mean
+        thrust, N, at ``speed``, default ``preset.nominal_speed``) or ``"efficiency"`` (Froude
+        efficiency at the self-propelled speed).
+      preset: a ``robots.Preset`` (static: close over it, do not trace it).
+      params: a ``gaits.GaitParams``; its leaves may be traced (jit, vmap, grad).
+      model: ``"reactive"``, ``"fin"`` or None (``default_model``).
+
+    Fixed resolution (``TIME_SAMPLES``, ``SUBDIVISIONS``), no Python loop under jit.
+    """
+    if name not in OBJECTIVES:
+        raise ValueError(f"unknown objective {name!r}; known objectives: {', '.join(OBJECTIVES)}")
+    at = performance_fn(preset, params, model=model)
+    if name == "thrust":
+        u = preset.nominal_speed if speed is None else speed
+        check_speed(u)
+        return at(u).thrust
+    u = _self_propelled(at, preset)
+    if name == "speed":
+        return u
+    return at(u).efficiency
