@@ -148,7 +148,9 @@ def _crossing_bracket(g, x0, r):
     """``(lo, hi)`` of width r / _GRID around the first sign change of g on (x0, x0 + r]."""
     s = jnp.arange(1, _GRID + 1, dtype=r.dtype) / _GRID
     vals = jax.vmap(g)(x0 + r * s)
-    k = jnp.argmax(vals >= 0)  # g(x0 + r) >= 0 always, so some index qualifies
+    # g(x0 + r) >= 0 in exact arithmetic; rounding can make it -0-ish, so the end always qualifies
+    ok = (vals >= 0).at[-1].set(True)
+    k = jnp.argmax(ok)
     kf = k.astype(r.dtype)
     return x0 + r * kf / _GRID, x0 + r * (kf + 1) / _GRID
 

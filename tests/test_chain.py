@@ -295,3 +295,23 @@ def json_load(path):
     import json
 
     return json.loads(path.read_text())
+
+
+@given(st.lists(st.floats(0.02, 0.15), min_size=3, max_size=3), st.floats(0.0, 0.03), st.floats(0.0, 0.5),
+       st.floats(0.3, 2.0), st.floats(0.2, 3.0))
+def test_property_joints_on_wave_for_random_chains(lengths, a0, a2, lam, f):
+    params = dg.GaitParams(dg.PolynomialEnvelope(jnp.asarray([a0, 0.0, a2])), jnp.asarray(lam), jnp.asarray(f))
+    ch = C.Chain(jnp.asarray(lengths))
+    t = jnp.asarray(C.cycle_times(f, N))
+    pts = np.asarray(C.chain_joints(t, ch, params))
+    compiled = C._joints_implicit._cache_size()
+    y = np.asarray(C.chain_wave(params)(jnp.asarray(pts[..., 0]), t[:, None]))
+    r = np.asarray(lengths)
+    assert np.max(np.abs(pts[..., 1] - y)) < 1e-9 * r.min()
+    np.testing.assert_allclose(np.linalg.norm(np.diff(pts, axis=-2), axis=-1), np.broadcast_to(r, (N, 3)), rtol=1e-10)
+    assert np.all(np.diff(pts[..., 0], axis=-1) > 0)
+    fk = np.asarray(C.forward_kinematics(C.relative_angles(jnp.asarray(pts)), r, pts[:, 0]))
+    np.testing.assert_allclose(fk, pts, atol=1e-9 * r.min())
+    # new values of the same shapes reuse the compiled solve
+    C.chain_joints(t * 0.5, C.Chain(jnp.asarray(lengths) * 0.9), dataclasses.replace(params, wavelength=jnp.asarray(lam * 1.1)))
+    assert C._joints_implicit._cache_size() == compiled
