@@ -19,8 +19,10 @@ is the direction of ``P_i - P_{i-1}`` from the +x axis; the relative angle of jo
 turn from link i-1 to link i (joint 1 from the body's x axis, so its relative and absolute
 angles coincide). Both in radians.
 
-Differentiability. Each crossing is bracketed on a 32-point grid, bisected to float
-precision and polished by Newton steps, then wrapped in ``jax.lax.custom_root``: its
+Differentiability. Each crossing is bracketed on a 32-point grid over ``(x_{i-1}, x_{i-1} + r_i]``
+(so an exit and re-entry of the circle closer together than ``r_i / 32`` is not seen: waves
+that wiggle that fast within one link are outside what a rigid chain can follow), bisected
+to float precision and polished by Newton steps, then wrapped in ``jax.lax.custom_root``: its
 derivatives with respect to everything the residual closes over (the wave's envelope,
 wavelength, frequency, m, the time, the link lengths, the previous joint) come from the
 implicit function theorem, ``dx_i = -g_theta dtheta / g_x``, not from the iterations.
