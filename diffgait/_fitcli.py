@@ -47,6 +47,8 @@ def register(sub) -> None:
     p.add_argument("--relative", action="store_true", help="tail-angle files: angles relative to the previous segment")
     p.add_argument("--unit", choices=("mm", "m", "px", "unit"), default="unit",
                    help="npy/npz files: coordinate unit (default: unscaled)")
+    p.add_argument("--jackknife", action="store_true",
+                   help="also estimate parameter errors by deleting one cycle at a time (slower)")
     p.add_argument("--to-preset", default=None, metavar="P",
                    help="map the fitted wave onto preset P's rays within its servo limits; write its gait table")
     p.add_argument("--angle", choices=("paper", "exact"), default="paper", help="ray-angle form for --to-preset")
@@ -90,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     mid = data.preprocess(rec, mm_per_unit=args.scale, frames=data.parse_frames(args.frames),
                           max_gap=args.fill_gaps, n_points=args.points)
     res = fit.fit_midlines(mid, harmonics=args.harmonics, phase_degree=args.phase_degree)
-    rep = fit.fit_report(res)
+    rep = fit.fit_report(res, jackknife=fit.cycle_jackknife(res) if args.jackknife else None)
     attribution = data.attribution_for(args.file)
     if attribution:
         rep["attribution"] = attribution

@@ -36,7 +36,9 @@ Parameter uncertainty from the curvature of the loss: the Gauss-Newton covarianc
 ``s^2 (J^T J)^-1`` (J the Jacobian of the residuals in the natural parameters, s^2 the residual
 variance), inflated by ``(1 + r_t)/(1 - r_t) * (1 + r_s)/(1 - r_s)`` with ``r_t``, ``r_s`` the
 lag-1 autocorrelations of the residuals in time and along the body (an AR(1) effective-sample-size
-correction: neighbouring residuals are not independent). Both are reported.
+correction: neighbouring residuals are not independent). Both are reported. And by
+resampling cycles (``cycle_jackknife``): a delete-one-cycle jackknife, which also sees the
+cycle-to-cycle variation of the real motion.
 """
 
 from __future__ import annotations
@@ -63,6 +65,7 @@ __all__ = [
     "fit_midlines",
     "fit_report",
     "phase_slope_estimate",
+    "cycle_jackknife",
     "to_preset",
     "PresetGait",
 ]
@@ -409,6 +412,57 @@ def fit_midlines(mid: _data.Midlines, *, harmonics: int = 3, envelope_degree: in
     return FitResult(params=p, initial=p0, stats=stats, midlines=mid, history=np.asarray(hist[best]))
 
 
+_run_weights = jax.jit(jax.vmap(_run, in_axes=(None, None, None, None, None, 0, None, None, None, None, None)),
+                       static_argnames=("harmonics", "adam_steps", "lbfgs_steps"))
+
+
+def cycle_jackknife(res: FitResult, *, adam_steps: int = 150, lbfgs_steps: int = 100,
+                    learning_rate: float = 0.005) -> dict:
+    """Parameter spread by resampling cycles: a delete-one-cycle jackknife.
+
+    The frames are cut into whole tail-beat cycles at the fitted frequency (a last partial
+    cycle joins the one before); each cycle in turn gets zero weight and the fit is rerun from
+    the best parameters (all cycles in parallel, vmapped). Standard error of a parameter:
+    ``sqrt((K - 1) / K * sum_k (theta_k - mean)^2)`` over the K refits. Unlike the curvature,
+    this sees cycle-to-cycle variation of the real motion. Needs at least 3 cycles.
+
+    Returns a dict: ``cycles`` K, ``stderr`` per natural parameter name, plus
+    ``wavelength_body_lengths`` and ``tail_amplitude_body_lengths``.
+    """
+    mid, p = res.midlines, res.params
+    f = float(p.frequency)
+    block = np.floor((mid.t - mid.t[0]) * f).astype(int)
+    K = int(block.max())  # the last, partial cycle merges with the one before
+    block = np.minimum(block, K - 1)
+    if K < 3:
+        raise ValueError(f"{mid.source}: {K} whole cycle(s) in the frames used; the jackknife needs at least 3")
+    rows = -(-mid.t.size // _FRAME_BUCKET) * _FRAME_BUCKET
+    T = float(mid.t[-1] - mid.t[0]) + 1.0 / mid.fps
+    amp = float(np.std(mid.y[mid.mask])) or 1.0
+    scale = (jnp.asarray(amp), jnp.asarray(f), jnp.asarray(T))
+    W0 = _padded(mid.mask, rows)
+    keep = _padded((block[:, None] != np.arange(K)[None, :]).astype(float), rows)  # (rows, K)
+    Ws = jnp.asarray(np.moveaxis(W0[:, :, None] * keep[:, None, :], -1, 0))
+    X = jnp.asarray(_padded(np.where(mid.mask, mid.x, 0.0), rows))
+    Y = jnp.asarray(_padded(np.where(mid.mask, mid.y, 0.0), rows))
+    t = jnp.asarray(_padded(mid.t, rows))
+    d = jnp.asarray(-1.0 if p.backward else 1.0)
+    with jax.numpy_dtype_promotion("standard"):
+        z, _, _ = _run_weights(_raw(p, scale), scale, X, t, Y, Ws, d, p.harmonics, int(adam_steps),
+                               int(lbfgs_steps), jnp.asarray(float(learning_rate)))
+    names, _ = _natural_vector(p)
+    vals, lam, tail = [], [], []
+    for k in range(K):
+        q = _natural(jax.tree_util.tree_map(lambda a: a[k], z), scale, p.harmonics, p.backward)
+        vals.append(np.asarray(_natural_vector(q)[1]))
+        lam.append(float(q.wavelength))
+        tail.append(float(abs(q.gait_envelope()(1.0))) * nonharmonic.wave_peak(float(q.m), q.harmonics))
+    V = np.column_stack([np.asarray(vals), lam, tail])
+    se = np.sqrt((K - 1) / K * np.sum((V - V.mean(axis=0)) ** 2, axis=0))
+    out = dict(zip(names + ["wavelength_body_lengths", "tail_amplitude_body_lengths"], (float(v) for v in se)))
+    return {"cycles": K, "stderr": out}
+
+
 # ----------------------------------------------------------------------------- report
 
 
@@ -417,11 +471,12 @@ def _f(x):
     return x if math.isfinite(x) else None
 
 
-def fit_report(res: FitResult, source: str | None = None) -> dict:
+def fit_report(res: FitResult, source: str | None = None, jackknife: dict | None = None) -> dict:
     """The JSON-ready summary (keys as the ``diffgait fit`` CLI writes them).
 
     Lengths in body lengths and, for scaled data, mm (``None`` otherwise; ``body_length_px``
-    is then given); frequency in Hz; the envelope per body length.
+    is then given); frequency in Hz; the envelope per body length. ``jackknife``: the result
+    of ``cycle_jackknife``, added under ``uncertainty``.
     """
     p, st, mid = res.params, res.stats, res.midlines
     L = mid.length
@@ -471,6 +526,8 @@ def fit_report(res: FitResult, source: str | None = None) -> dict:
         "n_points": int(mid.s.size),
         "notes": list(mid.notes),
     }
+    if jackknife is not None:
+        rep["uncertainty"]["jackknife"] = {"method": "delete-one-cycle jackknife", **jackknife}
     if mm is None:
         rep["body_length_px" if mid.unit == "px" else "body_length_units"] = L
     return rep

@@ -62,6 +62,7 @@ def test_model_gradients():
     X = jnp.linspace(0, 1, 5)
     t = jnp.linspace(0, 0.5, 4)[:, None]
 
+    @jax.jit
     def f(env, k, freq, m, phi):
         p = dataclasses.replace(_params(), envelope=env, wavenumber=k, frequency=freq, m=m, phase0=phi)
         return jnp.sum(fit.wave_model(p, X, t) ** 2)
@@ -114,6 +115,22 @@ def test_fit_recovers_through_pipeline(pipeline_fit):
     se = rep["uncertainty"]["stderr"]
     assert 0 < se["frequency_hz"] < 0.01 * TRUE["f"] and 0 < se["m"] < 0.3
     assert rep["uncertainty"]["stderr"]["m"] >= rep["uncertainty"]["stderr_naive"]["m"]
+
+
+def test_cycle_jackknife():
+    # noise-free exact data: every delete-one-cycle refit recovers the truth, so the spread vanishes
+    jk = fit.cycle_jackknife(fit.fit_midlines(_mid_from_truth()))
+    assert jk["cycles"] == 3
+    assert jk["stderr"]["frequency_hz"] < 1e-5 and jk["stderr"]["m"] < 1e-3
+    assert jk["stderr"]["wavelength_body_lengths"] < 1e-4
+
+
+def test_cycle_jackknife_sees_noise(pipeline_fit):
+    jk = fit.cycle_jackknife(pipeline_fit)
+    se = jk["stderr"]
+    assert jk["cycles"] == 3
+    assert 1e-5 < se["frequency_hz"] < 0.02 and 1e-4 < se["m"] < 0.2
+    assert abs(float(pipeline_fit.params.frequency) - TRUE["f"]) < 5 * se["frequency_hz"] + 2e-3
 
 
 def test_fit_detects_backward_wave():
