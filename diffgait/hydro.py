@@ -82,10 +82,12 @@ Resolution and convergence. The time mean uses ``time_samples`` uniform instants
 (the periodic trapezoid rule); the fin length uses ``subdivisions`` midpoint cells per ray
 spacing. The x integrand ``|g| g ...`` is only C^1 (its second derivative jumps where g
 changes sign), so the midpoint rule is second order in the cell size; the time rule converges
-faster (third order or better for this integrand). Doubling both resolutions shrinks the
-difference to the converged value about 4 times (order 2, ``tests/test_hydro.py``). The
-defaults (64 instants, 8 cells) are within 1e-3 relative thrust of the converged value for the
-presets' gaits (``experiments/surrogate_maps.py`` prints the study).
+much faster (at 32 instants its error was at most about 3e-4 in the gaits tried). Doubling both
+resolutions shrinks the change about 4 times (observed order 2.0, ``tests/test_hydro.py`` and
+``experiments/surrogate_maps.py``). The defaults, ``TIME_SAMPLES = 32`` and
+``SUBDIVISIONS = 16``, are within 2e-4 (thrust) and 7e-4 (power) of the converged values for
+knifefish8's default gait, and within 1e-3 and 5e-3 at its shortest wavelength (4 ray
+spacings) with m = 2; halving the cells quadruples these errors.
 
 Self-propelled speed: the U where thrust equals the body drag ``D = (1/2) rho C_D S U |U|``
 (``Preset.drag_coefficient``, ``Preset.drag_area``). ``g(U) = thrust(U) - D(U)`` is strictly
@@ -513,8 +515,9 @@ def solve_self_propelled(thrust: Callable, drag_factor, *, iterations: int = 8):
     refine it: a Newton step that leaves the current bracket is replaced by bisection, and the
     bracket shrinks on the sign of each residual. A fixed count (no data-dependent loop) keeps
     the cost predictable under vmap; Newton converges quadratically, so 8 steps reach float64
-    precision for the presets' gaits (6 sufficed over 2000 random knifefish8 gaits; tested). ``jax.lax.custom_root`` supplies the gradient.
-    ``thrust(0) = 0`` gives U = 0 exactly, with finite (zero) gradients.
+    precision for the presets' gaits (6 sufficed over 2000 random knifefish8 gaits).
+    ``jax.lax.custom_root`` supplies the gradient. ``thrust(0) = 0`` gives U = 0 exactly, with
+    finite (zero) gradients.
     """
     waves.check_positive("drag factor", drag_factor, "kg/m")
 

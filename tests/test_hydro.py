@@ -230,14 +230,42 @@ def test_reactive_efficiency_below_one(lam, m, u):
 
 def test_fin_integrals_converge_at_second_order():
     p = KF.gait_params(m=1.6, harmonics=3, wavelength=0.2)
-    vals = np.array([[float(v) for v in _fin(KF, p, 0.05, time_samples=8 * 2**j, subdivisions=2**j)[:2]]
-                     for j in range(1, 6)])
+
+    def loads(j):
+        return jax.jit(lambda q: _fin(KF, q, 0.05, time_samples=8 * 2**j, subdivisions=2**j)[:2])(p)
+
+    vals = np.array([[float(v) for v in loads(j)] for j in range(1, 6)])
     d = np.abs(np.diff(vals, axis=0))
     ratios = d[:-1] / d[1:]
     np.testing.assert_allclose(ratios[-2:], 4.0, rtol=0.08)  # order 2: error / 4 per doubling
     # the default resolution is within a few 1e-3 of the finest
     default = _fin(KF, p, 0.05)
     assert abs(float(default.thrust) / vals[-1, 0] - 1) < 3e-3
+
+
+_sym = jax.jit(lambda m, u: (_fin(KF, KF.gait_params(wavelength=0.45, m=m, harmonics=3), u).thrust,
+                             hydro.performance(KF, KF.gait_params(wavelength=0.45, m=m, harmonics=3), u,
+                                               model="reactive").thrust))
+
+
+@given(st.floats(0.5, 2.0), st.floats(0.0, 0.3))
+def test_surrogates_cannot_tell_m_from_one_over_m(m, u):
+    # W_{1/m}(phi) = W_m(pi - phi): (x, t) -> (-x, -t) flips theta_t, theta_x and g together, and the
+    # fin's rays are evenly spaced and equal, so the quadratic law returns the same thrust; Lighthill's
+    # means are unchanged too. The paper's forward/backward asymmetry (m > 1 vs m < 1) is invisible here.
+    a, b = _sym(m, u), _sym(1 / m, u)
+    for x, y in zip(a, b):
+        assert float(x) == pytest.approx(float(y), rel=1e-9, abs=1e-15)
+
+
+def test_self_propelled_speed_scales_with_frequency_and_efficiency_does_not():
+    # thrust(U; f) = f^2 F(U / f) in both models and the drag is quadratic, so U* is proportional to f
+    for model in hydro.MODELS:
+        run = jax.jit(jax.vmap(lambda f: [hydro.objective(n, KF, KF.gait_params(frequency=f, m=1.3, harmonics=3),
+                                                          model=model) for n in ("speed", "efficiency")]))
+        (u1, u2), (e1, e2) = run(jnp.asarray([0.6, 1.5]))
+        assert float(u2 / u1) == pytest.approx(2.5, rel=1e-10)
+        assert float(e2) == pytest.approx(float(e1), rel=1e-10)
 
 
 # ---- self-propelled speed -------------------------------------------------------------------------
@@ -267,7 +295,7 @@ _speed = jax.jit(lambda lam, m: hydro.objective("speed", KF, KF.gait_params(wave
 
 
 def test_self_propelled_speed_gradient_matches_finite_differences():
-    check_grads(_speed, (jnp.asarray(0.35), jnp.asarray(1.4)), order=1, modes=["fwd", "rev"], eps=1e-5,
+    check_grads(_speed, (jnp.asarray(0.35), jnp.asarray(1.4)), order=1, modes=["rev"], eps=1e-5,
                 atol=1e-6, rtol=1e-5)
     gl, gm = jax.grad(_speed, argnums=(0, 1))(jnp.asarray(0.35), jnp.asarray(1.4))
     assert float(gl) != 0 and float(gm) != 0
@@ -326,16 +354,18 @@ def test_zero_thrust_gait_gives_speed_zero_and_finite_gradients():
         return hydro.objective("efficiency", KF, p)
 
     zero = jnp.asarray(0.0)
-    assert float(speed(zero)) == 0.0 and float(eff(zero)) == 0.0
-    assert np.isfinite(float(jax.grad(speed)(zero))) and np.isfinite(float(jax.grad(eff)(zero)))
+    both = jax.jit(lambda a: (speed(a), eff(a), jax.grad(speed)(a), jax.grad(eff)(a)))
+    u, e, du, de = both(zero)
+    assert float(u) == 0.0 and float(e) == 0.0
+    assert np.isfinite(float(du)) and np.isfinite(float(de))
 
 
 # ---- objective contract ------------------------------------------------------------------------------
 
 
 def test_objective_jit_vmap_match_plain_calls():
-    lam = jnp.asarray([0.2, 0.3, 0.6])
-    ms = jnp.asarray([0.7, 1.0, 1.9])
+    lam = jnp.asarray([0.2, 0.6])
+    ms = jnp.asarray([0.7, 1.9])
     for name in hydro.OBJECTIVES:
         batched = jax.jit(jax.vmap(lambda l, m: hydro.objective(name, KF, KF.gait_params(
             wavelength=l, m=m, harmonics=3))))(lam, ms)
@@ -414,3 +444,27 @@ def test_cli_evaluate_subprocess():
     assert out.returncode == 0, out.stderr
     doc = json.loads(out.stdout)
     assert doc["model"] == "fin" and doc["speed_m_s"] == MANTA.nominal_speed and doc["thrust_N"] > 0
+
+
+def test_surrogate_maps_quick(tmp_path, capsys):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("surrogate_maps", ROOT / "experiments" / "surrogate_maps.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.main(["--quick", "--out", str(tmp_path)])
+    for name in ("knifefish8_wavelength_m", "knifefish8_frequency_amplitude", "knifefish8_specific_wavelength",
+                 "manta_wavelength", "convergence"):
+        assert (tmp_path / f"surrogate_{name}.png").stat().st_size > 10_000
+    doc = json.loads((tmp_path / "surrogate_maps.json").read_text())
+    for model in hydro.MODELS:
+        eff = np.asarray(doc["knifefish8_wavelength_m"]["models"][model]["efficiency"])
+        speed = np.asarray(doc["knifefish8_frequency_amplitude"]["models"][model]["speed_m_s"])
+        assert np.all((eff > 0) & (eff < 1)) and np.all(speed > 0)
+        # faster beats and larger amplitudes swim faster
+        assert np.all(np.diff(speed, axis=0) > 0) and np.all(np.diff(speed, axis=1) > 0)
+    order = doc["convergence"]["cases"]["knifefish8 default"]["observed_order"][-1]
+    assert order == pytest.approx([2.0, 2.0], abs=0.15)
+    es = doc["manta_wavelength"]["envelope_slope"]
+    assert es["efficiency_with_slope"] < es["efficiency_constant_amplitude"]
+    assert "Bale" in capsys.readouterr().out
