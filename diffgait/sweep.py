@@ -89,6 +89,7 @@ __all__ = [
     "series_coefficients",
     "ray_coefficients",
     "gait_table",
+    "gait_tables",
     "table_objective",
     "read_target",
     "fit_objective",
@@ -429,6 +430,23 @@ def gait_table(rays: gaits.Rays, params: gaits.GaitParams, n_samples: int = 256,
         (_, _, acc), _ = jax.lax.scan(step, (jnp.zeros_like(x), s1, jnp.zeros_like(x)), b)
         return amp * acc
     raise ValueError(f"table method {method!r} is not one of {', '.join(TABLE_METHODS)}")
+
+
+def gait_tables(rays: gaits.Rays, params: gaits.GaitParams, n_samples: int = 256):
+    """Many gait tables at once, as ONE matrix product: shape (N, n, K), rays before samples.
+
+    ``params`` is a batch: every leaf has a leading axis of length N (``harmonics`` static).
+    The per-set coefficients ``(N, 2H, n)`` are arranged as an ``(N n, 2H)`` matrix and
+    multiplied by the basis ``(2H, K)``, a single GEMM whose output is written once; entry
+    ``[s, i, k]`` equals ``gait_table(rays, params_s, K)[k, i]``. (A ``vmap`` of
+    ``gait_table`` gives the (N, K, n) layout but a batched product several times slower on
+    the CPU; ``experiments/bench.py`` measures both.)
+    """
+    c = jax.vmap(lambda p: ray_coefficients(rays, p))(params)  # (N, 2H, n)
+    n_sets, h2, n = c.shape
+    basis = phase_basis(n_samples, h2 // 2, c.dtype)  # (K, 2H)
+    flat = jnp.swapaxes(c, 1, 2).reshape(n_sets * n, h2)
+    return (flat @ basis.T).reshape(n_sets, n, n_samples)
 
 
 def _rate_table(rays, params, n_samples):
@@ -871,6 +889,10 @@ def run_sweep(space: Space, objective: Objective | Callable, *, out=None, max_me
             atomic_write_text(parts / "manifest.json", json.dumps(meta, indent=1) + "\n")
         else:
             parts.mkdir(parents=True, exist_ok=True)
+    if pc > 1:  # process 0 has set up the parts directory before anyone writes to it
+        from jax.experimental import multihost_utils
+
+        multihost_utils.sync_global_devices("diffgait-sweep-start")
 
     mine = [k for k in range(len(plan)) if k % pc == pi]
     results: dict[int, dict] = {}

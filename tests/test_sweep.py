@@ -79,6 +79,26 @@ def test_table_is_ray_angles_on_the_phase_grid_and_sine_and_backward():
         sweep.gait_table(RAYS, PRESET.gait_params(m=1.0), K)
 
 
+def test_batched_tables_are_one_product_of_the_single_tables():
+    m = jnp.asarray([0.6, 1.0, 1.9])
+    wl = jnp.asarray([0.2, 0.28, 0.5])
+    batch = jax.vmap(lambda m, wl: PRESET.gait_params(m=m, wavelength=wl, harmonics=3))(m, wl)
+    out = jax.jit(sweep.gait_tables, static_argnums=2)(RAYS, batch, K)
+    assert out.shape == (3, 8, K)
+    for s in range(3):
+        amp, phi = preset_arrays(wavelength_mm=float(wl[s]) * 1000)
+        ref = numpy_table(amp, phi, b_quad(float(m[s]), 3), K)
+        np.testing.assert_allclose(out[s].T, ref, atol=1e-13)
+
+
+def test_parseval_mean_square_in_coefficient_space():
+    """The bench's fit loss: mean over a period of (theta - theta*)^2 = sum (c - c*)^2 / 2 per ray."""
+    p, q = PRESET.gait_params(m=0.8, wavelength=0.3, harmonics=3), PRESET.gait_params(m=1.7, wavelength=0.4, harmonics=3)
+    dc = np.asarray(sweep.ray_coefficients(RAYS, p) - sweep.ray_coefficients(RAYS, q))
+    mse = np.mean((np.asarray(TABLE(RAYS, p, n_samples=K, method="matmul") - TABLE(RAYS, q, n_samples=K, method="matmul"))) ** 2)
+    assert mse == pytest.approx(0.5 * np.sum(dc**2) / dc.shape[1], rel=1e-12) and mse > 1e-4
+
+
 def test_table_float32_close_to_float64():
     f32 = jnp.float32
     rays = gaits.Rays(RAYS.positions.astype(f32), RAYS.lengths.astype(f32))

@@ -1,0 +1,487 @@
+"""Performance benchmarks of the sweep engine and the fast gait-table formulation (issue 7).
+
+    python experiments/bench.py [--quick] [--json] [--out DIR]
+
+Measures, in one run on whatever device JAX picks (no code change for an accelerator):
+
+* ``table_sets_per_s``: gait tables (8 rays x 256 samples x 3 harmonics per parameter set,
+  eq 11, paper angle form) per second in float64 with the fastest correct formulation
+  (``table_method``; ``gemm`` is ``diffgait.sweep.gait_tables``), against
+  ``numpy_sets_per_s``, a plain vectorised numpy implementation of eq (11) in the same process,
+  and ``table_over_numpy``, their ratio (target >= 10). ``table_methods`` holds every
+  formulation (a vmap of ``gait_table`` with matmul, direct or recurrence, and the single
+  GEMM of ``gait_tables``) in float32 and float64 with its largest error against numpy float64.
+* ``roofline_fraction``: the table kernel's bytes written per second over the write bandwidth
+  of an array copy measured in the same run, of the size of one streamed table batch (the
+  kernel's working set; the fastest of a numpy copy into an existing array, a numpy copy into a
+  new one and a jitted negation; target >= 0.3). ``roofline_fraction_large_copy`` is the same
+  against a copy of 512 MiB (32 MiB with --quick).
+* ``grad_over_forward``: time of the gradient of the speed objective (``diffgait.hydro``)
+  with respect to m, wavelength, frequency and envelope scale, over its forward time, on a
+  vmapped batch (target <= 4).
+* ``scan_steps_per_s`` and ``python_steps_per_s``: Adam steps (optax) of a small gait fit, in
+  ``lax.scan`` (unrolled 2) against a Python loop calling the same jitted step (target ratio
+  ``scan_over_python`` >= 20).
+* ``compile_s_first`` and ``compile_s_cached``: compile time of a speed-objective sweep chunk in
+  a fresh process with an empty persistent compilation cache, then in a second process with
+  the cache the first one wrote (the CLI turns this cache on; ``diffgait._cache``).
+* ``sweep_1e6_s`` and ``sweep_1e6_peak_rss_mb``: a sweep of 10^6 random parameter sets
+  (``rms_angle`` objective, 256-sample tables, streamed to disk as the CLI does) in its own
+  process, and the same at 2 x 10^5 to show the cost is linear (``sweep_linearity``: time per
+  point at 10^6 over time per point at 2 x 10^5; target peak RSS < 2 GB). Each process runs the
+  sweep twice: ``sweep_*_cold_s`` is the first run (compiling), ``sweep_*_s`` the second (the
+  compiled code reused), the cost that scales with the number of points.
+
+``--quick`` shrinks every size (for tests); the numbers are then not the published ones.
+Writes ``DIR/bench.json`` and ``DIR/bench.png``; prints a table, or one JSON line with --json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+
+TARGETS = {
+    "table_over_numpy": (">=", 10.0),
+    "roofline_fraction": (">=", 0.3),
+    "grad_over_forward": ("<=", 4.0),
+    "scan_over_python": (">=", 20.0),
+    "sweep_1e6_peak_rss_mb": ("<", 2000.0),
+}
+
+N_RAYS, N_SAMPLES, N_HARM = 8, 256, 3
+
+
+def _best_time(fn, reps: int) -> float:
+    """Smallest wall time of ``fn()`` (which must block) over ``reps`` runs, after one warm-up."""
+    fn()
+    best = math.inf
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+# ---- numpy reference of eq (11) ----------------------------------------------------------------
+
+def numpy_b(m, n):
+    """Closed-form sine coefficients b_1..b_n of the unit wave (nonharmonic module doc), numpy float64."""
+    a = m / (m + 1)  # h = 1
+    g = 1 - a
+    d = a * a * g * g
+    c3 = (1 - 2 * a) / d
+    c2 = (3 * a * a - 1) / d
+    j = np.arange(1, n + 1)
+    s = (-1.0) ** j
+    return 4 / (j * np.pi) ** 3 * (3 * c3[..., None] * s + c2[..., None] * (s - 1))
+
+
+def numpy_tables(x, r, amp, wl, m, n_samples=N_SAMPLES, n_harm=N_HARM, batch=256):
+    """Eq (11), plain vectorised numpy: (N, K, n) ray angles, rad, for N parameter sets."""
+    psi = 2 * np.pi * np.arange(n_samples) / n_samples
+    j = np.arange(1, n_harm + 1)
+    out = np.empty((len(m), n_samples, len(x)))
+    for s in range(0, len(m), batch):
+        e = slice(s, s + batch)
+        a = np.arcsin(amp[e, None] / r)                       # (B, n), eq (2)
+        phi = -2 * np.pi * x / wl[e, None]                    # (B, n), eq (3)
+        b = numpy_b(m[e], n_harm)                             # (B, H)
+        arg = j * (psi[None, :, None, None] + phi[:, None, :, None])  # (B, K, n, H)
+        out[e] = a[:, None, :] * np.einsum("bknh,bh->bkn", np.sin(arg), b)
+    return out
+
+
+# ---- JAX measurements --------------------------------------------------------------------------
+
+def _stream(fn, args, batch):
+    """``fn`` over ``args`` in batches of ``batch`` sets, each result dropped when the next is ready."""
+    out = None
+    for s in range(0, args[0].shape[0], batch):
+        nxt = fn(*(a[s:s + batch] for a in args))
+        if out is not None:
+            out.block_until_ready()
+        out = nxt
+    out.block_until_ready()
+
+
+def bench_tables(n_sets: int, reps: int, seed: int = 0, stream: int = 1024) -> dict:
+    """Tables for ``n_sets`` random sets, produced in streamed batches of ``stream`` sets (bounded
+    memory, the buffers recycled, as a consumer writing tables out would run)."""
+    import jax
+    import jax.numpy as jnp
+
+    from diffgait import gaits, robots, sweep, waves
+
+    preset = robots.get_preset("knifefish8")
+    rng = np.random.default_rng(seed)
+    m = rng.uniform(0.5, 2.0, n_sets)
+    wl = rng.uniform(0.15, 0.6, n_sets)
+    amp = rng.uniform(0.01, 0.05, n_sets)
+    x, r = np.asarray(preset.ray_positions), np.asarray(preset.ray_lengths)
+
+    t_np = _best_time(lambda: numpy_tables(x, r, amp, wl, m), max(1, reps // 2))
+    ref = numpy_tables(x, r, amp, wl, m)
+    out = {"numpy_sets_per_s": n_sets / t_np, "methods": {}, "table_stream_batch": stream}
+    for dtype in ("float64", "float32"):
+        dt = jnp.dtype(dtype)
+        rays = gaits.Rays(jnp.asarray(x, dt), jnp.asarray(r, dt))
+        freq = jnp.asarray(1.0, dt)
+        args = [jnp.asarray(v, dt) for v in (m, wl, amp)]
+        def params(m_, wl_, a_):
+            return gaits.GaitParams(waves.PolynomialEnvelope(a_[None]), wl_, freq, m_, harmonics=N_HARM)
+
+        kernels = {f"vmap-{meth}": jax.jit(jax.vmap(lambda *a, meth=meth: sweep.gait_table(
+            rays, params(*a), N_SAMPLES, meth))) for meth in sweep.TABLE_METHODS}
+        # sweep.gait_tables: one GEMM, (N, n, K) layout; transposed back for the error check only
+        kernels["gemm"] = jax.jit(lambda *a: sweep.gait_tables(rays, jax.vmap(params)(*a), N_SAMPLES))
+        for name, fn in kernels.items():
+            fn(*(a[:stream] for a in args)).block_until_ready()  # compile the batch shape
+            t = _best_time(lambda: _stream(fn, args, stream), reps)
+            got = np.asarray(fn(*args), dtype=np.float64)
+            got = got.transpose(0, 2, 1) if name == "gemm" else got
+            out["methods"].setdefault(name, {})[dtype] = {
+                "sets_per_s": n_sets / t, "max_abs_err_rad": float(np.max(np.abs(got - ref))),
+                "bytes_per_s": n_sets * N_SAMPLES * N_RAYS * dt.itemsize / t}
+    return out
+
+
+def bench_copy(n_bytes: int, reps: int) -> dict:
+    """Write bandwidth of copies of ``n_bytes``: numpy into an existing array, numpy into a new
+    one, a jitted negation; ``copy_bytes_per_s`` is the fastest."""
+    import jax
+    import jax.numpy as jnp
+
+    n = n_bytes // 8
+    src = np.ones(n)
+    dst = np.empty_like(src)
+    t_np = _best_time(lambda: np.copyto(dst, src), reps)
+    t_alloc = _best_time(lambda: src.copy(), reps)
+    xj = jnp.ones(n)
+    neg = jax.jit(lambda a: -a)
+    t_j = _best_time(lambda: neg(xj).block_until_ready(), reps)
+    rates = {"numpy_copyto_bytes_per_s": n * 8 / t_np, "numpy_copy_bytes_per_s": n * 8 / t_alloc,
+             "jax_negate_bytes_per_s": n * 8 / t_j}
+    return {**rates, "copy_bytes_per_s": max(rates.values()), "copy_bytes": n * 8}
+
+
+def bench_grad(batch: int, reps: int) -> dict:
+    import jax
+    import jax.numpy as jnp
+
+    from diffgait import robots, sweep
+
+    preset = robots.get_preset("knifefish8")
+    obj = sweep.make_objective("speed", preset)
+
+    def f(m, wl, fr, s):
+        p = preset.gait_params(m=m, wavelength=wl, frequency=fr, harmonics=N_HARM,
+                               envelope=sweep.scale_envelope(preset.envelope, s))
+        return obj(p)
+
+    rng = np.random.default_rng(1)
+    args = [jnp.asarray(v) for v in (rng.uniform(0.6, 1.8, batch), rng.uniform(0.2, 0.5, batch),
+                                     rng.uniform(0.5, 2.0, batch), rng.uniform(0.5, 1.2, batch))]
+    fwd = jax.jit(jax.vmap(f))
+    grd = jax.jit(jax.vmap(jax.grad(f, argnums=(0, 1, 2, 3))))
+    t_f = _best_time(lambda: fwd(*args).block_until_ready(), reps)
+    t_g = _best_time(lambda: jax.block_until_ready(grd(*args)), reps)
+    g = np.asarray(grd(*args))
+    return {"grad_over_forward": t_g / t_f, "forward_s": t_f, "grad_s": t_g, "grad_batch": batch,
+            "grad_finite": bool(np.all(np.isfinite(g)))}
+
+
+def bench_steps(steps: int, reps: int, unroll: int = 2) -> dict:
+    """Adam on a small gait fit: m and wavelength of a gait against a target gait.
+
+    The loss is the mean square ray-angle difference over a period, computed in coefficient
+    space by Parseval: with the table ``basis @ c`` (``diffgait.sweep``), the mean over
+    ``psi`` of ``(theta - theta*)^2`` is ``sum (c - c*)^2 / 2`` per ray (exact; checked in
+    ``tests/test_sweep.py``), so no table is built. The Python loop calls the same step, jitted,
+    once per step, and syncs only at the end.
+    """
+    import jax
+    import jax.numpy as jnp
+    import optax
+
+    from diffgait import robots, sweep
+
+    preset = robots.get_preset("knifefish8")
+    rays = preset.rays()
+    target = sweep.ray_coefficients(rays, preset.gait_params(m=1.6, wavelength=0.35, harmonics=N_HARM))
+
+    def loss(z):
+        m = 0.5 + 1.5 * jax.nn.sigmoid(z[0])  # bounded in M_RANGE
+        wl = 0.28 * jnp.exp(z[1])
+        c = sweep.ray_coefficients(rays, preset.gait_params(m=m, wavelength=wl, harmonics=N_HARM))
+        return 0.5 * jnp.sum((c - target) ** 2) / c.shape[1]
+
+    opt = optax.adam(1e-2)
+
+    def step(state, _=None):
+        z, s = state
+        g = jax.grad(loss)(z)
+        u, s = opt.update(g, s, z)
+        return (optax.apply_updates(z, u), s), None
+
+    z0 = jnp.zeros(2)
+    s0 = (z0, opt.init(z0))
+    scan = jax.jit(lambda s: jax.lax.scan(step, s, None, length=steps, unroll=unroll)[0])
+    one = jax.jit(lambda s: step(s)[0])
+
+    def python_loop():
+        s = s0
+        for _ in range(steps):
+            s = one(s)
+        return jax.block_until_ready(s)
+
+    t_scan = _best_time(lambda: jax.block_until_ready(scan(s0)), reps)
+    t_py = _best_time(python_loop, max(1, reps // 2))
+    final = float(loss(scan(s0)[0]))
+    return {"scan_steps_per_s": steps / t_scan, "python_steps_per_s": steps / t_py, "steps": steps,
+            "scan_unroll": unroll, "fit_loss_after_scan": final}
+
+
+# ---- child processes: compile cache, sweeps at scale ---------------------------------------------
+
+_CHILD_COMPILE = textwrap.dedent("""
+    import json, sys, time
+    import jax
+    jax.config.update("jax_enable_x64", True)
+    from diffgait import _cache
+    _cache.enable_compilation_cache(sys.argv[1])
+    from diffgait import sweep
+    space = sweep.make_space("knifefish8", ["m=0.5:2:4", "wavelength_mm=150:600:4"])
+    obj = sweep.make_objective("speed", "knifefish8")
+    t0 = time.perf_counter()
+    sweep._chunk_fn(obj, space, 3, 512, tuple(jax.local_devices()), sweep.DEFAULT_BATCH)
+    print(json.dumps({"compile_s": time.perf_counter() - t0}))
+""")
+
+_CHILD_SWEEP = textwrap.dedent("""
+    import json, resource, sys, time
+    import jax
+    jax.config.update("jax_enable_x64", True)
+    from diffgait import sweep
+    n, out = int(sys.argv[1]), sys.argv[2]
+    space = sweep.make_space("knifefish8", ["m=0.5:2:2", "wavelength_mm=150:600:2", "amplitude_mm=10:50:2"],
+                             random=n, seed=0)
+    obj = sweep.make_objective("rms_angle", "knifefish8")
+    t0 = time.perf_counter()
+    sweep.run_sweep(space, obj, out=out + ".cold.npz", progress=False)  # compiles, then sweeps
+    t1 = time.perf_counter()
+    res = sweep.run_sweep(space, obj, out=out, progress=False)  # same sweep, compiled code reused
+    t2 = time.perf_counter()
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(json.dumps({"sweep_s": t2 - t1, "cold_s": t1 - t0, "peak_rss_mb": rss, "chunk_size": res.meta["chunk_size"],
+                      "n_chunks": res.meta["n_chunks"], "best": float(res.columns["objective"].max()),
+                      "n": int(len(res.columns["objective"]))}))
+""")
+
+
+def _child(code: str, *argv, env=None) -> dict:
+    e = dict(os.environ, **(env or {}))
+    proc = subprocess.run([sys.executable, "-c", code, *map(str, argv)], capture_output=True, text=True, env=e,
+                          timeout=1800)
+    if proc.returncode != 0:
+        raise RuntimeError(f"benchmark child failed:\n{proc.stderr[-2000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def bench_compile() -> dict:
+    with tempfile.TemporaryDirectory() as cache:
+        first = _child(_CHILD_COMPILE, cache)["compile_s"]
+        cached = _child(_CHILD_COMPILE, cache)["compile_s"]
+        entries = len(os.listdir(cache))
+    return {"compile_s_first": first, "compile_s_cached": cached, "cache_entries": entries}
+
+
+def bench_sweeps(n_big: int, n_small: int) -> dict:
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in (n_small, n_big):
+            out[n] = _child(_CHILD_SWEEP, n, Path(tmp) / f"s{n}.npz")
+    big, small = out[n_big], out[n_small]
+    return {"sweep_big_n": n_big, "sweep_small_n": n_small,
+            "sweep_big_s": big["sweep_s"], "sweep_big_peak_rss_mb": big["peak_rss_mb"],
+            "sweep_small_s": small["sweep_s"], "sweep_small_peak_rss_mb": small["peak_rss_mb"],
+            "sweep_big_cold_s": big["cold_s"], "sweep_small_cold_s": small["cold_s"],
+            "sweep_linearity": (big["sweep_s"] / n_big) / (small["sweep_s"] / n_small),
+            "sweep_points_per_s": n_big / big["sweep_s"], "sweep_chunk_size": big["chunk_size"],
+            "sweep_objective": "rms_angle"}
+
+
+# ---- driver ------------------------------------------------------------------------------------
+
+def run(quick: bool) -> dict:
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from diffgait import sweep
+
+    size = dict(sets=512, stream=512, reps=2, copy=32 << 20, grad=2, steps=200, big=10_000, small=2_000) if quick \
+        else dict(sets=8192, stream=1024, reps=7, copy=512 << 20, grad=16, steps=4000, big=1_000_000, small=200_000)
+    t0 = time.perf_counter()
+    sections = {}
+
+    def timed(name, fn, *a):
+        t = time.perf_counter()
+        out = fn(*a)
+        sections[name] = time.perf_counter() - t
+        return out
+
+    tables = timed("tables", bench_tables, size["sets"], size["reps"], 0, size["stream"])
+    # the roofline: a copy of one streamed table batch (the kernel's working set), and a large one
+    copy = timed("copy", bench_copy, tables["table_stream_batch"] * N_SAMPLES * N_RAYS * 8, size["reps"])
+    big_copy = timed("large_copy", bench_copy, size["copy"], max(2, size["reps"] // 2))
+    grad = timed("grad", bench_grad, size["grad"], size["reps"])
+    steps = timed("steps", bench_steps, size["steps"], size["reps"])
+    comp = timed("compile", bench_compile)
+    sw = timed("sweeps", bench_sweeps, size["big"], size["small"])
+
+    methods = tables["methods"]
+    ok = {k for k, v in methods.items() if v["float64"]["max_abs_err_rad"] < 1e-12 and v["float32"]["max_abs_err_rad"] < 1e-5}
+    fastest = {dt: max(ok, key=lambda k: methods[k][dt]["sets_per_s"]) for dt in ("float64", "float32")}
+    head = methods[fastest["float64"]]["float64"]
+    dev = jax.devices()[0]
+    kind = getattr(dev, "device_kind", "")
+    res = {
+        "quick": quick,
+        "device": dev.platform + (f" ({kind})" if kind and kind != dev.platform else "")
+        + (f", {os.cpu_count()} cores" if dev.platform == "cpu" else ""),
+        "device_count": jax.device_count(),
+        "cpu_count": os.cpu_count(),
+        "machine": platform.platform(),
+        "jax": jax.__version__,
+        "table_shape": [N_SAMPLES, N_RAYS, N_HARM],
+        "table_method": fastest["float64"],
+        "table_sets_per_s": head["sets_per_s"],
+        "numpy_sets_per_s": tables["numpy_sets_per_s"],
+        "table_over_numpy": head["sets_per_s"] / tables["numpy_sets_per_s"],
+        "table_float32_sets_per_s": methods[fastest["float32"]]["float32"]["sets_per_s"],
+        "fastest_method": fastest,
+        "table_methods": methods,
+        "table_stream_batch": tables["table_stream_batch"],
+        "roofline_fraction": head["bytes_per_s"] / copy["copy_bytes_per_s"],
+        "roofline_fraction_large_copy": head["bytes_per_s"] / big_copy["copy_bytes_per_s"],
+        "table_bytes_per_s": head["bytes_per_s"],
+        **copy,
+        "large_copy": big_copy,
+        **grad,
+        **steps,
+        "scan_over_python": steps["scan_steps_per_s"] / steps["python_steps_per_s"],
+        **comp,
+        **sw,
+    }
+    key = "1e6" if sw["sweep_big_n"] == 1_000_000 else "big"
+    res[f"sweep_{key}_s"] = sw["sweep_big_s"]
+    res[f"sweep_{key}_peak_rss_mb"] = sw["sweep_big_peak_rss_mb"]
+    key = "2e5" if sw["sweep_small_n"] == 200_000 else "small"
+    res[f"sweep_{key}_s"] = sw["sweep_small_s"]
+    res[f"sweep_{key}_peak_rss_mb"] = sw["sweep_small_peak_rss_mb"]
+    rss = res.get("sweep_1e6_peak_rss_mb", res["sweep_big_peak_rss_mb"])
+    checks = {}
+    for name, (op, target) in TARGETS.items():
+        v = rss if name == "sweep_1e6_peak_rss_mb" else res[name]
+        checks[name] = {"value": v, "target": f"{op} {target:g}",
+                        "met": bool(v >= target if op == ">=" else v <= target if op == "<=" else v < target)}
+    res["targets"] = checks
+    res["bench_s"] = time.perf_counter() - t0
+    res["section_s"] = sections
+    return res
+
+
+def plot(res: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2), dpi=110)
+    methods = list(res["table_methods"])
+    w = 0.38
+    xs = np.arange(len(methods))
+    for k, dt in enumerate(("float64", "float32")):
+        a.bar(xs + (k - 0.5) * w, [res["table_methods"][mth][dt]["sets_per_s"] for mth in methods], w, label=f"JAX {dt}")
+    a.axhline(res["numpy_sets_per_s"], color="k", linestyle="--", label="numpy float64 (eq 11)")
+    a.set_xticks(xs, methods)
+    a.set_yscale("log")
+    a.set_ylabel("gait tables per second")
+    a.set_title(f"{N_RAYS} rays x {N_SAMPLES} samples x {N_HARM} harmonics per set")
+    a.legend(fontsize=8)
+    ns = [res["sweep_small_n"], res["sweep_big_n"]]
+    ts = [res["sweep_small_s"], res["sweep_big_s"]]
+    cold = [res["sweep_small_cold_s"], res["sweep_big_cold_s"]]
+    b.plot(ns, ts, "o-", label="compiled (second run in the process)")
+    b.plot(ns, cold, "s--", color="gray", label="first run (compile included)")
+    b.plot([0, ns[1]], [0, ts[0] / ns[0] * ns[1]], "k:", label="linear from the smaller run")
+    for n, t, key, dx in zip(ns, ts, ("sweep_small_peak_rss_mb", "sweep_big_peak_rss_mb"), (8, -150)):
+        b.annotate(f"{t:.2g} s, peak RSS {res[key]:.0f} MB", (n, t), textcoords="offset points", xytext=(dx, -14),
+                   fontsize=8)
+    b.set_xlabel("parameter sets in the sweep")
+    b.set_ylabel("wall time, s")
+    b.set_title(f"sweep ({res['sweep_objective']}), {res['device']}")
+    b.set_xlim(0, ns[1] * 1.08)
+    b.set_ylim(0, max(ts + cold) * 1.25)
+    b.legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    from diffgait._io import atomic_write_bytes
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def _table(res: dict) -> str:
+    rows = [
+        ("table_sets_per_s", f"{res['table_sets_per_s']:.4g}"),
+        ("numpy_sets_per_s", f"{res['numpy_sets_per_s']:.4g}"),
+        ("table_over_numpy", f"{res['table_over_numpy']:.3g}"),
+        ("roofline_fraction", f"{res['roofline_fraction']:.3g}"),
+        ("grad_over_forward", f"{res['grad_over_forward']:.3g}"),
+        ("scan_steps_per_s", f"{res['scan_steps_per_s']:.4g}"),
+        ("python_steps_per_s", f"{res['python_steps_per_s']:.4g}"),
+        ("compile_s_first", f"{res['compile_s_first']:.3g}"),
+        ("compile_s_cached", f"{res['compile_s_cached']:.3g}"),
+        (f"sweep_{res['sweep_big_n']:.0e}_s", f"{res['sweep_big_s']:.3g}"),
+        (f"sweep_{res['sweep_big_n']:.0e}_peak_rss_mb", f"{res['sweep_big_peak_rss_mb']:.4g}"),
+        (f"sweep_{res['sweep_small_n']:.0e}_s", f"{res['sweep_small_s']:.3g}"),
+        (f"sweep_{res['sweep_small_n']:.0e}_peak_rss_mb", f"{res['sweep_small_peak_rss_mb']:.4g}"),
+    ]
+    lines = [f"{k:32s} {v}" for k, v in rows]
+    lines.append("targets: " + ", ".join(f"{k} {c['target']}: {'met' if c['met'] else 'MISSED'}"
+                                         for k, c in res["targets"].items()))
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="small sizes, for tests")
+    ap.add_argument("--json", action="store_true", help="print one JSON line instead of the table")
+    ap.add_argument("--out", default="results", metavar="DIR", help="where bench.json and bench.png go")
+    args = ap.parse_args(argv)
+    res = run(args.quick)
+    out = Path(args.out)
+    from diffgait._io import atomic_write_text
+
+    atomic_write_text(out / "bench.json", json.dumps(res, indent=1) + "\n")
+    plot(res, out / "bench.png")
+    print(json.dumps(res) if args.json else _table(res))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
