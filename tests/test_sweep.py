@@ -4,6 +4,7 @@ to chunk size and device count, resume after a kill, memory budgets, fit files, 
 import json
 import math
 import os
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -342,21 +343,42 @@ def test_cli_sweep(tmp_path, capsys, monkeypatch):
         assert err.startswith("diffgait: error: ") and msg in err and err.count("\n") == 1
 
 
+def _cli_env(**extra):
+    return dict(os.environ, DIFFGAIT_CACHE_DIR="off", JAX_PLATFORMS="cpu", **extra)
+
+
 def test_two_devices_in_a_subprocess_give_the_same_numbers(tmp_path):
-    runs = {}
-    for n in (1, 2):
-        out = tmp_path / f"dev{n}.npz"
-        env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={n}", DIFFGAIT_CACHE_DIR="off",
-                   JAX_PLATFORMS="cpu")
-        proc = subprocess.run([sys.executable, "-m", "diffgait"] + CLI_ARGS + ["--out", str(out), "--chunk", "600"],
-                              capture_output=True, text=True, env=env, timeout=120)
-        assert proc.returncode == 0, proc.stderr
-        assert f"{n} device(s)" in proc.stdout
-        runs[n] = sweep.load_result(out)
-    assert runs[2].meta["chunk_size"] == 1024  # 600 rounded up to 2 x 256 points per device
-    for c in runs[1].columns:
-        np.testing.assert_array_equal(runs[2].columns[c], runs[1].columns[c])
-    # the in-process API agrees too (to float32 rounding: the presets' envelopes are built when the
-    # package is imported, before the command line turns float64 on)
-    one = sweep.run_sweep(sweep.make_space(PRESET, CLI_ARGS[4:7:2]), RMS)
-    np.testing.assert_allclose(runs[2].columns["objective"], one.columns["objective"], rtol=1e-7)
+    out = tmp_path / "two.npz"
+    env = _cli_env(XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    proc = subprocess.run([sys.executable, "-m", "diffgait"] + CLI_ARGS + ["--out", str(out), "--chunk", "600"],
+                          capture_output=True, text=True, env=env, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "2 device(s)" in proc.stdout
+    two = sweep.load_result(out)
+    assert two.meta["chunk_size"] == 1024  # 600 rounded up to 2 x 256 points per device
+    assert len(jax.local_devices()) == 1
+    one = sweep.run_sweep(sweep.make_space(PRESET, CLI_ARGS[4:7:2]), RMS, chunk_size=512)
+    for c in one.columns:
+        np.testing.assert_array_equal(two.columns[c], one.columns[c])
+
+
+def test_two_processes_with_jax_distributed(tmp_path):
+    """The README's several-machines recipe, on one machine: two processes, each its own chunks."""
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "dist.npz"
+    args = ["sweep", "--preset", "knifefish8", "--grid", "m=0.5:2:16", "--grid", "wavelength_mm=150:450:80",
+            "--objective", "rms_angle", "--chunk", "512", "--out", str(out), "--coordinator", f"localhost:{port}",
+            "--num-processes", "2"]
+    procs = [subprocess.Popen([sys.executable, "-m", "diffgait"] + args + ["--process-id", str(i)],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_cli_env())
+             for i in (0, 1)]
+    outs = [p.communicate(timeout=150) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outs[0][1][-800:] + outs[1][1][-800:]
+    assert "2 computed now" in outs[0][0] and "process 1: 1 chunk(s) written" in outs[1][0]
+    res = sweep.load_result(out)
+    assert res.meta["n_chunks"] == 3 and not (tmp_path / "dist.npz.parts").exists()
+    one = sweep.run_sweep(sweep.make_space(PRESET, args[4:7:2]), RMS, chunk_size=512)
+    for c in one.columns:
+        np.testing.assert_array_equal(res.columns[c], one.columns[c])
