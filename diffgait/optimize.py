@@ -273,8 +273,12 @@ class FitTerm:
 class Problem:
     """An optimisation problem (hashed by identity: one compiled loop per problem object).
 
-    ``loss = -objective(gait) / objective_scale + penalty_weight * penalty
-    + fit.weight * fit + harmonic_cost * (soft count - 1)``.
+    ``loss = -J + penalty_weight * max(1, |J|) * penalty + fit.weight * fit
+    + harmonic_cost * (soft count - 1)`` with ``J = objective(gait) / objective_scale`` and
+    ``max(1, |J|)`` held constant under differentiation (``stop_gradient``): the penalty grows
+    with the objective, so the balance between them (hence how far past a limit the optimum
+    would sit) does not depend on how far the objective has risen above its scale (a gait
+    10^2 times the baseline's bollard thrust is held to its limits as firmly as one at 2 times).
 
     ``objective``: a traceable ``GaitParams -> scalar``, larger is better (e.g.
     ``hydro.objective`` bound to a name and a preset), or ``None``. ``limits``: servo limits
@@ -326,7 +330,8 @@ def loss_terms(problem: Problem, raw: RawParams) -> dict:
                                             joint_angles=problem.joint_angles)
         penalty = losses.constraint_penalty(margins, rays, problem.limits, problem.tolerance)
         ok = losses.feasible(margins)
-        loss = loss + problem.penalty_weight * penalty
+        weight = problem.penalty_weight * jax.lax.stop_gradient(jnp.maximum(1.0, jnp.abs(obj) / problem.objective_scale))
+        loss = loss + weight * penalty
     fit = zero
     if problem.fit is not None:
         fit = losses.waveform_fit_loss(params, rays, problem.fit.times, problem.fit.target, problem.angle)

@@ -160,3 +160,15 @@ def test_margins_on_a_joint_table_other_than_the_rays():
     np.testing.assert_allclose(1.0 - np.asarray(mg["angle"]), 2 * (1.0 - np.asarray(ref["angle"])), rtol=1e-14)
     np.testing.assert_allclose(5.0 - np.asarray(mg["angular_velocity"]),
                                2 * (5.0 - np.asarray(ref["angular_velocity"])), rtol=1e-14)
+
+
+_margins_at = jax.jit(lambda m: losses.constraint_margins(RAYS, _params(m=m, harmonics=5), LIMITS, samples=32))
+
+
+@given(st.floats(0.5, 2.0))
+def test_m_and_its_inverse_have_the_same_margins(m):
+    """W_{1/m}(psi) = -W_m(psi + pi): the lateral mirror, half a period later, so every peak |theta|
+    and |theta'| (hence every margin) is the same; an even sample count makes the grids coincide."""
+    a, b = _margins_at(jnp.asarray(m)), _margins_at(jnp.asarray(1.0 / m))
+    for k in a:
+        np.testing.assert_allclose(a[k], b[k], rtol=1e-12, atol=1e-13)

@@ -196,6 +196,60 @@ def test_projection_meets_every_limit_exactly_scaled():
         assert float(np.max(binding)) < 1e-3 if angle == "paper" else float(np.min(binding)) < 0.05
 
 
+def test_projection_bisects_a_power_budget():
+    limits = losses.ServoLimits(angle=(1.2,) * 8, speed=50.0, power=1e-3)
+    power = jax.jit(lambda p: jnp.sum(p.envelope(jnp.asarray(SPACE.positions)) ** 2))  # W, grows with amplitude
+    loud = dg.GaitParams(envelope=waves.ControlPointEnvelope(jnp.full((8,), 0.04), SPACE.positions),
+                         wavelength=jnp.asarray(0.3), frequency=jnp.asarray(1.0))
+    assert float(power(loud)) > limits.power
+    p = optimize.project_to_limits(SPACE.rays(), loud, limits, power_fn=power)
+    assert 0.999 * limits.power <= float(power(p)) <= limits.power
+
+
+class _Terminal:
+    """A stand-in stderr that says it is a terminal and keeps what is written."""
+
+    def __init__(self):
+        self.text = ""
+
+    def isatty(self):
+        return True
+
+    def write(self, s):
+        self.text += s
+
+    def flush(self):
+        pass
+
+
+@pytest.mark.parametrize("progress", [True, False])
+def test_progress_bar_on_a_terminal_only_and_never_when_quiet(monkeypatch, progress):
+    term = _Terminal()
+    monkeypatch.setattr(sys, "stderr", term)
+    optimize.optimise(FIT, START, steps=40, starts=3, seed=7, learning_rate=0.05, chunk=20, progress=progress)
+    assert ("optimise" in term.text and "40/40" in term.text) if progress else term.text == ""
+
+
+def test_harmonic_count_experiment_quick(tmp_path):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "experiments" / "harmonic_count.py"
+    spec = importlib.util.spec_from_file_location("harmonic_count", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    doc = mod.main(["--quick", "--out", str(tmp_path)])
+    assert (tmp_path / "harmonic_count.png").stat().st_size > 10_000
+    saved = json.loads((tmp_path / "harmonic_count.json").read_text())
+    fits = [d["fit"] for d in saved["fit"]["discrete"]]
+    assert fits[1] < 0.1 * fits[0]  # the second harmonic captures the asymmetry of m = 1.8
+    for s in saved["fit"]["soft"]:
+        assert 1 <= s["rounded_n"] <= saved["fit"]["n_max"]
+        assert s["rounded_n"] == sum(g >= 0.5 for g in s["gates"])
+        assert s["regret"] < 0.01  # the rounded soft choice is close to the discrete best
+    assert doc["fit"]["soft"][-1]["rounded_n"] <= doc["fit"]["soft"][0]["rounded_n"]  # dearer harmonics, fewer
+
+
 # ---- the command and the analytic baseline ------------------------------------------------
 
 
