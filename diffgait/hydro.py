@@ -85,9 +85,18 @@ changes sign), so the midpoint rule is second order in the cell size; the time r
 much faster (at 32 instants its error was at most about 3e-4 in the gaits tried). Doubling both
 resolutions shrinks the change about 4 times (observed order 2.0, ``tests/test_hydro.py`` and
 ``experiments/surrogate_maps.py``). The defaults, ``TIME_SAMPLES = 32`` and
-``SUBDIVISIONS = 16``, are within 2e-4 (thrust) and 7e-4 (power) of the converged values for
-knifefish8's default gait, and within 1e-3 and 5e-3 at its shortest wavelength (4 ray
-spacings) with m = 2; halving the cells quadruples these errors.
+``SUBDIVISIONS = 16``, are within 3e-4 (thrust) and 1e-3 (power) of the converged values for
+the knifefish8 and manta default gaits at their nominal speeds, 8e-4 and 4e-3 at a short wave
+(200 mm, m = 1.6), and 1e-3 and 5e-3 at knifefish8's shortest wavelength (4 ray spacings)
+with m = 2; halving the cells quadruples these errors.
+
+Symmetries worth knowing (tested). Both models give ``thrust(m) = thrust(1/m)`` on an evenly
+spaced fin of equal rays: ``W_{1/m}(phi) = W_m(pi - phi)`` is the (x, t) -> (-x, -t) image of
+the wave, which flips ``theta_t``, ``theta_x`` and ``g`` together and leaves the quadratic law's
+thrust (and Lighthill's means) unchanged; so the paper's forward (m > 1) / backward (m < 1)
+waveform asymmetry is invisible to these surrogates. Both thrust laws have the form
+``f^2 F(U / f)``, so against quadratic drag the self-propelled speed is proportional to the
+frequency and the efficiency there does not depend on it.
 
 Self-propelled speed: the U where thrust equals the body drag ``D = (1/2) rho C_D S U |U|``
 (``Preset.drag_coefficient``, ``Preset.drag_area``). ``g(U) = thrust(U) - D(U)`` is strictly
