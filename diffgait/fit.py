@@ -420,22 +420,25 @@ def cycle_jackknife(res: FitResult, *, adam_steps: int = 150, lbfgs_steps: int =
                     learning_rate: float = 0.005) -> dict:
     """Parameter spread by resampling cycles: a delete-one-cycle jackknife.
 
-    The frames are cut into whole tail-beat cycles at the fitted frequency (a last partial
-    cycle joins the one before); each cycle in turn gets zero weight and the fit is rerun from
-    the best parameters (all cycles in parallel, vmapped). Standard error of a parameter:
+    The frames are cut into blocks of one tail-beat cycle at the fitted frequency (half a
+    cycle when the record holds fewer than 4; a last partial block joins the one before);
+    each block in turn gets zero weight and the fit is rerun from the best parameters (all
+    blocks in parallel, vmapped). Standard error of a parameter:
     ``sqrt((K - 1) / K * sum_k (theta_k - mean)^2)`` over the K refits. Unlike the curvature,
-    this sees cycle-to-cycle variation of the real motion. Needs at least 3 cycles.
+    this sees cycle-to-cycle variation of the real motion. Needs at least 3 blocks.
 
-    Returns a dict: ``cycles`` K, ``stderr`` per natural parameter name, plus
-    ``wavelength_body_lengths`` and ``tail_amplitude_body_lengths``.
+    Returns a dict: ``blocks`` K, ``block_cycles`` (1 or 0.5), ``stderr`` per natural
+    parameter name, plus ``wavelength_body_lengths`` and ``tail_amplitude_body_lengths``.
     """
     mid, p = res.midlines, res.params
     f = float(p.frequency)
-    block = np.floor((mid.t - mid.t[0]) * f).astype(int)
-    K = int(block.max())  # the last, partial cycle merges with the one before
+    cycles = (mid.t[-1] - mid.t[0]) * f
+    per = 1.0 if cycles >= 4 else 0.5  # half-cycle blocks for short records
+    block = np.floor((mid.t - mid.t[0]) * f / per).astype(int)
+    K = int(block.max())  # the last, partial block merges with the one before
     block = np.minimum(block, K - 1)
     if K < 3:
-        raise ValueError(f"{mid.source}: {K} whole cycle(s) in the frames used; the jackknife needs at least 3")
+        raise ValueError(f"{mid.source}: {cycles:.2g} cycle(s) in the frames used; the jackknife needs at least 1.5")
     rows = -(-mid.t.size // _FRAME_BUCKET) * _FRAME_BUCKET
     T = float(mid.t[-1] - mid.t[0]) + 1.0 / mid.fps
     amp = float(np.std(mid.y[mid.mask])) or 1.0
@@ -460,7 +463,7 @@ def cycle_jackknife(res: FitResult, *, adam_steps: int = 150, lbfgs_steps: int =
     V = np.column_stack([np.asarray(vals), lam, tail])
     se = np.sqrt((K - 1) / K * np.sum((V - V.mean(axis=0)) ** 2, axis=0))
     out = dict(zip(names + ["wavelength_body_lengths", "tail_amplitude_body_lengths"], (float(v) for v in se)))
-    return {"cycles": K, "stderr": out}
+    return {"blocks": K, "block_cycles": per, "stderr": out}
 
 
 # ----------------------------------------------------------------------------- report

@@ -60,7 +60,7 @@ def plot_fit(res, path, *, title: str = "", caption: str = "", instants: int = 6
     ax.set_xlabel("x / L (from the head)")
     ax.set_ylabel("y / L (instants offset)")
     ax.set_title("(a) recorded (dots) and fitted (lines)")
-    ax.legend(fontsize=7, loc="lower left")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=3)
     ax.set_xlim(-0.05, 1.1)
 
     ax = axes[1]
@@ -84,7 +84,7 @@ def plot_fit(res, path, *, title: str = "", caption: str = "", instants: int = 6
     ax2.set_ylabel("phase / 2 pi (cycles)")
     h1, l1 = ax.get_legend_handles_labels()
     h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper left")
+    ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=3)
 
     ax = axes[2]
     scale, unit = (mid.length * 1e3, "mm") if mid.unit == "m" else (1.0, "L")

@@ -1,7 +1,8 @@
 """Fit the paper's wave (eq 10-11) to the three real recordings in ../shared/data.
 
 For each recording: load, preprocess (body frame, 20 arc-length stations, steady stretch),
-fit (3 harmonics, constant wavelength; also a quadratic phase function for comparison), and
+fit (3 harmonics, constant wavelength; also a quadratic phase function for comparison), with
+a delete-one-cycle jackknife of the parameters, and
 check frequency and wavelength against an independent estimate (the median over stations of
 the periodogram peak; the least-squares slope of the demodulated phase along the body). The
 lamprey's wave is then mapped onto the eight-ray fin (``knifefish8``) and its gait table written.
@@ -9,7 +10,8 @@ lamprey's wave is then mapped onto the eight-ray fin (``knifefish8``) and its ga
 Writes under ``--out`` (default ``results/``): ``fit_recordings.json``, one figure per
 recording ``fit_<name>.png`` (recorded vs fitted midlines, envelope and phase, residual map),
 ``fit_envelopes.png`` (the three envelopes against the textbook anguilliform and carangiform
-ones, REFERENCES.md) and ``fit_lamprey_knifefish8.csv``. ``--quick``: the lamprey only.
+ones, REFERENCES.md) and ``fit_lamprey_knifefish8.csv``. ``--quick``: the lamprey only, no
+jackknife, no phase-function comparison.
 
 Data: fishmechr 1.0.3 by E. D. Tytell, CC BY 4.0 (attribution in every output).
 
@@ -93,7 +95,8 @@ def envelope_figure(fits, path):
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="results", help="output folder (default results/)")
-    ap.add_argument("--quick", action="store_true", help="the lamprey only, no phase-function comparison")
+    ap.add_argument("--quick", action="store_true",
+                    help="the lamprey only, no jackknife, no phase-function comparison")
     args = ap.parse_args(argv)
     out = Path(args.out)
     todo = RECORDINGS[:1] if args.quick else RECORDINGS
@@ -103,7 +106,7 @@ def main(argv=None) -> dict:
         rec = data.load(DATA / fname, fps=fps)
         mid = data.preprocess(rec)
         res = fit.fit_midlines(mid)
-        rep = fit.fit_report(res)
+        rep = fit.fit_report(res, jackknife=None if args.quick else fit.cycle_jackknife(res))
         f_ind, lam_ind = independent(mid)
         entry = {"species": species, "file": fname, "fit": rep,
                  "independent": {"frequency_hz": f_ind, "wavelength_body_lengths": lam_ind,

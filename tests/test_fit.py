@@ -120,7 +120,7 @@ def test_fit_recovers_through_pipeline(pipeline_fit):
 def test_cycle_jackknife():
     # noise-free exact data: every delete-one-cycle refit recovers the truth, so the spread vanishes
     jk = fit.cycle_jackknife(fit.fit_midlines(_mid_from_truth()))
-    assert jk["cycles"] == 3
+    assert jk["blocks"] == 7 and jk["block_cycles"] == 0.5  # 3.95 cycles: half-cycle blocks
     assert jk["stderr"]["frequency_hz"] < 1e-5 and jk["stderr"]["m"] < 1e-3
     assert jk["stderr"]["wavelength_body_lengths"] < 1e-4
 
@@ -128,7 +128,7 @@ def test_cycle_jackknife():
 def test_cycle_jackknife_sees_noise(pipeline_fit):
     jk = fit.cycle_jackknife(pipeline_fit)
     se = jk["stderr"]
-    assert jk["cycles"] == 3
+    assert jk["blocks"] == 7
     assert 1e-5 < se["frequency_hz"] < 0.02 and 1e-4 < se["m"] < 0.2
     assert abs(float(pipeline_fit.params.frequency) - TRUE["f"]) < 5 * se["frequency_hz"] + 2e-3
 
@@ -240,3 +240,16 @@ def test_cli_subprocess_error_exit_code(tmp_path):
     assert r.returncode == 2
     assert r.stderr.strip() == ("diffgait: error: trunc.csv: line 3 has 4 fields, the header has 9 "
                                 "(truncated file?)")
+
+
+def test_experiment_quick(lamprey, tmp_path, capsys):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+    import fit_recordings
+
+    summary = fit_recordings.main(["--quick", "--out", str(tmp_path)])
+    assert "lamprey" in capsys.readouterr().out
+    e = summary["recordings"]["lamprey"]
+    assert e["fit"]["r2"] == pytest.approx(lamprey.stats["r2"], rel=1e-9)
+    assert json.loads((tmp_path / "fit_recordings.json").read_text())["attribution"].startswith("Recordings from")
+    for name in ("fit_lamprey.png", "fit_envelopes.png", "fit_lamprey_knifefish8.csv"):
+        assert (tmp_path / name).stat().st_size > 500
