@@ -125,6 +125,7 @@ __all__ = [
     "MEMBRANES",
     "TIME_SAMPLES",
     "SUBDIVISIONS",
+    "SPAN_NODES",
     "GRAVITY",
     "Performance",
     "virtual_mass",

@@ -423,34 +423,41 @@ def main(argv=None) -> dict:
     return doc
 
 
+def _peak(r):
+    """``"7.2 (1.11 waves)"``, with ``edge`` or ``flat`` where the peak is not an interior one."""
+    if r.get("flat"):
+        return "flat"
+    where = f"{r['specific_wavelength']:.1f} ({r['waves_on_fin']:.2f} waves)" if "specific_wavelength" in r \
+        else f"{r['waves_on_fin']:.2f} waves"
+    return where + ("" if r["interior"] else " edge")
+
+
 def _table(doc):
     wm = doc["knifefish8_wavelength_m"]["models"]
     sw = doc["knifefish8_specific_wavelength"]
     print("knifefish8 over (wavelength, m), best on the grid:")
-    print(f"  {'model':<9}{'speed m/s':>10}{'at lambda mm':>13}{'m':>6}{'eta':>8}{'at lambda mm':>13}{'m':>6}")
+    print(f"  {'model':<9}{'speed m/s':>10}{'lambda mm':>10}{'m':>6}{'eta':>8}{'lambda mm':>10}{'m':>6}")
     for model, r in wm.items():
         s, e = r["best_speed"], r["best_efficiency"]
-        print(f"  {model:<9}{s['speed_m_s']:>10.4f}{s['wavelength_m'] * 1e3:>13.0f}{s['m']:>6.2f}"
-              f"{e['efficiency']:>8.3f}{e['wavelength_m'] * 1e3:>13.0f}{e['m']:>6.2f}")
-    print("knifefish8 harmonic cut: peaks (specific wavelength; waves on fin); Bale ~20, knifefish 2-2.5 waves")
+        print(f"  {model:<9}{s['speed_m_s']:>10.4f}{s['wavelength_m'] * 1e3:>10.0f}{s['m']:>6.2f}"
+              f"{e['efficiency']:>8.3f}{e['wavelength_m'] * 1e3:>10.0f}{e['m']:>6.2f}")
+    print("knifefish8 harmonic cut, peaks at specific wavelength (Bale et al.: ~20; knifefish: 2-2.5 waves):")
     for model, r in sw["models"].items():
-        cells = [f"{k.replace('peak_', '')} " + ("flat" if r[k]["flat"] else
-                 f"{r[k]['specific_wavelength']:.1f} ({r[k]['waves_on_fin']:.2f})" + ("" if r[k]["interior"] else " edge"))
-                 for k in r if k.startswith("peak_")]
+        cells = [f"{k[5:]} {_peak(r[k])}" for k in r if k.startswith("peak_")]
         print(f"  {model:<9}" + "; ".join(cells))
-    print(f"  fin at rest: rms heave > mean thrust below {sw['heave_exceeds_surge_below_waves']:.2f} waves, rms lateral "
-          f"below {sw['lateral_exceeds_surge_below_waves']:.2f} (Shirgaonkar: heave > surge below 2/3)")
+    heave, lateral = sw["heave_exceeds_surge_below_waves"], sw["lateral_exceeds_surge_below_waves"]
+    print(f"  fin at rest: rms heave > mean thrust below {heave:.2f} waves, rms lateral below {lateral:.2f} "
+          "(Shirgaonkar et al.: heave > surge below 2/3)")
     es = doc["manta_wavelength"]["envelope_slope"]
-    print(f"manta reactive: envelope slope lowers eta {es['efficiency_constant_amplitude']:.3f} -> "
+    print(f"manta reactive: the envelope slope lowers eta {es['efficiency_constant_amplitude']:.3f} -> "
           f"{es['efficiency_with_slope']:.3f} ({100 * es['relative_drop']:.1f}%; Cheng and Blickhan: up to ~20%)")
     for model, r in doc["manta_wavelength"]["models"].items():
-        print(f"manta {model}: best speed at {r['peak_speed']['waves_on_fin']:.2f} waves on fin"
-              + ("" if r["peak_speed"]["interior"] else " (edge)") + f", best eta at "
-              f"{r['peak_efficiency']['waves_on_fin']:.2f}" + ("" if r["peak_efficiency"]["interior"] else " (edge)")
-              + " among resolved waves (Rosenberger: 0.4-1.3; paper 0.4)")
+        print(f"manta {model}, among resolved waves: best speed at {_peak(r['peak_speed'])}, best eta at "
+              f"{_peak(r['peak_efficiency'])} (Rosenberger: 0.4-1.3; the paper: 0.4)")
     for name, r in doc["convergence"]["cases"].items():
-        print(f"convergence {name}: observed order {np.round(r['observed_order'][-1], 2).tolist()} (thrust, power); "
-              f"default error {r['default_relative_error_vs_finest'][0]:.1e}, {r['default_relative_error_vs_finest'][1]:.1e}")
+        order = np.round(r["observed_order"][-1], 2).tolist()
+        err = r["default_relative_error_vs_finest"]
+        print(f"convergence {name}: observed order {order} (thrust, power); default error {err[0]:.1e}, {err[1]:.1e}")
     print(f"({doc['seconds']:.0f} s)")
 
 

@@ -22,7 +22,7 @@ from hypothesis import strategies as st
 from jax.test_util import check_grads
 from scipy import integrate
 
-from diffgait import gaits, hydro, robots, waves
+from diffgait import hydro, robots, waves
 from diffgait.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
