@@ -2,18 +2,21 @@
 
     python experiments/bench.py [--quick] [--json] [--out DIR]
 
-Measures, in one run on whatever device JAX picks (no code change for an accelerator):
+Measures, in one run on whatever device JAX picks (no code change for an accelerator). Every
+rate is the best of several repeats (``reps``; the machine may be shared with other work):
 
 * ``table_sets_per_s``: gait tables (8 rays x 256 samples x 3 harmonics per parameter set,
   eq 11, paper angle form) per second in float64 with the fastest correct formulation
-  (``table_method``; ``gemm`` is ``diffgait.sweep.gait_tables``), against
-  ``numpy_sets_per_s``, a plain vectorised numpy implementation of eq (11) in the same process,
-  and ``table_over_numpy``, their ratio (target >= 10). ``table_methods`` holds every
-  formulation (a vmap of ``gait_table`` with matmul, direct or recurrence, and the single
-  GEMM of ``gait_tables``) in float32 and float64 with its largest error against numpy float64.
+  (``table_method``; ``gemm`` is ``diffgait.sweep.gait_tables``), in calls of 1024 sets (the
+  output recycled call to call, as a consumer streaming tables out would run), against
+  ``numpy_sets_per_s``, a plain vectorised numpy implementation of eq (11) in the same process
+  (calls of 256 sets), and ``table_over_numpy``, their ratio (target >= 10). ``table_methods``
+  holds every formulation (a vmap of ``gait_table`` with matmul, direct or recurrence, and the
+  single GEMM of ``gait_tables``) in float32 and float64 with its largest error against numpy
+  float64.
 * ``roofline_fraction``: the table kernel's bytes written per second over the write bandwidth
-  of an array copy measured in the same run, of the size of one streamed table batch (the
-  kernel's working set; the fastest of a numpy copy into an existing array, a numpy copy into a
+  of an array copy measured in the same run, of the size of one call's tables (the kernel's
+  working set; the fastest of a numpy copy into an existing array, a numpy copy into a
   new one and a jitted negation; target >= 0.3). ``roofline_fraction_large_copy`` is the same
   against a copy of 512 MiB (32 MiB with --quick).
 * ``grad_over_forward``: time of the gradient of the speed objective (``diffgait.hydro``)
@@ -105,20 +108,10 @@ def numpy_tables(x, r, amp, wl, m, n_samples=N_SAMPLES, n_harm=N_HARM, batch=256
 
 # ---- JAX measurements --------------------------------------------------------------------------
 
-def _stream(fn, args, batch):
-    """``fn`` over ``args`` in batches of ``batch`` sets, each result dropped when the next is ready."""
-    out = None
-    for s in range(0, args[0].shape[0], batch):
-        nxt = fn(*(a[s:s + batch] for a in args))
-        if out is not None:
-            out.block_until_ready()
-        out = nxt
-    out.block_until_ready()
-
-
-def bench_tables(n_sets: int, reps: int, seed: int = 0, stream: int = 1024) -> dict:
-    """Tables for ``n_sets`` random sets, produced in streamed batches of ``stream`` sets (bounded
-    memory, the buffers recycled, as a consumer writing tables out would run)."""
+def bench_tables(batch: int, reps: int, seed: int = 0, numpy_batch: int = 256) -> dict:
+    """Gait tables for random parameter sets, one call of ``batch`` sets at a time (the output
+    buffers recycled, as a consumer streaming tables out runs, in bounded memory); numpy in calls
+    of ``numpy_batch`` sets. Each rate is the best of ``reps`` calls (the machine may be shared)."""
     import jax
     import jax.numpy as jnp
 
@@ -126,19 +119,21 @@ def bench_tables(n_sets: int, reps: int, seed: int = 0, stream: int = 1024) -> d
 
     preset = robots.get_preset("knifefish8")
     rng = np.random.default_rng(seed)
-    m = rng.uniform(0.5, 2.0, n_sets)
-    wl = rng.uniform(0.15, 0.6, n_sets)
-    amp = rng.uniform(0.01, 0.05, n_sets)
+    m = rng.uniform(0.5, 2.0, batch)
+    wl = rng.uniform(0.15, 0.6, batch)
+    amp = rng.uniform(0.01, 0.05, batch)
     x, r = np.asarray(preset.ray_positions), np.asarray(preset.ray_lengths)
 
-    t_np = _best_time(lambda: numpy_tables(x, r, amp, wl, m), max(1, reps // 2))
+    nb = min(batch, numpy_batch)
+    t_np = _best_time(lambda: numpy_tables(x, r, amp[:nb], wl[:nb], m[:nb], batch=nb), reps)
     ref = numpy_tables(x, r, amp, wl, m)
-    out = {"numpy_sets_per_s": n_sets / t_np, "methods": {}, "table_stream_batch": stream}
+    out = {"numpy_sets_per_s": nb / t_np, "methods": {}, "table_batch": batch, "numpy_batch": nb}
     for dtype in ("float64", "float32"):
         dt = jnp.dtype(dtype)
         rays = gaits.Rays(jnp.asarray(x, dt), jnp.asarray(r, dt))
         freq = jnp.asarray(1.0, dt)
         args = [jnp.asarray(v, dt) for v in (m, wl, amp)]
+
         def params(m_, wl_, a_):
             return gaits.GaitParams(waves.PolynomialEnvelope(a_[None]), wl_, freq, m_, harmonics=N_HARM)
 
@@ -147,13 +142,12 @@ def bench_tables(n_sets: int, reps: int, seed: int = 0, stream: int = 1024) -> d
         # sweep.gait_tables: one GEMM, (N, n, K) layout; transposed back for the error check only
         kernels["gemm"] = jax.jit(lambda *a: sweep.gait_tables(rays, jax.vmap(params)(*a), N_SAMPLES))
         for name, fn in kernels.items():
-            fn(*(a[:stream] for a in args)).block_until_ready()  # compile the batch shape
-            t = _best_time(lambda: _stream(fn, args, stream), reps)
+            t = _best_time(lambda: fn(*args).block_until_ready(), reps)
             got = np.asarray(fn(*args), dtype=np.float64)
             got = got.transpose(0, 2, 1) if name == "gemm" else got
             out["methods"].setdefault(name, {})[dtype] = {
-                "sets_per_s": n_sets / t, "max_abs_err_rad": float(np.max(np.abs(got - ref))),
-                "bytes_per_s": n_sets * N_SAMPLES * N_RAYS * dt.itemsize / t}
+                "sets_per_s": batch / t, "max_abs_err_rad": float(np.max(np.abs(got - ref))),
+                "bytes_per_s": batch * N_SAMPLES * N_RAYS * dt.itemsize / t}
     return out
 
 
@@ -247,7 +241,7 @@ def bench_steps(steps: int, reps: int, unroll: int = 2) -> dict:
         return jax.block_until_ready(s)
 
     t_scan = _best_time(lambda: jax.block_until_ready(scan(s0)), reps)
-    t_py = _best_time(python_loop, max(1, reps // 2))
+    t_py = _best_time(python_loop, reps)
     final = float(loss(scan(s0)[0]))
     return {"scan_steps_per_s": steps / t_scan, "python_steps_per_s": steps / t_py, "steps": steps,
             "scan_unroll": unroll, "fit_loss_after_scan": final}
@@ -283,7 +277,10 @@ _CHILD_SWEEP = textwrap.dedent("""
     t1 = time.perf_counter()
     res = sweep.run_sweep(space, obj, out=out, progress=False)  # same sweep, compiled code reused
     t2 = time.perf_counter()
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    try:  # VmHWM: this process's peak, reset at exec (ru_maxrss can carry the forking parent's)
+        rss = [int(ln.split()[1]) / 1024 for ln in open("/proc/self/status") if ln.startswith("VmHWM")][0]
+    except (OSError, IndexError):
+        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(json.dumps({"sweep_s": t2 - t1, "cold_s": t1 - t0, "peak_rss_mb": rss, "chunk_size": res.meta["chunk_size"],
                       "n_chunks": res.meta["n_chunks"], "best": float(res.columns["objective"].max()),
                       "n": int(len(res.columns["objective"]))}))
@@ -330,8 +327,8 @@ def run(quick: bool) -> dict:
     jax.config.update("jax_enable_x64", True)
     from diffgait import sweep
 
-    size = dict(sets=512, stream=512, reps=2, copy=32 << 20, grad=2, steps=200, big=10_000, small=2_000) if quick \
-        else dict(sets=8192, stream=1024, reps=7, copy=512 << 20, grad=16, steps=4000, big=1_000_000, small=200_000)
+    size = dict(sets=512, reps=3, copy=32 << 20, grad=2, steps=200, big=10_000, small=2_000) if quick \
+        else dict(sets=1024, reps=25, copy=512 << 20, grad=16, steps=500, big=1_000_000, small=200_000)
     t0 = time.perf_counter()
     sections = {}
 
@@ -341,9 +338,9 @@ def run(quick: bool) -> dict:
         sections[name] = time.perf_counter() - t
         return out
 
-    tables = timed("tables", bench_tables, size["sets"], size["reps"], 0, size["stream"])
-    # the roofline: a copy of one streamed table batch (the kernel's working set), and a large one
-    copy = timed("copy", bench_copy, tables["table_stream_batch"] * N_SAMPLES * N_RAYS * 8, size["reps"])
+    tables = timed("tables", bench_tables, size["sets"], size["reps"])
+    # the roofline: a copy of one call's tables (the kernel's working set), and a large one
+    copy = timed("copy", bench_copy, tables["table_batch"] * N_SAMPLES * N_RAYS * 8, size["reps"])
     big_copy = timed("large_copy", bench_copy, size["copy"], max(2, size["reps"] // 2))
     grad = timed("grad", bench_grad, size["grad"], size["reps"])
     steps = timed("steps", bench_steps, size["steps"], size["reps"])
@@ -372,7 +369,8 @@ def run(quick: bool) -> dict:
         "table_float32_sets_per_s": methods[fastest["float32"]]["float32"]["sets_per_s"],
         "fastest_method": fastest,
         "table_methods": methods,
-        "table_stream_batch": tables["table_stream_batch"],
+        "table_batch": tables["table_batch"],
+        "numpy_batch": tables["numpy_batch"],
         "roofline_fraction": head["bytes_per_s"] / copy["copy_bytes_per_s"],
         "roofline_fraction_large_copy": head["bytes_per_s"] / big_copy["copy_bytes_per_s"],
         "table_bytes_per_s": head["bytes_per_s"],
