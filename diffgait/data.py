@@ -425,7 +425,7 @@ def load_sleap_csv(path, fps=None, keypoints=None, min_score=0.3) -> Recording:
     numeric = [h for h in header if h != "track"]
     ci = {h: header.index(h) for h in numeric}
     sub = [[r[ci[h]] if ci[h] < len(r) else None for h in numeric] for r in data]
-    for i, (r, s) in enumerate(zip(data, sub)):
+    for i, r in enumerate(data):
         if len(r) < len(header):
             _fail(path, f"line {i + 2} has {len(r)} fields, the header has {len(header)} (truncated file?)")
     a = _table(path, sub, numeric, 1)
@@ -476,9 +476,9 @@ def _dlc_frame(path, columns, values, index, fps, keypoints, min_score, fmt):
         notes.append("frame numbers taken from row order")
     grid, fi = _frame_grid(path, frames)
     full = lambda a: np.full((grid.size,) + a.shape[1:], np.nan if a.dtype.kind == "f" else False, a.dtype)  # noqa
-    X, Y, O = full(xs), full(ys), full(ok)
-    X[fi], Y[fi], O[fi] = xs, ys, ok
-    xy, mask, chosen, note = _select_keypoints(path, parts, X, Y, O, keypoints)
+    X, Y, valid = full(xs), full(ys), full(ok)
+    X[fi], Y[fi], valid[fi] = xs, ys, ok
+    xy, mask, chosen, note = _select_keypoints(path, parts, X, Y, valid, keypoints)
     if note:
         notes.append(note)
     return _finish(path, grid / fps, grid, xy, mask, chosen, "px", fps, fmt, notes)
@@ -912,6 +912,8 @@ def preprocess(rec: Recording, *, mm_per_unit=None, frames=None, max_gap=0, n_po
         notes.append(f"gaps of up to {int(max_gap)} frames interpolated")
     F, P = mask.shape
     fps = rec.fps
+    if int(sel.sum()) < 8:
+        raise ValueError(f"{src}: has only {int(sel.sum())} frames; a fit needs at least 8")
 
     # Per-frame principal axis (head to tail) through the centroid of the valid points.
     w = mask.astype(float)

@@ -37,7 +37,6 @@ def plot_fit(res, path, *, title: str = "", caption: str = "", instants: int = 6
     mid, p, st = res.midlines, res.params, res.stats
     M = mid.mask
     Y = np.where(M, mid.y, np.nan)
-    pred = np.where(M, st["prediction"], np.nan)
     f = float(p.frequency)
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.8), gridspec_kw=dict(width_ratios=[1.1, 1, 1.1]))
 

@@ -74,7 +74,7 @@ def envelope_figure(fits, path):
 
     X = np.linspace(0, 1, 101)
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
-    for (name, species), res in fits:
+    for (_, species), res in fits:
         e = np.abs(np.asarray(res.params.gait_envelope()(X)))
         ax.plot(X, e, lw=2, label=f"{species}, fitted")
     ax.plot(X, 0.02 - 0.0825 * X + 0.1625 * X ** 2, "k--", lw=1, label="carangiform (Videler and Hess 1984)")
@@ -114,7 +114,8 @@ def main(argv=None) -> dict:
         if not args.quick:
             rep2 = fit.fit_report(fit.fit_midlines(mid, phase_degree=2))
             entry["quadratic_phase"] = {k: rep2[k] for k in ("r2", "wavelength_body_lengths", "m", "frequency_hz")}
-            entry["quadratic_phase"]["wavenumber_per_body_length"] = rep2["phase_function"]["wavenumber_per_body_length"]
+            entry["quadratic_phase"]["wavenumber_per_body_length"] = (
+                rep2["phase_function"]["wavenumber_per_body_length"])
         summary["recordings"][name] = entry
         fitplot.plot_fit(res, out / f"fit_{name}.png", title=f"{species}:", caption=data.DATA_ATTRIBUTION)
         fits.append(((name, species), res))

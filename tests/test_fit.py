@@ -195,6 +195,18 @@ def test_to_preset_respects_limits(lamprey):
     assert pg.amplitude_factor < 1 and ratio.max() == pytest.approx(0.98, rel=1e-9)
 
 
+def test_to_serial_preset_scales_into_joint_limits(lamprey):
+    from diffgait import chain
+
+    preset = robots.get_preset("paper-serial")
+    big = dataclasses.replace(lamprey, params=dataclasses.replace(lamprey.params, envelope=4 * lamprey.params.envelope))
+    pg = fit.to_preset(big, preset)
+    lim = chain.preset_joint_limits(preset)
+    ratio = np.abs(pg.angles).max(axis=0) / lim
+    assert pg.amplitude_factor < 1 and ratio.max() <= 0.98 + 1e-3 and ratio.max() > 0.95
+    assert float(pg.params.wavelength) == pytest.approx(float(lamprey.params.wavelength) * 0.3, rel=1e-12)
+
+
 def test_cli_fit_json_and_files(lamprey, tmp_path, capsys):
     rc = cli.main(["fit", str(LAMPREY), "--json", "--to-preset", "knifefish8", "--out", str(tmp_path)])
     assert rc == 0
