@@ -76,7 +76,10 @@ tests check: ``power - thrust U = int (1/2) rho (C_N |v_n|^3 + C_T |v_t|^3) dA >
 (continuous membrane), so the thrust vanishes there; at ``U = 0``, ``g = theta_t ~ f``, so the
 thrust scales as ``f^2``; reversing the wave reverses ``theta_x`` and the thrust (a resistive
 fin has no preferred end). Assumptions: quasi-steady forces (no added mass, no wake memory,
-no interaction between elements or with the body), rigid rays, one fin, no fin-body gap.
+no interaction between elements or with the body), rigid straight rays, one fin, no fin-body
+gap. The manta's middle ray also flaps through its 2-link chain (``diffgait.chain``); a bent
+ray is outside this model, so the manta's fin is evaluated on the undulation of its three rays
+(eq 4 / 11) only.
 
 Resolution and convergence. The time mean uses ``time_samples`` uniform instants per period
 (the periodic trapezoid rule); the fin length uses ``subdivisions`` midpoint cells per ray
@@ -187,7 +190,7 @@ def _check_nonnegative(name, value, unit):
     if v is None:
         return
     if np.any(~np.isfinite(v) | (v < 0)):
-        raise ValueError(f"{name} = {float(np.ravel(v)[0]):g} {unit} must be a finite number >= 0")
+        raise ValueError(f"{name} = {float(np.ravel(v)[0]):g}{(' ' + unit) if unit else ''} must be a finite number >= 0")
 
 
 def check_speed(speed) -> None:
@@ -386,8 +389,9 @@ def fin_loads(theta, theta_t, theta_x, span, weights, speed, *, density, normal_
 
 
 def _cells(positions, subdivisions: int):
-    """Midpoint nodes along the fin: segment index per node, fraction xi in the segment, and
-    the node positions and weights (m). ``positions`` (n,) increasing, m."""
+    """Midpoint cells along the fin: ``(xi, nodes, weights)``: the cells' fractions within a ray
+    spacing ``(subdivisions,)``, and the node positions and weights ``((n - 1) * subdivisions,)``
+    in m, segment by segment. ``positions`` (n,) increasing, m."""
     x = jnp.asarray(positions)
     n_sub = int(subdivisions)
     xi = (jnp.arange(n_sub, dtype=x.dtype) + 0.5) / n_sub  # (n_sub,)
