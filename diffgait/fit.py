@@ -462,7 +462,7 @@ def cycle_jackknife(res: FitResult, *, adam_steps: int = 150, lbfgs_steps: int =
         tail.append(float(abs(q.gait_envelope()(1.0))) * nonharmonic.wave_peak(float(q.m), q.harmonics))
     V = np.column_stack([np.asarray(vals), lam, tail])
     se = np.sqrt((K - 1) / K * np.sum((V - V.mean(axis=0)) ** 2, axis=0))
-    out = dict(zip(names + ["wavelength_body_lengths", "tail_amplitude_body_lengths"], (float(v) for v in se)))
+    out = dict(zip(names + ["wavelength_body_lengths", "tail_amplitude_body_lengths"], (_f(v) for v in se)))
     return {"blocks": K, "block_cycles": per, "stderr": out}
 
 

@@ -188,7 +188,8 @@ def test_to_preset_respects_limits(lamprey):
     speed = np.max(np.abs(np.gradient(pg.angles, pg.t, axis=0)))
     assert speed <= preset.speed_limit * 1.01
     # ten times the envelope must be scaled back to the limit exactly (eq 2 with the waveform peak)
-    big = dataclasses.replace(lamprey, params=dataclasses.replace(lamprey.params, envelope=10 * lamprey.params.envelope))
+    p10 = dataclasses.replace(lamprey.params, envelope=10 * lamprey.params.envelope)
+    big = dataclasses.replace(lamprey, params=p10)
     pg = fit.to_preset(big, preset)
     peak = nonharmonic.wave_peak(float(big.params.m), 3)
     ratio = np.arcsin(np.abs(np.asarray(pg.params.envelope(preset.rays().positions))) / 0.08) * peak / lim
