@@ -230,7 +230,7 @@ def manta_wavelength(quick):
 
 
 def convergence(quick):
-    js = range(1, 5) if quick else range(1, 7)
+    js = range(1, 4) if quick else range(1, 7)
     cases = {"knifefish8 default": (KF, KF.gait_params()),
              "knifefish8 m=1.6, lambda=0.2 m": (KF, KF.gait_params(m=1.6, harmonics=3, wavelength=0.2)),
              "manta default": (MANTA, MANTA.gait_params())}
