@@ -1050,14 +1050,18 @@ def plot_map(result: SweepResult, path, *, title: str | None = None) -> None:
             sel = np.ones(len(obj), bool) if h is None else cols["harmonics"] == h
             order = np.argsort(cols[xn][sel], kind="stable")
             ax.plot(cols[xn][sel][order], obj[sel][order], marker=".",
-                    label=None if h is None else f"{int(h)} harmonics")
+                    label=None if h is None else f"{int(h)} harmonic{'s' if int(h) != 1 else ''}")
         if best is not None:
             ax.plot(cols[xn][best], obj[best], marker="*", color="red", markersize=14, linestyle="none", label="best")
         ax.set_xlabel(xn)
         ax.set_ylabel(label)
         ax.legend(loc="best")
+    hidden = varying[2:] if not space["random"] else []
+    if space.get("harmonics") and len(space["harmonics"]) > 1 and len(varying) >= 2 and not space["random"]:
+        hidden.append("harmonics " + ", ".join(str(h) for h in space["harmonics"]))
+    note = f"\neach cell: the best over {'; '.join(hidden)}" if hidden else ""
     ax.set_title(title or f"{space['preset']}: {result.meta.get('objective_name', 'objective')} over "
-                          f"{space['n_points']} points")
+                          f"{space['n_points']} points{note}", fontsize=11)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")

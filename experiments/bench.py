@@ -32,8 +32,8 @@ rate is the best of several repeats (``reps``; the machine may be shared with ot
   (``rms_angle`` objective, 256-sample tables, streamed to disk as the CLI does) in its own
   process, and the same at 2 x 10^5 to show the cost is linear (``sweep_linearity``: time per
   point at 10^6 over time per point at 2 x 10^5; target peak RSS < 2 GB). Each process runs the
-  sweep twice: ``sweep_*_cold_s`` is the first run (compiling), ``sweep_*_s`` the second (the
-  compiled code reused), the cost that scales with the number of points.
+  sweep three times: ``sweep_*_cold_s`` is the first run (compiling), ``sweep_*_s`` the better
+  of the next two (the compiled code reused), the cost that scales with the number of points.
 
 ``--quick`` shrinks every size (for tests); the numbers are then not the published ones.
 Writes ``DIR/bench.json`` and ``DIR/bench.png``; prints a table, or one JSON line with --json.
@@ -274,14 +274,17 @@ _CHILD_SWEEP = textwrap.dedent("""
     obj = sweep.make_objective("rms_angle", "knifefish8")
     t0 = time.perf_counter()
     sweep.run_sweep(space, obj, out=out + ".cold.npz", progress=False)  # compiles, then sweeps
-    t1 = time.perf_counter()
-    res = sweep.run_sweep(space, obj, out=out, progress=False)  # same sweep, compiled code reused
-    t2 = time.perf_counter()
+    cold = time.perf_counter() - t0
+    warm = []
+    for k in range(2):  # same sweep, compiled code reused; the better of two (the machine may be shared)
+        t1 = time.perf_counter()
+        res = sweep.run_sweep(space, obj, out=out, progress=False)
+        warm.append(time.perf_counter() - t1)
     try:  # VmHWM: this process's peak, reset at exec (ru_maxrss can carry the forking parent's)
         rss = [int(ln.split()[1]) / 1024 for ln in open("/proc/self/status") if ln.startswith("VmHWM")][0]
     except (OSError, IndexError):
         rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(json.dumps({"sweep_s": t2 - t1, "cold_s": t1 - t0, "peak_rss_mb": rss, "chunk_size": res.meta["chunk_size"],
+    print(json.dumps({"sweep_s": min(warm), "cold_s": cold, "peak_rss_mb": rss, "chunk_size": res.meta["chunk_size"],
                       "n_chunks": res.meta["n_chunks"], "best": float(res.columns["objective"].max()),
                       "n": int(len(res.columns["objective"]))}))
 """)
