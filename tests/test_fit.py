@@ -149,33 +149,47 @@ def lamprey():
     return fit.fit_midlines(mid)
 
 
-def test_lamprey_fit_against_independent_estimate(lamprey):
-    res = lamprey
-    mid = res.midlines
-    rep = fit.fit_report(res)
-    assert rep["r2"] >= 0.8
-    assert rep["body_length_mm"] == pytest.approx(155, abs=3)
-    # independent frequency: median over stations of the scipy periodogram peak (zero-padded)
+def _independent(mid):
+    """Frequency: median over fully valid stations of the scipy periodogram peak (zero-padded);
+    wavelength: complex demodulation at that frequency per station, phase slope by least squares
+    over the stations with at least a quarter of the largest amplitude (the head barely moves)."""
     peaks = []
     for k in range(mid.y.shape[1]):
-        ok = mid.mask[:, k]
-        if ok.all():
+        if mid.mask[:, k].all():
             fr, pw = signal.periodogram(mid.y[:, k], fs=mid.fps, nfft=8192, detrend="linear", window="hann")
             peaks.append(fr[np.argmax(pw)])
     f_ind = float(np.median(peaks))
-    assert rep["frequency_hz"] == pytest.approx(f_ind, rel=0.03)
-    # independent wavelength: complex demodulation at f_ind per station, phase slope by least squares
-    z = np.exp(-2j * np.pi * f_ind * mid.t)
-    c = ((mid.y - mid.y.mean(axis=0)) * z[:, None]).sum(axis=0)
-    amp = np.abs(c)
-    use = amp > 0.25 * amp.max()  # the head barely moves: its phase is noise
+    M = mid.mask
+    mean = np.where(M, mid.y, 0).sum(axis=0) / M.sum(axis=0)
+    c = (np.where(M, mid.y - mean, 0.0) * np.exp(-2j * np.pi * f_ind * mid.t)[:, None]).sum(axis=0)
+    use = np.abs(c) > 0.25 * np.abs(c).max()
     ph = np.unwrap(np.angle(c[use]))
-    A = np.stack([mid.x[:, use].mean(axis=0), np.ones(use.sum())], axis=1)
-    slope = np.linalg.lstsq(A, ph, rcond=None)[0][0]
-    lam_ind = 2 * np.pi / abs(slope)
+    xbar = np.where(M, mid.x, 0).sum(axis=0)[use] / M.sum(axis=0)[use]
+    slope = np.linalg.lstsq(np.stack([xbar, np.ones(use.sum())], axis=1), ph, rcond=None)[0][0]
+    return f_ind, 2 * np.pi / abs(slope), slope
+
+
+def test_lamprey_fit_against_independent_estimate(lamprey):
+    rep = fit.fit_report(lamprey)
+    assert rep["r2"] >= 0.8
+    assert rep["body_length_mm"] == pytest.approx(155, abs=3)
+    f_ind, lam_ind, slope = _independent(lamprey.midlines)
+    assert rep["frequency_hz"] == pytest.approx(f_ind, rel=0.03)
     assert rep["wavelength_body_lengths"] == pytest.approx(lam_ind, rel=0.05)
     # y = A sin(w t + psi(x)) demodulates to angle psi - pi/2; a tailward wave has psi = -2 pi x / lambda
     assert rep["direction"] == "forward" and slope < 0
+
+
+def test_zebrafish_fit_against_independent_estimate():
+    # sparse SLEAP tracks with low-score points; 80 frames keep the compiled shape of the other fits
+    mid = data.preprocess(data.load(REAL / "zebrafish_060rpm_sleap.csv", fps=50), frames=(10, 90))
+    assert mid.mask.mean() < 0.95  # gaps are masked, not zero
+    rep = fit.fit_report(fit.fit_midlines(mid))
+    f_ind, lam_ind, slope = _independent(mid)
+    assert rep["frequency_hz"] == pytest.approx(f_ind, rel=0.02)
+    assert rep["wavelength_body_lengths"] == pytest.approx(lam_ind, rel=0.1)
+    assert rep["r2"] >= 0.5 and rep["direction"] == "forward" and slope < 0
+    assert rep["body_length_mm"] is None and rep["body_length_px"] > 0 and rep["rms_mm"] is None
 
 
 def test_to_preset_respects_limits(lamprey):
