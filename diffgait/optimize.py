@@ -31,6 +31,23 @@ limits on a dense grid: each ray's amplitude is scaled by ``min(1, limit / peak)
 angle and angular-velocity limits (exact for ``angle="paper"``, where both scale linearly with
 ``A_i``; conservative for ``"exact"``, by the convexity of arcsin), then a global amplitude
 factor is bisected if a power budget is still exceeded (power assumed to grow with amplitude).
+For a preset with a chain on a ray (the manta) the chain's joints cannot be scaled through the
+ray envelope; a speed-limit excess there is removed by lowering the frequency (exact, since over
+a period the angles do not depend on f and the rates scale with it).
+
+m = 1 is a stationary point of every objective that is symmetric under the lateral mirror
+``y -> -y``. From the closed form ``b_j(1/m) = (-1)^(j+1) b_j(m)``,
+``W_{1/m}(psi) = -W_m(psi + pi)``: the wave for 1/m is the wave for m mirrored to the other side
+of the fin and shifted by half a period. Time means over a period, peak angles and peak rates
+are all unchanged, so the loss is even in ``log m`` and its gradient vanishes at m = 1. Only a
+term that tells the two sides apart (a fit to a recorded asymmetric wave, a lateral force) can
+make the optimiser leave m = 1, whatever the hydrodynamic model, provided it is symmetric.
+
+Gates and chains: ``GatedGaitParams.waveform`` carries the gates, so everything that draws the
+wave through ``gaits.ray_angles`` (the rays, ``hydro``'s fin model) sees the gated series; the
+serial chain (``chain.chain_wave``) and ``hydro``'s reactive model call ``waves.body_wave`` with
+``m`` and ``harmonics`` and see the full ``harmonics``-term series instead. Use
+``waveform="nonharmonic"`` for the manta (``experiments/optimise_manta.py`` does).
 """
 
 from __future__ import annotations
@@ -67,6 +84,7 @@ __all__ = [
     "run_chunk",
     "optimise",
     "rounded_gait",
+    "fixed_count",
     "project_to_limits",
     "finalise",
     "bounded",
@@ -255,6 +273,15 @@ def rounded_gait(space: GaitSpace, raw: RawParams) -> gaits.GaitParams:
     n = int(np.sum(np.asarray(p.gates) >= 0.5))
     return gaits.GaitParams(envelope=p.envelope, wavelength=p.wavelength, frequency=p.frequency,
                             m=p.m, harmonics=max(n, 1), backward=p.backward)
+
+
+def fixed_count(problem: "Problem", harmonics: int) -> "Problem":
+    """The same problem over ``waveform="nonharmonic"`` with ``harmonics`` terms, no harmonic cost.
+
+    For polishing a rounded gated gait: start it at ``space.from_gait(rounded_gait(...))``.
+    """
+    space = dataclasses.replace(problem.space, waveform="nonharmonic", harmonics=int(harmonics))
+    return dataclasses.replace(problem, space=space, harmonic_cost=0.0)
 
 
 # ----------------------------------------------------------------------------- problem and loss

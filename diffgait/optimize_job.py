@@ -12,7 +12,7 @@ defaults are ``JobConfig``'s fields; lengths in mm, frequencies in Hz, power in 
     preset = "knifefish8"        objective = "speed"        model = "fin"   # or "reactive"
     steps = 200   starts = 4   seed = 0   optimizer = "adam"   learning_rate = 0.05
     init_scale = 0.5             checkpoint_every = 50
-    waveform = "gated"           harmonics = 5              harmonic_cost = 0.005
+    waveform = "gated"           harmonics = 5              harmonic_cost = 0.005   # see below
     reach_margin = 0.1           angle = "paper"            backward = false
     frequency_range_hz = [0.25, 2.0]     wavelength_range_mm = [160.0, 1120.0]
     speed_m_s = 0.0              power_budget_w = 0.5
@@ -21,7 +21,10 @@ defaults are ``JobConfig``'s fields; lengths in mm, frequencies in Hz, power in 
 
 ``fit_target`` is a joint-angle table written by ``diffgait gait`` (JSON with ``time_s`` and
 ``angles_deg``, or its CSV); the fit term ``fit_weight * sum (theta - target)^2 / sum target^2``
-keeps the gait near it. Unknown keys and wrong types are one-line errors.
+keeps the gait near it. Unknown keys and wrong types are one-line errors. ``waveform`` defaults
+to ``"gated"`` (a soft count of up to ``harmonics`` terms) on parallel rays and to
+``"nonharmonic"`` (exactly ``harmonics`` terms) on a preset with a serial chain; ``harmonics``
+to 5 for the gated count and 3 (the paper's three components) for a fixed one.
 
 The objective enters the loss divided by the baseline's magnitude, so one learning rate suits
 every objective and preset; the harmonic cost is in the same units (a fraction of the
@@ -66,8 +69,8 @@ class JobConfig:
     learning_rate: float = 0.05
     init_scale: float = 0.5
     checkpoint_every: int = 50
-    waveform: str = "gated"
-    harmonics: int = 5
+    waveform: str | None = None
+    harmonics: int | None = None
     harmonic_cost: float = 0.005
     reach_margin: float = 0.1
     angle: str = "paper"
@@ -91,12 +94,12 @@ class JobConfig:
             raise ValueError(f"unknown hydrodynamic model {self.model!r}; known: {', '.join(hydro.MODELS)}")
         if self.optimizer not in optimize.OPTIMIZERS:
             raise ValueError(f"unknown optimiser {self.optimizer!r}; known: {', '.join(optimize.OPTIMIZERS)}")
-        if self.waveform not in optimize.WAVEFORMS:
+        if self.waveform is not None and self.waveform not in optimize.WAVEFORMS:
             raise ValueError(f"waveform {self.waveform!r} is not one of {', '.join(optimize.WAVEFORMS)}")
         if self.angle not in gaits.ANGLE_FORMS:
             raise ValueError(f"angle form {self.angle!r} is not one of {', '.join(gaits.ANGLE_FORMS)}")
         for name, low in (("steps", 0), ("starts", 1), ("checkpoint_every", 1), ("harmonics", 1), ("samples", 8)):
-            if getattr(self, name) < low:
+            if getattr(self, name) is not None and getattr(self, name) < low:
                 raise ValueError(f"{name} = {getattr(self, name)} must be >= {low}")
         for name in ("learning_rate", "fit_weight", "penalty_weight"):
             v = getattr(self, name)
@@ -156,6 +159,21 @@ def load_config(path) -> JobConfig:
 # ----------------------------------------------------------------------------- problem
 
 
+def resolved_waveform(config: JobConfig) -> str:
+    """``config.waveform``, or by default ``"gated"`` for parallel rays and ``"nonharmonic"`` for a
+    preset with a chain (whose wave takes the full series, not the gates; ``diffgait.optimize``)."""
+    if config.waveform is not None:
+        return config.waveform
+    return "gated" if robots.get_preset(config.preset).kind == "parallel" else "nonharmonic"
+
+
+def resolved_harmonics(config: JobConfig) -> int:
+    """``config.harmonics``, or by default 5 for a gated count and 3 (the paper's) for a fixed one."""
+    if config.harmonics is not None:
+        return config.harmonics
+    return 5 if resolved_waveform(config) == "gated" else 3
+
+
 def _load_target(path: str, n_columns: int):
     """(times s, angles rad) of a gait table file (JSON or CSV as ``diffgait gait`` writes)."""
     p = Path(path)
@@ -213,7 +231,7 @@ def _build_problem(config: JobConfig):
         raise ValueError(f"preset {preset.name!r} has no parallel fin rays to optimise (kind {preset.kind}); "
                          f"optimisable presets: {', '.join(n for n, p in robots.PRESETS.items() if len(p.ray_positions) >= 2)}")
     space = optimize.GaitSpace.from_preset(
-        preset, waveform=config.waveform, harmonics=config.harmonics, reach_margin=config.reach_margin,
+        preset, waveform=resolved_waveform(config), harmonics=resolved_harmonics(config), reach_margin=config.reach_margin,
         backward=config.backward, frequency_range=config.frequency_range_hz,
         wavelength_range=None if config.wavelength_range_mm is None else tuple(v / 1000 for v in config.wavelength_range_mm))
     name, model, speed = config.objective, config.model, config.speed_m_s
@@ -338,7 +356,8 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
         "best_start": result.start,
         "feasible_iterate_found": result.feasible_found,
         "final_loss_per_start": np.asarray(result.final_loss, dtype=float).tolist(),
-        "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(config).items()},
+        "config": {**{k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(config).items()},
+                   "waveform": resolved_waveform(config), "harmonics": resolved_harmonics(config)},
     }
     return {"json": doc, "preset": preset, "problem": problem, "baseline": baseline, "final": final,
             "result": result}
@@ -425,7 +444,7 @@ def _figures(job: dict, out: Path) -> list[Path]:
         ax[1].plot(xs * 1000, y * 1000, style, label=f"{label} wave at t = 0")
         tips = np.asarray(gaits.ray_tips(gaits.ray_angles(0.0, preset.rays(), p, angle), preset.rays()))
         ax[1].plot(x * 1000, tips * 1000, "o", color=style[0] if style[0] != "C" else "C3", ms=4)
-    ax[1].set(xlabel="x along the fin (mm)", ylabel="lateral displacement (mm)", title="fin at t = 0 (dots: ray tips)")
+    ax[1].set(xlabel="x along the fin (mm)", ylabel="lateral displacement (mm)", title="fin at t = 0 (dots: ray tips)\noptimised envelope: linear between the rays")
     ax[1].legend(fontsize=8)
     for p, style, label in ((base, "--", "baseline"), (final, "-", "optimised")):
         t, names, a = joint_table(preset, p, angle)

@@ -14,7 +14,9 @@ B. **Efficiency** (the surrogate, ``diffgait optimize`` jobs): Froude efficiency
 
 For each, the JSON records every discrete n's optimum, the soft run's gates, soft count,
 rounded n and score, the discrete choice, and the regret of the soft choice (discrete best
-score minus the soft run's rounded score, >= 0 up to optimiser noise).
+score minus the soft run's rounded score, >= 0 up to optimiser noise), also after a short
+polish of the rounded gait with its n fixed (``optimize.fixed_count``), which removes what the
+partial gates had bent the other parameters to.
 
 Writes under ``--out`` (default ``results/``): ``harmonic_count.json``, ``harmonic_count.png``.
 
@@ -71,14 +73,21 @@ def fit_study(n_max: int, costs, steps: int, starts: int) -> dict:
         rounded = optimize.rounded_gait(space, res.raw)
         n_soft = int(rounded.harmonics)
         fit_rounded = float(losses.waveform_fit_loss(rounded, rays, jnp.asarray(t), target))
+        # polish: the rounded gait re-optimised with its n fixed (the gates' partial values are gone)
+        fixed = optimize.fixed_count(prob, n_soft)
+        pol = optimize.optimise(fixed, fixed.space.from_gait(rounded), steps=steps // 2, starts=1, seed=0,
+                                learning_rate=0.02, chunk=steps // 2)
+        fit_polished = min(pol.loss, fit_rounded)
         totals = fits + c * (np.arange(1, n_max + 1) - 1)
         n_best = int(np.argmin(totals)) + 1
         soft.append({
             "cost": c, "gates": np.asarray(res.params.gates).round(6).tolist(),
             "soft_count": float(space.soft_count(res.raw)), "rounded_n": n_soft,
             "soft_loss": res.loss, "rounded_fit": fit_rounded, "rounded_total": fit_rounded + c * (n_soft - 1),
+            "polished_fit": fit_polished, "polished_total": fit_polished + c * (n_soft - 1),
             "discrete_n": n_best, "discrete_total": float(totals[n_best - 1]),
             "regret": fit_rounded + c * (n_soft - 1) - float(totals[n_best - 1]),
+            "regret_polished": fit_polished + c * (n_soft - 1) - float(totals[n_best - 1]),
             "m": float(res.params.m),
         })
     return {"m_target": M_TARGET, "n_max": n_max, "steps": steps, "starts": starts, "discrete": discrete,
@@ -120,7 +129,7 @@ def main(argv=None) -> dict:
     out = Path(args.out)
     t0 = time.time()
     if args.quick:
-        doc = {"fit": fit_study(2, (1e-4, 1e-1), steps=120, starts=2)}
+        doc = {"fit": fit_study(2, (1e-4,), steps=120, starts=2)}
     else:
         doc = {"fit": fit_study(6, (1e-5, 1e-4, 1e-3, 1e-2), steps=800, starts=4),
                "efficiency": efficiency_study(5, steps=300, starts=4)}
@@ -136,9 +145,11 @@ def table(doc) -> str:
     lines = [f"A. fit to the exact m = {f['m_target']} wave: discrete optimum per n",
              "   n  fit loss      m"]
     lines += [f"  {d['n']:2d}  {d['fit']:.3e}  {d['m']:.3f}" for d in f["discrete"]]
-    lines.append("   cost    soft count  rounded n  discrete n  rounded total  discrete total  regret")
+    lines.append("   cost    soft count  rounded n  discrete n  rounded total  polished total  discrete total  "
+                 "regret  (polished)")
     lines += [f"  {s['cost']:.0e}  {s['soft_count']:10.3f}  {s['rounded_n']:9d}  {s['discrete_n']:10d}  "
-              f"{s['rounded_total']:13.4e}  {s['discrete_total']:14.4e}  {s['regret']:+.2e}" for s in f["soft"]]
+              f"{s['rounded_total']:13.4e}  {s['polished_total']:14.4e}  {s['discrete_total']:14.4e}  "
+              f"{s['regret']:+.2e}  ({s['regret_polished']:+.2e})" for s in f["soft"]]
     if "efficiency" in doc:
         e = doc["efficiency"]
         lines.append(f"B. knifefish8 efficiency (baseline {e['baseline']:.4f}), cost {e['cost']} per harmonic")
@@ -164,8 +175,9 @@ def _figure(path: Path, doc) -> None:
         ax.semilogy(n, fits + c * (n - 1), "--", color=f"C{k}", lw=1, label=f"+ cost {c:.0e} (n - 1)")
         ax.semilogy([s["discrete_n"]], [s["discrete_total"]], "o", color=f"C{k}", mfc="none", ms=9)
         ax.semilogy([s["rounded_n"]], [s["rounded_total"]], "x", color=f"C{k}", ms=8)
+        ax.semilogy([s["rounded_n"]], [s["polished_total"]], "+", color=f"C{k}", ms=10)
     ax.set(xlabel="harmonics n", ylabel="loss", title=f"A: fit to the exact m = {f['m_target']} wave\n"
-           "(o: discrete choice, x: rounded soft count)")
+           "(o: discrete choice, x: rounded soft count, +: polished)")
     ax.legend(fontsize=7)
     ax = axes[1]
     width = 0.8 / len(f["soft"])
@@ -174,8 +186,9 @@ def _figure(path: Path, doc) -> None:
         ax.bar(j + (k - (len(f["soft"]) - 1) / 2) * width, s["gates"], width, color=f"C{k}",
                label=f"cost {s['cost']:.0e}: count {s['soft_count']:.2f} -> n = {s['rounded_n']}")
     ax.axhline(0.5, color="k", lw=0.8, ls=":")
-    ax.set(xlabel="harmonic j", ylabel="gate g_j", title="A: final gates (dotted: rounding threshold)", ylim=(0, 1.05))
-    ax.legend(fontsize=7)
+    ax.set(xlabel="harmonic j", ylabel="gate g_j", title="A: final gates (dotted: rounding threshold)", ylim=(0, 1.5),
+           yticks=np.linspace(0, 1, 6))
+    ax.legend(fontsize=7, ncol=2, loc="upper center")
     if "efficiency" in doc:
         e = doc["efficiency"]
         ax = axes[2]

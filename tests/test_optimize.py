@@ -246,8 +246,10 @@ def test_harmonic_count_experiment_quick(tmp_path):
     for s in saved["fit"]["soft"]:
         assert 1 <= s["rounded_n"] <= saved["fit"]["n_max"]
         assert s["rounded_n"] == sum(g >= 0.5 for g in s["gates"])
-        assert s["regret"] < 0.01  # the rounded soft choice is close to the discrete best
-    assert doc["fit"]["soft"][-1]["rounded_n"] <= doc["fit"]["soft"][0]["rounded_n"]  # dearer harmonics, fewer
+        assert s["rounded_n"] == s["discrete_n"] == 2  # at a cost of 1e-4 the second harmonic pays for itself
+        assert s["regret_polished"] < 1e-4 * s["discrete_total"] + 1e-6  # polished, as good as the discrete best
+        assert s["polished_total"] <= s["rounded_total"]
+    assert doc["fit"]["soft"][0]["cost"] == 1e-4
 
 
 # ---- the command and the analytic baseline ------------------------------------------------
