@@ -754,12 +754,20 @@ def _local_linear(values, weights, half, kernel="tricube"):
     in the interior, which is how the swimming axis is separated from the undulation.
     """
     F = values.shape[0]
-    half = max(int(half), 1)
+    if kernel == "uniform":  # half may be fractional: the two end frames get the fraction
+        r = max(float(half), 0.5)
+        n_full = int(math.floor(r))
+        half = int(math.ceil(r))
+    else:
+        half = max(int(half), 1)
     v = np.nan_to_num(values)
     S = np.zeros((3, F))
     T = np.zeros((2, F, values.shape[1]))
     for d in range(-half, half + 1):
-        k = 1.0 if kernel == "uniform" else (1 - (abs(d) / (half + 1)) ** 3) ** 3
+        if kernel == "uniform":
+            k = 1.0 if abs(d) <= n_full else r - n_full
+        else:
+            k = (1 - (abs(d) / (half + 1)) ** 3) ** 3
         lo, hi = max(0, -d), min(F, F - d)
         w = np.zeros(F)
         w[lo:hi] = k * weights[lo + d:hi + d]
@@ -934,16 +942,17 @@ def preprocess(rec: Recording, *, mm_per_unit=None, frames=None, max_gap=0, n_po
     lat0 = np.einsum("fpi,fi->fp", d, np.stack([-axis[:, 1], axis[:, 0]], axis=-1))
     f_rough = dominant_frequency(lat0[sel], (mask & frame_ok[:, None])[sel], fps)
     window = (1.0 / f_rough) if window_s is None else float(window_s)
-    half = max(1, int(round(0.5 * window * fps)))
-    axis_s = _local_linear(axis, frame_ok.astype(float), half, "uniform")
+    r_win = max(0.5 * (window * fps - 1), 0.5)  # a uniform window exactly one period long
+    half = int(math.ceil(r_win))
+    axis_s = _local_linear(axis, frame_ok.astype(float), r_win, "uniform")
     axis_s /= np.linalg.norm(axis_s, axis=1, keepdims=True)
     heading = np.arctan2(axis_s[:, 1], axis_s[:, 0])
     head_ok = mask[:, 0]
     if head_ok.sum() < 0.5 * F:
         notes.append("head point missing in over half the frames: the origin follows the centroid")
-        origin = _local_linear(np.nan_to_num(cen), frame_ok.astype(float), half, "uniform")
+        origin = _local_linear(np.nan_to_num(cen), frame_ok.astype(float), r_win, "uniform")
     else:
-        origin = _local_linear(np.nan_to_num(xy[:, 0]), head_ok.astype(float), half, "uniform")
+        origin = _local_linear(np.nan_to_num(xy[:, 0]), head_ok.astype(float), r_win, "uniform")
     rel = xy - origin[:, None, :]
     xb = np.einsum("fpi,fi->fp", rel, axis_s)
     yb = np.einsum("fpi,fi->fp", rel, np.stack([-axis_s[:, 1], axis_s[:, 0]], axis=-1))
@@ -980,7 +989,7 @@ def preprocess(rec: Recording, *, mm_per_unit=None, frames=None, max_gap=0, n_po
     x_head = np.nanmedian(np.where(M[:, 0], X[:, 0], np.nan))
     X = X - (0.0 if not np.isfinite(x_head) else x_head)
     X, Y = np.where(M, X, np.nan), np.where(M, Y, np.nan)
-    notes.append(f"swimming axis smoothed over {2 * half + 1} frames ({(2 * half + 1) / fps:.3g} s)")
+    notes.append(f"swimming axis smoothed over {2 * r_win + 1:.3g} frames ({(2 * r_win + 1) / fps:.3g} s)")
 
     # Frames whose smoothing window is cut by the recording's ends carry part of the undulation
     # in the axis; they are dropped when enough frames remain.
