@@ -328,7 +328,6 @@ def run(quick: bool) -> dict:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from diffgait import sweep
 
     size = dict(sets=512, reps=3, copy=32 << 20, grad=2, steps=200, big=10_000, small=2_000) if quick \
         else dict(sets=1024, reps=25, copy=512 << 20, grad=16, steps=500, big=1_000_000, small=200_000)
@@ -427,8 +426,8 @@ def plot(res: dict, path: Path) -> None:
     b.plot(ns, ts, "o-", label="compiled (second run in the process)")
     b.plot(ns, cold, "s--", color="gray", label="first run (compile included)")
     b.plot([0, ns[1]], [0, ts[0] / ns[0] * ns[1]], "k:", label="linear from the smaller run")
-    for n, t, key, dx in zip(ns, ts, ("sweep_small_peak_rss_mb", "sweep_big_peak_rss_mb"), (8, -150)):
-        b.annotate(f"{t:.2g} s, peak RSS {res[key]:.0f} MB", (n, t), textcoords="offset points", xytext=(dx, -14),
+    for n, t, key, dx in zip(ns, ts, ("sweep_small_peak_rss_mb", "sweep_big_peak_rss_mb"), (8, -120)):
+        b.annotate(f"{t:.2g} s, peak RSS {res[key]:.0f} MB", (n, t), textcoords="offset points", xytext=(dx, -22),
                    fontsize=8)
     b.set_xlabel("parameter sets in the sweep")
     b.set_ylabel("wall time, s")
