@@ -41,6 +41,8 @@ def register(sub) -> None:
     p.add_argument("--harmonics", type=int, default=3, metavar="N", help="terms of eq (10) (default 3)")
     p.add_argument("--phase-degree", type=int, default=1, metavar="D",
                    help="degree of the phase function along the body (1: constant wavelength)")
+    p.add_argument("--envelope-degree", type=int, default=2, metavar="D",
+                   help="degree of the envelope polynomial in x/L (default 2, quadratic)")
     p.add_argument("--segment-length", type=float, default=None, metavar="MM",
                    help="tail-angle files: segment length in mm")
     p.add_argument("--degrees", action="store_true", help="tail-angle files: angles in degrees (default radians)")
@@ -78,9 +80,10 @@ def run(args: argparse.Namespace) -> int:
     from diffgait import data, fit, robots
     from diffgait._io import atomic_write_text
 
-    for name, v in (("--points", args.points), ("--harmonics", args.harmonics), ("--phase-degree", args.phase_degree)):
-        if v < 1 or (name == "--points" and v < 3):
-            raise ValueError(f"{name} {v} is too small (--points >= 3, --harmonics >= 1, --phase-degree >= 1)")
+    for name, v, lo in (("--points", args.points, 3), ("--harmonics", args.harmonics, 1),
+                        ("--phase-degree", args.phase_degree, 1), ("--envelope-degree", args.envelope_degree, 0)):
+        if v < lo:
+            raise ValueError(f"{name} {v} must be >= {lo}")
     if args.fill_gaps < 0:
         raise ValueError(f"--fill-gaps {args.fill_gaps} must be >= 0")
     if not _m.isfinite(args.min_score):
@@ -91,7 +94,8 @@ def run(args: argparse.Namespace) -> int:
                     unit=args.unit, segment_length=seg, degrees=args.degrees, relative=args.relative)
     mid = data.preprocess(rec, mm_per_unit=args.scale, frames=data.parse_frames(args.frames),
                           max_gap=args.fill_gaps, n_points=args.points)
-    res = fit.fit_midlines(mid, harmonics=args.harmonics, phase_degree=args.phase_degree)
+    res = fit.fit_midlines(mid, harmonics=args.harmonics, phase_degree=args.phase_degree,
+                           envelope_degree=args.envelope_degree)
     rep = fit.fit_report(res, jackknife=fit.cycle_jackknife(res) if args.jackknife else None)
     attribution = data.attribution_for(args.file)
     if attribution:
