@@ -574,6 +574,17 @@ def _save_checkpoint(path: Path, state: OptState, history: dict, meta: dict) -> 
     _io.atomic_write_bytes(path, buf.getvalue())
 
 
+def _flat(d: dict, prefix: str = "") -> dict:
+    """``{"config": {"seed": 1}}`` -> ``{"config.seed": 1}`` (so a mismatch names one setting)."""
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
 def _load_checkpoint(path: Path, template: OptState, meta: dict):
     if not path.exists():
         raise ValueError(f"no checkpoint to resume: {path} does not exist")
@@ -588,7 +599,9 @@ def _load_checkpoint(path: Path, template: OptState, meta: dict):
     if saved.get("version") != _CHECKPOINT_VERSION:
         raise ValueError(f"{path} has checkpoint version {saved.get('version')!r}; this diffgait reads version "
                          f"{_CHECKPOINT_VERSION}: start a new run in another directory")
-    for key in sorted(set(saved) | set(meta)):
+    saved, meta = _flat(saved), _flat(json.loads(json.dumps(meta)))
+    first = ("diffgait_version", "preset")
+    for key in [k for k in first if k in saved or k in meta] + sorted((set(saved) | set(meta)) - set(first)):
         if saved.get(key) != meta.get(key):
             raise ValueError(f"checkpoint {path} was written with {key} = {json.dumps(saved.get(key))}, this run has "
                              f"{key} = {json.dumps(meta.get(key))}; resume with the same settings or use another directory")

@@ -363,5 +363,9 @@ def test_killed_process_resumes_to_the_uninterrupted_result(tmp_path, capsys):
     resumed = json.loads(out)
     code, out, _ = _cli(capsys, "optimize", "--config", str(cfg), "--steps", "40", "--json", "--quiet")
     whole = json.loads(out)
+    code, _, err = _cli(capsys, "optimize", "--config", str(cfg), "--preset", "manta", "--checkpoint", str(ck),
+                        "--resume", "--quiet")
+    assert code == 2 and 'written with preset = "knifefish8", this run has preset = "manta"' in err
+    assert err.count("\n") == 1
     assert resumed["steps"] == whole["steps"] == 40
     assert resumed["optimised"] == whole["optimised"] and resumed["final_loss_per_start"] == whole["final_loss_per_start"]
