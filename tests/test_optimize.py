@@ -369,3 +369,22 @@ def test_killed_process_resumes_to_the_uninterrupted_result(tmp_path, capsys):
     assert err.count("\n") == 1
     assert resumed["steps"] == whole["steps"] == 40
     assert resumed["optimised"] == whole["optimised"] and resumed["final_loss_per_start"] == whole["final_loss_per_start"]
+
+
+def test_fit_target_tables_from_diffgait_gait_load_alike_and_enter_the_problem(tmp_path, capsys):
+    for suffix in ("json", "csv"):
+        assert cli.main(["gait", "--preset", "knifefish8", "--m", "1.4", "--out", str(tmp_path / f"g.{suffix}")]) == 0
+    tj, aj = optimize_job._load_target(str(tmp_path / "g.json"), 8)
+    tc, ac = optimize_job._load_target(str(tmp_path / "g.csv"), 8)
+    np.testing.assert_allclose(tj, tc, atol=1e-6)
+    np.testing.assert_allclose(aj, ac, atol=1e-7)
+    ref = dg.ray_angles(tj, PRESET.rays(), PRESET.gait_params(m=1.4, harmonics=3))
+    np.testing.assert_allclose(aj, ref, atol=1e-8)
+    with pytest.raises(ValueError, match="needs 3 joint columns"):
+        optimize_job._load_target(str(tmp_path / "g.json"), 3)
+    (tmp_path / "bad.json").write_text("{}")
+    with pytest.raises(ValueError, match="is not a gait table"):
+        optimize_job._load_target(str(tmp_path / "bad.json"), 8)
+    cfg = optimize_job.JobConfig(fit_target=str(tmp_path / "g.json"), fit_weight=2.0)
+    _, problem, _, _ = optimize_job.build_problem(cfg)
+    assert problem.fit.weight == 2.0 and np.shape(problem.fit.target) == np.shape(ref)
