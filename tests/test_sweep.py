@@ -7,6 +7,7 @@ import os
 import socket
 import subprocess
 import sys
+import time
 
 import jax
 import jax.numpy as jnp
@@ -381,3 +382,30 @@ def test_two_processes_with_jax_distributed(tmp_path):
     one = sweep.run_sweep(sweep.make_space(PRESET, args[4:7:2]), RMS, chunk_size=512)
     for c in one.columns:
         np.testing.assert_array_equal(res.columns[c], one.columns[c])
+
+
+def test_sigkilled_cli_sweep_resumes(tmp_path):
+    """A real kill (SIGKILL mid-sweep), then --resume: finished chunks kept, the rest computed."""
+    target = tmp_path / "slow.json"  # a long target file makes each point cost about a millisecond
+    assert cli.main(["gait", "--preset", "knifefish8", "--m", "1.2", "--harmonics", "3", "--rate", "1000",
+                     "--cycles", "2", "--out", str(target)]) == 0
+    out = tmp_path / "k.npz"
+    args = ["sweep", "--preset", "knifefish8", "--grid", "m=0.6:1.8:12", "--grid", "wavelength_mm=200:400:256",
+            "--objective", f"fit:{target}", "--chunk", "512", "--out", str(out), "--no-progress"]
+    proc = subprocess.Popen([sys.executable, "-m", "diffgait"] + args, env=_cli_env(),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    first = tmp_path / "k.npz.parts" / "chunk_000000.npz"
+    deadline = time.time() + 120
+    while not first.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.01)
+    proc.kill()
+    proc.wait()
+    assert first.exists() and not out.exists(), "the sweep finished before it could be killed"
+    kept = sorted(p.name for p in first.parent.glob("chunk_*.npz"))
+    space = sweep.make_space(PRESET, args[4:7:2])
+    objective = sweep.make_objective(f"fit:{target}", PRESET)
+    res = sweep.run_sweep(space, objective, out=out, resume=True)
+    assert len(res.computed) == res.meta["n_chunks"] - len(kept) and not set(res.computed) & {int(p[6:12]) for p in kept}
+    whole = sweep.run_sweep(space, objective, chunk_size=512)
+    for c in whole.columns:
+        np.testing.assert_array_equal(res.columns[c], whole.columns[c])
