@@ -234,3 +234,15 @@ def test_real_recordings_load():
     mid = data.preprocess(lam)
     assert mid.length * 1e3 == pytest.approx(155, abs=3)  # the data README: about 155 mm
     assert data.attribution_for(REAL / "lamprey_midlines.csv").startswith("Recordings from the R package fishmechr")
+
+
+def test_pixel_scale_gives_metres():
+    rec, _ = _synthetic_recording(frames=100, points=12)
+    px = data.Recording(t=rec.t, frame=rec.frame, xy=rec.xy * 4000.0, mask=rec.mask, point_names=rec.point_names,
+                        unit="px", fps=50.0, source="synthetic")  # 4 px per mm
+    unscaled = data.preprocess(px, steady=None)
+    assert unscaled.unit == "px" and unscaled.length_m is None
+    assert unscaled.length == pytest.approx(800.0, rel=1e-3)
+    scaled = data.preprocess(px, steady=None, mm_per_unit=0.25)
+    assert scaled.unit == "m" and scaled.length_m == pytest.approx(0.2, rel=1e-3)
+    np.testing.assert_allclose(scaled.y, unscaled.y, atol=1e-12)  # body lengths do not depend on the scale

@@ -208,6 +208,11 @@ def test_to_preset_respects_limits(lamprey):
     peak = nonharmonic.wave_peak(float(big.params.m), 3)
     ratio = np.arcsin(np.abs(np.asarray(pg.params.envelope(preset.rays().positions))) / 0.08) * peak / lim
     assert pg.amplitude_factor < 1 and ratio.max() == pytest.approx(0.98, rel=1e-9)
+    # exact ray angles: sin(theta_max) = f_e(x_i) * peak / r_i
+    pg = fit.to_preset(big, preset, angle="exact")
+    reach = np.abs(np.asarray(pg.params.envelope(preset.rays().positions))) * peak / 0.08
+    assert np.arcsin(reach).max() / lim[0] == pytest.approx(0.98, rel=1e-9)
+    assert np.abs(pg.angles).max() <= 0.98 * lim[0] * (1 + 1e-9)
 
 
 def test_to_serial_preset_scales_into_joint_limits(lamprey):
