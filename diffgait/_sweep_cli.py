@@ -54,7 +54,11 @@ def run(args) -> int:
     if args.coordinator is not None or args.num_processes is not None or args.process_id is not None:
         if None in (args.coordinator, args.num_processes, args.process_id):
             raise ValueError("--coordinator, --num-processes and --process-id go together")
-        jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
+        try:
+            jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
+        except RuntimeError as e:  # e.g. the backend was started first, or the coordinator is unreachable
+            raise ValueError(f"jax.distributed.initialize({args.coordinator!r}, {args.num_processes}, "
+                             f"{args.process_id}) failed: {str(e).splitlines()[0]}") from None
     if args.top < 0:
         raise ValueError(f"--top {args.top} must be >= 0")
     if not args.grid:
