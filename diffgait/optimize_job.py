@@ -240,13 +240,13 @@ def _build_problem(config: JobConfig):
     def objective(p):
         return hydro.objective(name, preset, p, model=model, speed=speed)
 
-    power_fn = None
-    if config.power_budget_w is not None:
-        @jax.jit
-        def power_fn(p):
-            if name == "thrust":
-                return hydro.evaluate(preset, p, speed=speed, model=model).power
-            return hydro.evaluate(preset, p, self_propelled=True, model=model).power
+    @jax.jit
+    def power(p):  # W at the objective's operating point
+        if name == "thrust":
+            return hydro.evaluate(preset, p, speed=speed, model=model).power
+        return hydro.evaluate(preset, p, self_propelled=True, model=model).power
+
+    power_fn = None if config.power_budget_w is None else power
 
     baseline = preset.gait_params(backward=config.backward)
     base_value = float(objective(baseline))
