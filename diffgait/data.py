@@ -34,8 +34,9 @@ Preprocessing (``preprocess``), in order:
 3. short-gap interpolation (optional);
 4. primary swimming axis: the per-frame principal axis of the points, oriented head to tail,
    and the head position, both smoothed by a local-linear fit over a uniform window one
-   tail-beat period long;
+   tail-beat period long (fractional weights at its two ends);
    this removes heading changes and drift (swimming and flow) but keeps the undulation;
+   frames within half a period of the recording's ends, whose window is cut, are dropped;
 5. body frame: ``x`` along the smoothed axis from the head, ``y`` to its left;
 6. resampling by arc length to ``n_points`` stations (each keypoint sits at its median arc
    length along the body; linear interpolation between valid keypoints, stations outside the
