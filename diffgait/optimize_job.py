@@ -47,7 +47,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from diffgait import _io, gaits, losses, optimize, robots, waves
+from diffgait import _io, gaits, losses, nonharmonic, optimize, robots, waves
 
 __all__ = ["JobConfig", "load_config", "build_problem", "run_job", "write_outputs", "OBJECTIVE_UNITS"]
 
@@ -310,6 +310,20 @@ def constraints_json(problem: optimize.Problem, params, samples: int = 1024) -> 
     return out
 
 
+def _at_bound(params, space, rel: float = 0.005) -> list[str]:
+    """Names of the parameters within ``rel`` (relative) of a bound of their range: the range,
+    not the objective, stopped them."""
+    out = []
+    checks = [("frequency_hz", float(params.frequency), space.frequency_range),
+              ("wavelength_mm", float(params.wavelength), space.wavelength_range)]
+    if params.m is not None:
+        checks.append(("m", float(params.m), nonharmonic.M_RANGE))
+    for name, v, (lo, hi) in checks:
+        if v <= lo * (1 + rel) or v >= hi * (1 - rel):
+            out.append(name)
+    return out
+
+
 def joint_table(preset, params, angle, rate: float = 50.0):
     """(times s, joint names, angles rad (S, J)) over one period of a gait."""
     from diffgait import chain
@@ -339,6 +353,10 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
     optimised["soft_harmonic_count"] = float(problem.space.soft_count(result.raw))
     if isinstance(result.params, optimize.GatedGaitParams):
         optimised["gates"] = np.asarray(result.params.gates, dtype=float).round(6).tolist()
+    space = problem.space
+    optimised["bounds"] = {"frequency_hz": list(space.frequency_range),
+                           "wavelength_mm": [1000 * v for v in space.wavelength_range], "m": list(nonharmonic.M_RANGE)}
+    optimised["at_bound"] = _at_bound(final, space)
     doc = {
         "preset": preset.name,
         "objective_name": config.objective,

@@ -284,6 +284,8 @@ def test_default_run_beats_the_analytic_baseline_within_every_constraint(default
     assert lo <= p["frequency_hz"] <= hi and dg.M_RANGE[0] <= p["m"] <= dg.M_RANGE[1]
     lo, hi = PRESET.wavelength_bounds
     assert 1000 * lo <= p["wavelength_mm"] <= 1000 * hi
+    assert p["bounds"]["wavelength_mm"] == pytest.approx([1000 * lo, 1000 * hi])
+    assert set(p["at_bound"]) <= {"frequency_hz", "wavelength_mm", "m"}
     # the CSV is the optimised gait in degrees, and matches the library's table
     rows = np.loadtxt(out / "gait.csv", delimiter=",", skiprows=1)
     final = dg.GaitParams(envelope=waves.ControlPointEnvelope(jnp.asarray(np.asarray(p["envelope_at_rays_mm"]) / 1000),
