@@ -75,8 +75,6 @@ def _gait_csv(t, names, angles_rad) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Execute ``diffgait fit`` (errors are ``ValueError``: one line, exit 2, via ``cli.main``)."""
-    import math as _m
-
     from diffgait import data, fit, robots
     from diffgait._io import atomic_write_text
 
@@ -86,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"{name} {v} must be >= {lo}")
     if args.fill_gaps < 0:
         raise ValueError(f"--fill-gaps {args.fill_gaps} must be >= 0")
-    if not _m.isfinite(args.min_score):
+    if not math.isfinite(args.min_score):
         raise ValueError(f"--min-score {args.min_score} must be a finite number")
     preset = robots.get_preset(args.to_preset) if args.to_preset else None
     seg = None if args.segment_length is None else args.segment_length * 1e-3

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 import _synth
 from diffgait import data
@@ -161,6 +163,27 @@ def test_fill_gaps_linear_and_bounded():
     xy2, m2 = data.fill_gaps(np.where(mask[..., None], xy, np.nan), mask, 3)
     assert m2[3:5, 0].all() and not m2[6:10, 1].any() and not m2[0, 1]
     np.testing.assert_allclose(xy2[3:5, 0], xy[3:5, 0], atol=1e-12)
+
+
+@given(st.lists(st.booleans(), min_size=10, max_size=30), st.integers(0, 5))
+def test_fill_gaps_property(valid, max_gap):
+    # filled samples lie on the straight line through the valid neighbours (numpy interp), and
+    # only interior gaps of at most max_gap frames are filled
+    F = len(valid)
+    ok = np.array(valid)
+    xy = np.stack([np.arange(F) ** 2.0, -3.0 * np.arange(F)], -1)[:, None, :]
+    xy2, m2 = data.fill_gaps(np.where(ok[:, None, None], xy, np.nan), ok[:, None], max_gap)
+    assert np.all(m2[ok, 0])
+    idx = np.flatnonzero(ok)
+    for i in np.flatnonzero(~ok):
+        inside = idx.size > 0 and idx[0] < i < idx[-1]
+        if inside:
+            lo, hi = idx[idx < i][-1], idx[idx > i][0]
+            assert m2[i, 0] == (hi - lo - 1 <= max_gap)
+        else:
+            assert not m2[i, 0]
+        if m2[i, 0]:
+            np.testing.assert_allclose(xy2[i, 0], [np.interp(i, idx, xy[idx, 0, c]) for c in range(2)], rtol=1e-12)
 
 
 def test_dominant_frequency_matches_numpy_periodogram():
