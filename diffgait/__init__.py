@@ -1,5 +1,24 @@
 """diffgait: differentiable gait planning for multi-joint robotic fish (re-exports only)."""
 
+from diffgait.chain import (
+    Chain,
+    JointHarmonics,
+    chain_angles,
+    chain_harmonics,
+    chain_joints,
+    check_chain,
+    cycle_times,
+    forward_kinematics,
+    harmonic_drive,
+    joint_harmonics,
+    link_angles,
+    preset_angles,
+    relative_angles,
+)
+from diffgait.data import DATA_ATTRIBUTION, Midlines, Recording, dominant_frequency, fill_gaps, preprocess
+from diffgait.data import load as load_recording
+from diffgait.export import ServoTable, preset_export, read_c_header, servo_table
+from diffgait.fit import FitResult, PresetGait, WaveParams, fit_midlines, fit_report, initial_guess, m_from_u, to_preset
 from diffgait.gaits import (
     ANGLE_FORMS,
     GaitParams,
@@ -11,6 +30,17 @@ from diffgait.gaits import (
     ray_tips,
     safe_arcsin,
     sample_times,
+)
+from diffgait.hydro import (
+    OBJECTIVES,
+    Performance,
+    body_drag,
+    cost_of_transport,
+    fin_loads,
+    lighthill,
+    objective,
+    self_propelled_speed,
+    virtual_mass,
 )
 from diffgait.nonharmonic import (
     M_RANGE,
@@ -25,7 +55,33 @@ from diffgait.nonharmonic import (
     unit_wave,
     wave_peak,
 )
+from diffgait.losses import ServoLimits, constraint_margins, constraint_penalty, harmonic_cost, waveform_fit_loss
+from diffgait.optimize import (
+    FitTerm,
+    GaitSpace,
+    GatedGaitParams,
+    OptState,
+    Problem,
+    RawParams,
+    finalise,
+    make_optimizer,
+    optimise,
+    project_to_limits,
+    rounded_gait,
+)
 from diffgait.robots import PRESETS, ChainSpec, Preset, get_preset, preset_names
+from diffgait.sweep import (
+    SweepResult,
+    gait_table,
+    gait_tables,
+    load_result,
+    make_objective,
+    make_space,
+    phase_basis,
+    ray_coefficients,
+    run_sweep,
+    scale_envelope,
+)
 from diffgait.waves import (
     ControlPointEnvelope,
     ExponentialEnvelope,

@@ -34,6 +34,7 @@ import dataclasses
 import math
 
 import jax.numpy as jnp
+import numpy as np
 
 from diffgait import gaits, waves
 
@@ -76,6 +77,34 @@ class Preset:
     chain: ChainSpec | None = None
     chain_on_ray: int | None = None
     speed_limit: float = _SERVO_SPEED
+    frequency_range: tuple[float, float] = (0.25, 2.0)
+    wavelength_range: tuple[float, float] | None = None
+    # Hydrodynamics (``diffgait.hydro``), SI; every value chosen (the paper prints none):
+    water_density: float = 1000.0  # kg/m^3, fresh water (a lab tank)
+    drag_coefficient: float = 0.5  # body drag C_D on drag_area, a blunt robot hull with appendages
+    drag_area: float = 0.004  # m^2, frontal area S of the hull (80 x 60 mm ellipse for knifefish8)
+    tail_span: float = 0.080  # m, span at the trailing edge for the virtual mass (the ray length)
+    fin_normal_coefficient: float = 1.5  # C_N of the fin's quadratic normal force (flat plate 1.2-2)
+    fin_tangential_coefficient: float = 0.0  # C_T of an optional skin-friction term (off)
+    mass: float = 1.5  # kg, for the cost of transport
+    nominal_speed: float = 0.0  # m/s, where "thrust" is evaluated by default (0: bollard thrust)
+
+    @property
+    def wavelength_bounds(self) -> tuple[float, float]:
+        """(low, high) wavelength an optimiser may use, m.
+
+        ``wavelength_range`` if set, else derived from the rays: at least 4 ray spacings (the
+        shortest wave the rays resolve, as argued for knifefish8) and at most 4 fin lengths
+        (a quarter wave on the fin, near pure oscillation); with fewer than two rays, half to
+        twice the default wavelength. ``frequency_range`` (default 0.25-2 Hz, chosen:
+        servo-friendly rates around the presets' 0.28-1 Hz) bounds the frequency likewise.
+        """
+        if self.wavelength_range is not None:
+            return self.wavelength_range
+        if len(self.ray_positions) < 2:
+            return (self.wavelength / 2, self.wavelength * 2)
+        fin = max(self.ray_positions) - min(self.ray_positions)
+        return (4 * fin / (len(self.ray_positions) - 1), 4 * fin)
 
     @property
     def kind(self) -> str:
@@ -105,6 +134,13 @@ def _rays(n, spacing, length):
     return tuple(i * spacing for i in range(n)), (length,) * n, tuple(f"ray{i + 1}" for i in range(n))
 
 
+def _coeffs(*c) -> waves.PolynomialEnvelope:
+    """A polynomial envelope with numpy float64 coefficients: building the presets at import makes
+    no JAX array, so importing diffgait neither fixes the precision before the CLI turns float64
+    on nor initialises the backend before ``jax.distributed.initialize``."""
+    return waves.PolynomialEnvelope(np.asarray(c, dtype=np.float64))
+
+
 def _paper_chain(names):
     return ChainSpec(
         link_lengths=(0.170, 0.120),
@@ -125,22 +161,25 @@ def _build() -> dict[str, Preset]:
             description="eight-ray undulating fin (MPF prototype, Sec. IV, Fig. 12)",
             ray_positions=kx, ray_lengths=kl, ray_names=kn, ray_limits=(_RAY_LIMIT,) * 8,
             frequency=1.0, wavelength=0.280,
-            envelope=waves.PolynomialEnvelope(jnp.asarray([0.035])),
+            envelope=_coeffs(0.035),
+            nominal_speed=0.10,  # hydro, chosen: near its default gait's self-propelled speed
         ),
         "manta": Preset(
             name="manta",
             description="robotic manta ray: three parallel rays, the middle one a 2-link chain (Sec. IV, Fig. 9-11)",
             ray_positions=mx, ray_lengths=ml, ray_names=mn, ray_limits=(_RAY_LIMIT,) * 3,
             frequency=0.5, wavelength=0.500,
-            envelope=waves.PolynomialEnvelope(jnp.asarray([0.030, 0.0, 1.0])),
+            envelope=_coeffs(0.030, 0.0, 1.0),
             chain=_paper_chain(("ray2", "ray2_joint2")), chain_on_ray=1,
+            tail_span=0.300, drag_area=0.010, mass=2.0, nominal_speed=0.05,  # hydro, chosen
         ),
         "paper-serial": Preset(
             name="paper-serial",
             description="the paper's serial example: links 170 and 120 mm on f_e = 0.001 x^2, lambda = 1200 mm (eq 12)",
             ray_positions=(), ray_lengths=(), ray_names=(), ray_limits=(),
-            frequency=1 / 3.6, wavelength=1.200, envelope=waves.quadric_envelope(0.001),
+            frequency=1 / 3.6, wavelength=1.200, envelope=_coeffs(0.0, 0.0, 1.0),  # quadric_envelope(0.001)
             chain=_paper_chain(("joint1", "joint2")),
+            tail_span=0.060, drag_area=0.003, mass=1.0, nominal_speed=0.10,  # hydro, chosen
         ),
     }
 

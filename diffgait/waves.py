@@ -102,7 +102,7 @@ Envelope = Union[PolynomialEnvelope, ExponentialEnvelope, ControlPointEnvelope]
 
 def quadric_envelope(c2_per_mm: float = 0.001) -> PolynomialEnvelope:
     """The paper's ``f_e = c x^2`` with c in 1/mm (x, f_e in mm), as an SI envelope."""
-    return PolynomialEnvelope(jnp.asarray([0.0, 0.0, c2_per_mm * 1000.0]))
+    return PolynomialEnvelope(np.asarray([0.0, 0.0, c2_per_mm * 1000.0], dtype=np.float64))
 
 
 def check_positive(name: str, value, unit: str = "") -> None:
