@@ -995,6 +995,17 @@ def load_result(path) -> SweepResult:
 # The objective map
 
 
+def _map_axes(fig, ax, mappable, label, cols, xn, yn, best):
+    """Colour bar, axis names and the best point's star on a two-parameter objective map."""
+    fig.colorbar(mappable, ax=ax, label=label)
+    ax.set_xlabel(xn)
+    ax.set_ylabel(yn)
+    if best is not None:
+        ax.plot(cols[xn][best], cols[yn][best], marker="*", color="red", markersize=14, linestyle="none",
+                label="best")
+        ax.legend(loc="upper right")
+
+
 def plot_map(result: SweepResult, path, *, title: str | None = None) -> None:
     """Write a PNG of the objective over the sweep's first two varying axes.
 
@@ -1025,24 +1036,11 @@ def plot_map(result: SweepResult, path, *, title: str | None = None) -> None:
         grid = np.full((len(yv), len(xv)), -np.inf)
         np.maximum.at(grid, (yi, xi), np.where(np.isnan(obj), -np.inf, obj))
         grid[np.isneginf(grid)] = np.nan
-        mesh = ax.pcolormesh(_edges(xv), _edges(yv), grid, shading="flat", cmap="viridis")
-        fig.colorbar(mesh, ax=ax, label=label)
-        ax.set_xlabel(xn)
-        ax.set_ylabel(yn)
-        if best is not None:
-            ax.plot(cols[xn][best], cols[yn][best], marker="*", color="red", markersize=14, linestyle="none",
-                    label="best")
-            ax.legend(loc="upper right")
+        _map_axes(fig, ax, ax.pcolormesh(_edges(xv), _edges(yv), grid, shading="flat", cmap="viridis"),
+                  label, cols, xn, yn, best)
     elif len(varying) >= 2:
         xn, yn = varying[0], varying[1]
-        sc = ax.scatter(cols[xn], cols[yn], c=obj, s=8, cmap="viridis")
-        fig.colorbar(sc, ax=ax, label=label)
-        ax.set_xlabel(xn)
-        ax.set_ylabel(yn)
-        if best is not None:
-            ax.plot(cols[xn][best], cols[yn][best], marker="*", color="red", markersize=14, linestyle="none",
-                    label="best")
-            ax.legend(loc="upper right")
+        _map_axes(fig, ax, ax.scatter(cols[xn], cols[yn], c=obj, s=8, cmap="viridis"), label, cols, xn, yn, best)
     else:
         xn = varying[0] if varying else ("harmonics" if "harmonics" in cols else "index")
         hs = np.unique(cols["harmonics"]) if "harmonics" in cols and xn != "harmonics" else [None]
