@@ -313,6 +313,12 @@ def load_midline_csv(path, fps=None) -> Recording:
         _fail(path, "has an empty or non-numeric point number")
     points = np.unique(point_v)
     pi = np.searchsorted(points, point_v)
+    key = fi * points.size + pi
+    uk, first, counts = np.unique(key, return_index=True, return_counts=True)
+    if np.any(counts > 1):
+        i = int(first[np.argmax(counts > 1)])
+        _fail(path, f"frame {int(frame_v[i])}, point {point_v[i]:g} appears {int(counts.max())} times "
+                    f"(first on line {i + 2}); each (frame, point) needs one row")
     xy = np.full((grid.size, points.size, 2), np.nan)
     xy[fi, pi, 0] = a[:, col[xs[0]]]
     xy[fi, pi, 1] = a[:, col[ys[0]]]
