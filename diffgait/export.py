@@ -173,6 +173,11 @@ def servo_table(joints, t, angles, speeds, limits, speed_limit, *, rate, center_
         res = float(resolution_deg)
         lo = np.ceil((center_deg - lim_deg) / res - 1e-9)
         hi = np.floor((center_deg + lim_deg) / res + 1e-9)
+        if np.any(lo > hi):
+            j = int(np.argmax(lo > hi))
+            raise ValueError(f"joint {joints[j]}: no multiple of the {res:g} deg resolution lies within its "
+                             f"+-{lim_deg[j]:.3g} deg limit about the {float(center_deg):g} deg centre; "
+                             "use a finer resolution or a centre on the grid")
         counts = np.clip(np.round(command / res), lo, hi).astype(np.int64)
         command = counts * res
     return ServoTable(joints, np.asarray(t, float), angle_deg, command, counts, float(center_deg),

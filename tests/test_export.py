@@ -58,6 +58,9 @@ def test_limits_clamp_with_a_warning_or_refuse():
     # rounding never crosses a limit that is not a multiple of the resolution
     tab = E.servo_table(("a", "b"), t, a, v, np.radians([17.3, 40.6]), 10.0, rate=20.0, center_deg=90.0)
     assert np.max(tab.command_deg[:, 0]) == 107.0 and np.max(tab.command_deg[:, 1]) == 130.0
+    # a limit narrower than the step about an off-grid centre has no command inside it: refused, not crossed
+    with pytest.raises(ValueError, match="joint a: no multiple of the 1 deg resolution lies within"):
+        E.servo_table(("a", "b"), t, a, v, np.radians([0.2, 40.0]), 10.0, rate=20.0, center_deg=90.5)
 
 
 def test_speed_check_names_the_joint():
