@@ -1030,7 +1030,7 @@ def plot_map(result: SweepResult, path, *, title: str | None = None) -> None:
     fig, ax = plt.subplots(figsize=(6.4, 4.8), dpi=120)
     if len(varying) >= 2 and not space["random"]:
         xn, yn = varying[0], varying[1]
-        xv, yv = np.asarray(space["axes"][xn]), np.asarray(space["axes"][yn])
+        xv, yv = np.unique(space["axes"][xn]), np.unique(space["axes"][yn])  # sorted: a grid may run downward
         xi = np.searchsorted(xv, cols[xn])
         yi = np.searchsorted(yv, cols[yn])
         grid = np.full((len(yv), len(xv)), -np.inf)

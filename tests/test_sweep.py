@@ -187,6 +187,29 @@ def test_sweep_equals_direct_evaluation(grid_result):
     assert best["objective"] == pytest.approx(float(np.max(cols["objective"])))
 
 
+def test_map_cells_hold_their_points_for_unsorted_axis_values(tmp_path, monkeypatch):
+    import matplotlib.axes
+
+    space = sweep.make_space(PRESET, ["m=2,0.5,1.25", "wavelength_mm=450:150:3"], random=None)
+    res = sweep.run_sweep(space, RMS, chunk_size=8, batch=B)
+    seen = {}
+    real = matplotlib.axes.Axes.pcolormesh
+
+    def spy(self, x, y, c, **kw):
+        seen.setdefault("map", (np.asarray(x), np.asarray(y), np.asarray(c)))  # the map; later calls: colour bar
+        return real(self, x, y, c, **kw)
+
+    monkeypatch.setattr(matplotlib.axes.Axes, "pcolormesh", spy)
+    sweep.plot_map(res, tmp_path / "map.png")
+    cols = res.columns
+    x, y, c = seen["map"]
+    assert np.all(np.diff(x) > 0) and np.all(np.diff(y) > 0)
+    for i in range(len(cols["objective"])):
+        xi = np.searchsorted(x, cols["m"][i]) - 1
+        yi = np.searchsorted(y, cols["wavelength_mm"][i]) - 1
+        assert c[yi, xi] == cols["objective"][i]
+
+
 def test_chunk_size_and_batch_layout_do_not_change_numbers(grid_result):
     for chunk in (3, 12, None):  # 3 rounds up to the smallest chunk, 2 B
         other = sweep.run_sweep(GRID, RMS, chunk_size=chunk, batch=B)
