@@ -902,10 +902,13 @@ def run_sweep(space: Space, objective: Objective | Callable, *, out=None, max_me
         if stored is not None and f.exists():
             try:
                 with np.load(f) as z:
-                    results[k] = {c: z[c] for c in z.files}
-                continue
+                    part = {c: z[c] for c in z.files}
             except (OSError, ValueError, EOFError):
-                pass  # an unreadable part is recomputed
+                part = {}  # an unreadable part is recomputed
+            g, start, stop = plan[k]  # so is one that holds other points (written under another plan)
+            if np.array_equal(part.get("index"), np.arange(start, stop) + g * space.group_size):
+                results[k] = part
+                continue
         todo.append(k)
     bar = _Progress(len(mine), space.n_points, sys.stderr,
                     sys.stderr.isatty() if progress is None else bool(progress))

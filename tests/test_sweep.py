@@ -268,6 +268,17 @@ def test_killed_sweep_resumes_without_redoing_or_losing_chunks(tmp_path, grid_re
     assert again.computed == ()
     csv = (tmp_path / "s.csv").read_text().splitlines()
     assert csv[0] == "index,m,wavelength_mm,amplitude_mm,harmonics,objective" and len(csv) == 1 + GRID.n_points
+    # parts whose chunking differs from the plan resumed (another device count rounds the stored
+    # chunk size to another multiple) are recomputed, not joined as if they held the plan's points
+    out.unlink()
+    with pytest.raises(Killed):
+        sweep.run_sweep(GRID, RMS, out=out, chunk_size=8, batch=B, on_chunk=kill_after_two)
+    manifest = json.loads((parts / "manifest.json").read_text())
+    (parts / "manifest.json").write_text(json.dumps(dict(manifest, chunk_size=12)))
+    res = sweep.run_sweep(GRID, RMS, out=out, batch=B, resume=True)
+    assert res.meta["chunk_size"] == 12 and 1 in res.computed
+    for c in grid_result.columns:
+        np.testing.assert_array_equal(res.columns[c], grid_result.columns[c])
 
 
 def test_memory_budget():
