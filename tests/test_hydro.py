@@ -107,9 +107,15 @@ def test_reactive_preset_matches_closed_form_and_backward_mirrors():
 # ---- fin model -------------------------------------------------------------------------------------
 
 
+# a second harmonic breaks the half-period symmetry theta(t + T/2) = -theta(t), under which the
+# mean lateral force vanishes identically (and the vertical nearly so): it makes those oracles bite
+A2, C2 = 0.2, 0.7
+
+
 def _numpy_fin(A, k, w, U, r0, r1, L, C_N, C_T, n_t, n_x, n_s=48):
-    """Brute-force surface elements: theta = A sin(w t - k x), span r0 + r1 x, midpoint x cells,
-    uniform t, Gauss s; normals and areas from finite-difference tangents and np.cross."""
+    """Brute-force surface elements: theta = A sin(w t - k x) + A2 sin(2 (w t - k x) + C2), span
+    r0 + r1 x, midpoint x cells, uniform t, Gauss s; normals and areas from finite-difference
+    tangents and np.cross."""
     t = np.arange(n_t) / n_t * (2 * np.pi / w)
     x = (np.arange(n_x) + 0.5) / n_x * L
     sg, sw = np.polynomial.legendre.leggauss(n_s)
@@ -118,7 +124,7 @@ def _numpy_fin(A, k, w, U, r0, r1, L, C_N, C_T, n_t, n_x, n_s=48):
     span = r0 + r1 * X
 
     def pos(x, sig, t):
-        th = A * np.sin(w * t - k * x)
+        th = A * np.sin(w * t - k * x) + A2 * np.sin(2 * (w * t - k * x) + C2)
         s = sig * (r0 + r1 * x)
         return np.stack([x, s * np.sin(th), s * np.cos(th)], axis=-1)
 
@@ -144,8 +150,9 @@ def _fin_arrays(A, k, w, r0, r1, L, n_t, n_x):
     t = jnp.arange(n_t, dtype=jnp.float64) / n_t * (2 * jnp.pi / w)
     x = (jnp.arange(n_x, dtype=jnp.float64) + 0.5) / n_x * L
     ph = w * t[:, None] - k * x[None, :]
-    return (A * jnp.sin(ph), A * w * jnp.cos(ph), -A * k * jnp.cos(ph), r0 + r1 * x,
-            jnp.full((n_x,), L / n_x))
+    c2 = jnp.cos(2 * ph + C2)
+    return (A * jnp.sin(ph) + A2 * jnp.sin(2 * ph + C2), A * w * jnp.cos(ph) + 2 * A2 * w * c2,
+            -A * k * jnp.cos(ph) - 2 * A2 * k * c2, r0 + r1 * x, jnp.full((n_x,), L / n_x))
 
 
 @pytest.mark.parametrize("U, C_T", [(0.0, 0.0), (0.07, 0.02)])
@@ -155,8 +162,9 @@ def test_fin_loads_match_numpy_surface_elements(U, C_T):
     th, th_t, th_x, span, wts = _fin_arrays(A, k, w, r0, r1, L, 24, 20)
     perf = hydro.fin_loads(th, th_t, th_x, span, wts, U, density=RHO, normal_coefficient=1.4,
                            tangential_coefficient=C_T, span_nodes=24)
+    scale = abs(ref["thrust"]) + abs(ref["power"])
     for key in ("thrust", "power", "lateral", "vertical"):
-        scale = abs(ref["thrust"]) + abs(ref["power"])
+        assert abs(ref[key]) > 1e-2 * scale, key  # no oracle that is zero by symmetry
         assert float(getattr(perf, key)) == pytest.approx(ref[key], abs=1e-7 * scale), key
     assert perf.power - perf.thrust * U >= 0
 
