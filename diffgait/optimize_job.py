@@ -187,7 +187,7 @@ def _load_target(path: str, n_columns: int):
             t = np.asarray(doc["time_s"], dtype=float)
             a = np.asarray(doc["angles_deg"], dtype=float)
         else:
-            rows = list(csv.reader(io.StringIO(text)))
+            rows = [r for r in csv.reader(io.StringIO(text)) if r]
             data = np.asarray(rows[1:], dtype=float)
             t, a = data[:, 0], data[:, 1:]
     except (KeyError, ValueError, IndexError, TypeError):
@@ -195,6 +195,10 @@ def _load_target(path: str, n_columns: int):
     if a.ndim != 2 or a.shape[1] != n_columns or a.shape[0] != t.shape[0] or t.size < 2:
         raise ValueError(f"fit target {path} has angles of shape {list(a.shape)}; this preset needs "
                          f"{n_columns} joint columns, one row per time")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(a))):
+        raise ValueError(f"fit target {path} holds values that are not finite numbers")
+    if not np.any(a):
+        raise ValueError(f"fit target {path} has every angle zero; the fit term is relative to the target's size")
     return t, np.radians(a)
 
 

@@ -387,6 +387,16 @@ def test_fit_target_tables_from_diffgait_gait_load_alike_and_enter_the_problem(t
     (tmp_path / "bad.json").write_text("{}")
     with pytest.raises(ValueError, match="is not a gait table"):
         optimize_job._load_target(str(tmp_path / "bad.json"), 8)
+    text = (tmp_path / "g.csv").read_text()
+    (tmp_path / "blank.csv").write_text(text + "\n")  # a trailing blank line is no row
+    np.testing.assert_array_equal(optimize_job._load_target(str(tmp_path / "blank.csv"), 8)[1], ac)
+    lines = text.splitlines()
+    (tmp_path / "nan.csv").write_text("\n".join(lines[:3] + [lines[3].rsplit(",", 1)[0] + ",nan"] + lines[4:]))
+    with pytest.raises(ValueError, match="not finite"):  # a NaN would make every loss NaN
+        optimize_job._load_target(str(tmp_path / "nan.csv"), 8)
+    (tmp_path / "zero.json").write_text(json.dumps({"time_s": [0, 0.1], "angles_deg": [[0.0] * 8] * 2}))
+    with pytest.raises(ValueError, match="every angle zero"):  # the fit term divides by its size
+        optimize_job._load_target(str(tmp_path / "zero.json"), 8)
     cfg = optimize_job.JobConfig(fit_target=str(tmp_path / "g.json"), fit_weight=2.0)
     _, problem, _, _ = optimize_job.build_problem(cfg)
     assert problem.fit.weight == 2.0 and np.shape(problem.fit.target) == np.shape(ref)
