@@ -104,6 +104,21 @@ def test_reactive_preset_matches_closed_form_and_backward_mirrors():
     assert float(hydro.performance(KF, back, 0.1, model="reactive").efficiency) == 0.0
 
 
+def test_reactive_backward_gait_sheds_at_the_head():
+    # the manta's undulation envelope 0.03 + x^2 (m) differs at its ends: 30 mm with zero slope at the
+    # head ray (x = 0), 70 mm with slope 0.4 at the tail ray (x = 0.2); only the head's closed form fits
+    p, back = MANTA.gait_params(), MANTA.gait_params(backward=True)
+    k, w = 2 * math.pi / float(p.wavelength), 2 * math.pi * float(p.frequency)
+    m = math.pi * MANTA.water_density * MANTA.tail_span**2 / 4
+    for U in (0.0, -0.05):
+        a = 0.03  # head: h_x = a k cos(.)
+        expect = -m / 2 * (a**2 * w**2 / 2 - U**2 * a**2 * k**2 / 2)
+        assert float(hydro.performance(MANTA, back, U, model="reactive").thrust) == pytest.approx(expect, rel=1e-9)
+        a, slope = 0.07, 0.4  # tail, forward gait: h_x = slope sin(.) + a k cos(.)
+        expect = m / 2 * (a**2 * w**2 / 2 - U**2 * (slope**2 + a**2 * k**2) / 2)
+        assert float(hydro.performance(MANTA, p, -U, model="reactive").thrust) == pytest.approx(expect, rel=1e-9)
+
+
 # ---- fin model -------------------------------------------------------------------------------------
 
 
