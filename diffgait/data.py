@@ -588,7 +588,10 @@ def load_npy(path, fps=None, unit="unit") -> Recording:
             _fail(path, f"has no (frames, points, 2) array named points/midline/xy (keys: {', '.join(extra)})")
         arr = extra[key]
         if "fps" in extra and fps is None:
-            fps = float(np.asarray(extra["fps"]).ravel()[0])
+            v = np.asarray(extra["fps"])
+            if v.size != 1 or v.dtype.kind not in "fiu":
+                _fail(path, f"fps must be one number, got {v.dtype} of shape {v.shape}")
+            fps = float(v.ravel()[0])
     if arr.dtype.kind not in "fiu" or arr.ndim != 3 or arr.shape[-1] != 2:
         _fail(path, f"expected a numeric array of shape (frames, points, 2), got {arr.dtype} {arr.shape}")
     arr = arr.astype(float)
@@ -598,6 +601,8 @@ def load_npy(path, fps=None, unit="unit") -> Recording:
         if t.size != F or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
             _fail(path, f"t must be {F} increasing finite times")
         file_fps = (F - 1) / (t[-1] - t[0]) if F > 1 else None
+        if file_fps is not None and np.max(np.abs(np.diff(t) * file_fps - 1)) > 0.25:
+            _fail(path, "t is not evenly spaced (frames are taken as one sample period apart)")
         fps = _check_fps(path, fps, required=False)
         if fps is not None and file_fps is not None and abs(fps / file_fps - 1) > 0.01:
             _fail(path, f"--fps {fps:g} disagrees with the file's times ({file_fps:.6g} frames/s)")

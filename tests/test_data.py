@@ -93,6 +93,14 @@ def test_npz_and_npy(tmp_path, truth):
     with pytest.raises(ValueError, match="p.npz: --fps 30 disagrees"):
         np.savez(tmp_path / "p.npz", points=truth, t=np.arange(6) / 50.0)
         data.load(tmp_path / "p.npz", fps=30)
+    t_gap = np.arange(6) / 50.0
+    t_gap[3:] += 0.1  # five frames missing in the middle: not one sample period apart
+    np.savez(tmp_path / "gap.npz", points=truth, t=t_gap)
+    with pytest.raises(ValueError, match="gap.npz: t is not evenly spaced"):
+        data.load(tmp_path / "gap.npz")
+    np.savez(tmp_path / "nofps.npz", points=truth, fps=np.array([]))
+    with pytest.raises(ValueError, match="nofps.npz: fps must be one number"):
+        data.load(tmp_path / "nofps.npz")
 
 
 def test_tail_angles_chain_into_midlines():
