@@ -830,6 +830,8 @@ def dominant_frequency(y, mask, fps, fmin=None):
     freqs = np.fft.rfftfreq(n, 1.0 / fps)
     fmin = 2.0 * fps / F if fmin is None else fmin
     power[freqs < fmin] = 0
+    if not np.any(power > 0):
+        raise ValueError("the lateral displacement does not oscillate (no tail beat found); check the points")
     k = int(np.argmax(power * freqs ** 2))
     while 0 < k < power.size - 1 and power[k + 1] > power[k]:  # climb to the unweighted peak
         k += 1

@@ -203,6 +203,8 @@ def test_dominant_frequency_matches_numpy_periodogram():
     mask = np.ones(y.shape, bool)
     mask[50:53, 0] = False
     assert data.dominant_frequency(y, mask, fps) == pytest.approx(f, rel=2e-3)
+    with pytest.raises(ValueError, match="does not oscillate"):  # was 0 Hz, then a division by zero
+        data.dominant_frequency(np.zeros_like(y), mask, fps)
 
 
 def _synthetic_recording(**kw):
