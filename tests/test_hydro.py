@@ -442,6 +442,8 @@ def test_cli_evaluate_json_keys_and_values(capsys):
     assert doc["self_propelled_speed_m_s"] == pytest.approx(u, rel=1e-12) and doc["speed_m_s"] == doc[
         "self_propelled_speed_m_s"]
     assert doc["thrust_N"] == pytest.approx(float(hydro.body_drag(u, KF)), rel=1e-9)
+    # cost of transport P / (M g U), g = 9.80665 m/s^2
+    assert doc["cost_of_transport"] == pytest.approx(doc["power_W"] / (KF.mass * 9.80665 * u), rel=1e-12)
     assert main(["evaluate", "--preset", "paper-serial", "--speed", "0.05", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["model"] == "reactive" and doc["speed_m_s"] == 0.05 and "self_propelled_speed_m_s" not in doc
@@ -452,7 +454,8 @@ def test_cli_evaluate_table_and_errors(capsys):
     out = capsys.readouterr().out
     assert "thrust" in out and "efficiency" in out and "0.1 m/s" in out
     assert main(["evaluate", "--preset", "paper-serial", "--backward", "--self-propelled"]) == 0
-    assert "no net thrust" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "no net thrust" in out and "cost of transport  inf" in out  # no speed: no cost per distance
     for argv, msg in ((["--speed", "nan"], "finite"), (["--model", "fin", "--preset", "paper-serial"], "at least 2"),
                       (["--frequency", "-1"], "--frequency")):
         full = ["evaluate"] + (argv if "--preset" in argv else ["--preset", "knifefish8"] + argv)
