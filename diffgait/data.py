@@ -955,6 +955,11 @@ def preprocess(rec: Recording, *, mm_per_unit=None, frames=None, max_gap=0, n_po
         raise ValueError(f"{src}: only {int(frame_ok.sum())} frames have two or more valid points; need at least 8")
     lat0 = np.einsum("fpi,fi->fp", d, np.stack([-axis[:, 1], axis[:, 0]], axis=-1))
     f_rough = dominant_frequency(lat0[sel], (mask & frame_ok[:, None])[sel], fps)
+    if frames is not None:  # the estimate above cannot go below two cycles of the selection: check it
+        f_all = dominant_frequency(lat0, mask & frame_ok[:, None], fps)
+        if sel.sum() * f_all / fps < min_cycles:
+            raise ValueError(f"{src}: --frames {frames[0]}:{frames[1]} holds {sel.sum() * f_all / fps:.2g} cycle(s) of "
+                             f"the {f_all:.3g} Hz tail beat; a fit needs at least {min_cycles:g}")
     window = (1.0 / f_rough) if window_s is None else float(window_s)
     r_win = max(0.5 * (window * fps - 1), 0.5)  # a uniform window exactly one period long
     half = int(math.ceil(r_win))

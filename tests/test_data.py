@@ -244,6 +244,13 @@ def test_scale_and_frames(truth):
             data.parse_frames(bad)
 
 
+def test_a_frame_range_under_two_cycles_is_refused():
+    rec, _ = _synthetic_recording(frames=100, points=8)  # 2.5 Hz at 50 frames/s: 20 frames a cycle
+    with pytest.raises(ValueError, match=r"--frames 10:40 holds 1.5 cycle\(s\) of the 2.5 Hz tail beat"):
+        data.preprocess(rec, frames=(10, 40))  # (its own estimate would have said >= 3.3 Hz)
+    assert data.preprocess(rec, frames=(10, 60)).frame[0] == 10
+
+
 def test_steady_stretch_excludes_a_burst():
     rec, _ = _synthetic_recording(frames=300, points=8, turn_rate=0.0, velocity=(0.0, 0.0))
     xy = rec.xy.copy()
