@@ -1,8 +1,10 @@
-"""Shared by ``optimise_knifefish.py`` and ``optimise_manta.py``: run a preset's objectives over
-several gait spaces against the analytic baseline, score every gait on every objective, plot."""
+"""Shared by ``optimise_knifefish.py``, ``optimise_manta.py`` and ``harmonic_count.py``: their
+command line; run a preset's objectives over several gait spaces against the analytic baseline,
+score every gait on every objective, plot."""
 
 from __future__ import annotations
 
+import argparse
 import time
 from pathlib import Path
 
@@ -19,6 +21,15 @@ from diffgait import hydro, optimize_job  # noqa: E402
 UNITS = {"speed": " (m/s)", "thrust": " (N)", "efficiency": ""}
 LABELS = {"analytic": "analytic (eq 4)", "harmonic": "sine-opt", "nonharmonic": "nonharmonic-opt",
           "gated": "gated-opt"}
+
+
+def parse_args(description: str, argv, quick_help: str) -> tuple[argparse.Namespace, Path]:
+    """The experiments' command line, ``[--quick] [--out DIR]``: (args, output folder)."""
+    ap = argparse.ArgumentParser(description=description.splitlines()[0])
+    ap.add_argument("--out", default="results", help="output folder (default results/)")
+    ap.add_argument("--quick", action="store_true", help=quick_help)
+    args = ap.parse_args(argv)
+    return args, Path(args.out)
 
 
 def scorers(preset):

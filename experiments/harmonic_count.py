@@ -25,8 +25,8 @@ Run: ``python experiments/harmonic_count.py [--quick] [--out DIR]``.
 
 from __future__ import annotations
 
-import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -40,6 +40,9 @@ import matplotlib  # noqa: E402
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _optimise_common as common  # noqa: E402
 
 import diffgait as dg  # noqa: E402
 from diffgait import losses, optimize, optimize_job  # noqa: E402
@@ -122,11 +125,7 @@ def efficiency_study(n_max: int, steps: int, starts: int) -> dict:
 
 
 def main(argv=None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default="results", help="output folder (default results/)")
-    ap.add_argument("--quick", action="store_true", help="the fit study only, small (for tests)")
-    args = ap.parse_args(argv)
-    out = Path(args.out)
+    args, out = common.parse_args(__doc__, argv, "the fit study only, small (for tests)")
     t0 = time.time()
     if args.quick:
         doc = {"fit": fit_study(2, (1e-4,), steps=120, starts=2)}

@@ -24,7 +24,6 @@ Run: ``python experiments/optimise_knifefish.py [--quick] [--out DIR]``.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -49,11 +48,7 @@ from diffgait._io import atomic_write_text  # noqa: E402
 
 
 def main(argv=None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default="results", help="output folder (default results/)")
-    ap.add_argument("--quick", action="store_true", help="one objective, a few steps (for tests)")
-    args = ap.parse_args(argv)
-    out = Path(args.out)
+    args, out = common.parse_args(__doc__, argv, "one objective, a few steps (for tests)")
     preset = dg.get_preset("knifefish8")
     objectives = ("speed",) if args.quick else hydro.OBJECTIVES
     steps, starts = (10, 2) if args.quick else (300, 4)
