@@ -283,8 +283,8 @@ def make_space(preset: str | robots.Preset, grid=(), *, random: int | None = Non
         if int(random) != random or random < 1:
             raise ValueError(f"random = {random} must be a whole number >= 1 of points")
         random = int(random)
-    if int(seed) != seed:
-        raise ValueError(f"seed = {seed} must be a whole number")
+    if int(seed) != seed or not -2**63 <= int(seed) < 2**63:
+        raise ValueError(f"seed = {seed} must be a whole number in [-2^63, 2^63)")
     order = [n for n in AXES if n in axes]
     space = Space(preset.name, tuple(Axis(n, tuple(float(v) for v in axes[n])) for n in order),
                   harmonics, random, int(seed), bool(backward))

@@ -149,6 +149,8 @@ def test_space_validation():
         sweep.make_space(PRESET, ["m=1,2", "m=1"])
     with pytest.raises(ValueError, match="random = 0"):
         sweep.make_space(PRESET, ["m=1,2"], random=0)
+    with pytest.raises(ValueError, match=r"seed = 18446744073709551616 must be a whole number in"):
+        sweep.make_space(PRESET, ["m=1,2"], random=2, seed=2**64)  # was an OverflowError at run time
     s = sweep.make_space(PRESET, ["wavelength_mm=200,300", "m=1,2", "harmonics=1,3"])
     assert s.names == ("m", "wavelength_mm") and s.groups == (1, 3) and s.n_points == 8
     assert sweep.make_space(PRESET, ["frequency_hz=1,2"]).harmonics is None  # pure sine
