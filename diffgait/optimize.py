@@ -403,6 +403,8 @@ def init(problem: Problem, optimizer: optax.GradientTransformation, start: RawPa
         raise ValueError(f"starts = {starts} must be a whole number >= 1")
     if not (math.isfinite(init_scale) and init_scale >= 0):
         raise ValueError(f"init scale {init_scale:g} must be a finite number >= 0")
+    if int(seed) != seed or not -2**63 <= int(seed) < 2**63:
+        raise ValueError(f"seed = {seed} must be a whole number in [-2^63, 2^63)")
     key, sub = jax.random.split(jax.random.PRNGKey(int(seed)))
     leaves, treedef = jax.tree_util.tree_flatten(start)
     keys = jax.random.split(sub, len(leaves))

@@ -181,6 +181,9 @@ def test_bad_optimiser_names_and_settings_are_clear_errors():
         optimize.GaitSpace.from_preset(PRESET, waveform="square")
     with pytest.raises(ValueError, match="needs an objective or a waveform-fitting term"):
         optimize.Problem(SPACE)
+    problem = optimize.Problem(SPACE, fit=optimize.FitTerm(jnp.zeros(2), jnp.ones((2, 8))))
+    with pytest.raises(ValueError, match=r"seed = 18446744073709551616 must be a whole number in"):
+        optimize.init(problem, optimize.make_optimizer(), SPACE.from_gait(PRESET.gait_params()), seed=2**64)
 
 
 def test_projection_meets_every_limit_exactly_scaled():
