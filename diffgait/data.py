@@ -1015,7 +1015,7 @@ def preprocess(rec: Recording, *, mm_per_unit=None, frames=None, max_gap=0, n_po
     full = np.zeros(F, bool)
     full[half:F - half] = True
     use = sel & full if (sel & full).sum() >= max(8, int(math.ceil(min_cycles * fps / f_rough))) else sel
-    if not use.all():
+    if (sel & ~use).any():
         notes.append(f"{int((sel & ~use).sum())} frame(s) at the recording's ends dropped (axis window incomplete)")
     idx = np.flatnonzero(use)
     lo, hi = int(idx[0]), int(idx[-1]) + 1

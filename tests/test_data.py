@@ -248,7 +248,8 @@ def test_a_frame_range_under_two_cycles_is_refused():
     rec, _ = _synthetic_recording(frames=100, points=8)  # 2.5 Hz at 50 frames/s: 20 frames a cycle
     with pytest.raises(ValueError, match=r"--frames 10:40 holds 1.5 cycle\(s\) of the 2.5 Hz tail beat"):
         data.preprocess(rec, frames=(10, 40))  # (its own estimate would have said >= 3.3 Hz)
-    assert data.preprocess(rec, frames=(10, 60)).frame[0] == 10
+    mid = data.preprocess(rec, frames=(10, 60))
+    assert mid.frame[0] == 10 and not any("dropped" in n for n in mid.notes)  # none was: no "0 frame(s)" note
 
 
 def test_steady_stretch_excludes_a_burst():
