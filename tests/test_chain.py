@@ -251,13 +251,19 @@ def test_preset_tables_serial_and_manta():
     h = C.joint_harmonics(exact, 3)
     np.testing.assert_allclose(paper, C.harmonic_drive(t, h, 1 / 3.6, n_terms=1), atol=1e-9)
     assert np.max(np.abs(paper - exact)) == pytest.approx(float(np.max(h.first_harmonic_error)), rel=1e-6)
+    # the non-harmonic gait's drive keeps as many harmonics of the exact angles as the gait has terms
+    nh = serial_params(m=1.5, harmonics=3)
+    h3 = C.joint_harmonics(np.asarray(C.chain_angles(t, serial_chain(), nh)), 3)
+    np.testing.assert_allclose(C.preset_angles(t, SERIAL, nh, "paper"), C.harmonic_drive(t, h3, 1 / 3.6), atol=1e-9)
 
     assert C.preset_joint_names(MANTA) == ["ray1", "ray2", "ray2_joint2", "ray3"]
     mp = MANTA.gait_params()
     tm = jnp.asarray(C.cycle_times(float(mp.frequency), N))
     table = np.asarray(C.preset_angles(tm, MANTA, mp, "exact"))
     rays = np.asarray(dg.ray_angles(tm, MANTA.rays(), mp, "exact"))
-    flap = np.asarray(C.chain_angles(tm, C.preset_chain(MANTA), C.chain_params(MANTA, mp)))
+    # the flapping chain: links 170, 120 mm on eq (12), 0.001 x^2 (mm) with lambda = 1200 mm, sharing f
+    eq12 = dg.GaitParams(dg.PolynomialEnvelope(jnp.asarray([0.0, 0.0, 1.0])), jnp.asarray(1.2), mp.frequency)
+    flap = np.asarray(C.chain_angles(tm, C.Chain(jnp.asarray([0.170, 0.120])), eq12))
     np.testing.assert_allclose(table[:, [0, 3]], rays[:, [0, 2]], atol=1e-14)
     np.testing.assert_allclose(table[:, 1], rays[:, 1] + flap[:, 0], atol=1e-14)
     np.testing.assert_allclose(table[:, 2], flap[:, 1], atol=1e-14)
