@@ -284,7 +284,14 @@ def reactive_tip(tip_velocity, tip_slope, speed, mass, direction: int = 1) -> Pe
     return lighthill(tip_velocity, tip_slope, speed, mass, direction)
 
 
+def _check_count(name, value) -> None:
+    """``ValueError`` unless a resolution count is a whole number >= 1."""
+    if isinstance(value, bool) or int(value) != value or value < 1:
+        raise ValueError(f"{name} = {value} must be a whole number >= 1")
+
+
 def _period_times(frequency, samples: int):
+    _check_count("time_samples", samples)
     f = _float(frequency)
     return jnp.arange(int(samples), dtype=f.dtype) / (int(samples) * f)
 
@@ -392,6 +399,7 @@ def _cells(positions, subdivisions: int):
     """Midpoint cells along the fin: ``(xi, nodes, weights)``: the cells' fractions within a ray
     spacing ``(subdivisions,)``, and the node positions and weights ``((n - 1) * subdivisions,)``
     in m, segment by segment. ``positions`` (n,) increasing, m."""
+    _check_count("subdivisions", subdivisions)
     x = jnp.asarray(positions)
     n_sub = int(subdivisions)
     xi = (jnp.arange(n_sub, dtype=x.dtype) + 0.5) / n_sub  # (n_sub,)

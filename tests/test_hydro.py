@@ -422,6 +422,15 @@ def test_bad_preset_fields_are_named(field, value, match):
         hydro.objective("speed", bad, bad.gait_params())
 
 
+def test_resolution_counts_are_validated():
+    # a zero count used to give NaN (reactive) or a division error; a fraction was truncated silently
+    cases = (("reactive", "time_samples", 0), ("fin", "time_samples", 2.5), ("fin", "subdivisions", 0),
+             ("fin", "subdivisions", -2))
+    for model, name, value in cases:
+        with pytest.raises(ValueError, match=f"{name} = .* must be a whole number >= 1"):
+            hydro.performance(KF, KF.gait_params(), 0.05, model=model, **{name: value})
+
+
 def test_non_finite_speed_is_refused():
     for u in (math.nan, math.inf):
         with pytest.raises(ValueError, match="finite"):
