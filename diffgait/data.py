@@ -1005,6 +1005,7 @@ def preprocess(rec: Recording, *, mm_per_unit=None, frames=None, max_gap=0, n_po
         inside = (stations >= s_kp[vi[0]] - 1e-12 * L) & (stations <= s_kp[vi[-1]] + 1e-12 * L)
         M[i] = inside & (span <= max_skip + 1)
     X, Y = X / L, Y / L
+    M &= np.isfinite(X) & np.isfinite(Y)  # e.g. no head point within a frame's axis window: no origin
     x_head = np.nanmedian(np.where(M[:, 0], X[:, 0], np.nan))
     X = X - (0.0 if not np.isfinite(x_head) else x_head)
     X, Y = np.where(M, X, np.nan), np.where(M, Y, np.nan)

@@ -1,6 +1,7 @@
 """Loaders and preprocessing (diffgait.data): fixtures of every format, masking, bad files,
 body frame against a synthetic truth, the steady stretch, the real recordings."""
 
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -250,6 +251,15 @@ def test_a_frame_range_under_two_cycles_is_refused():
         data.preprocess(rec, frames=(10, 40))  # (its own estimate would have said >= 3.3 Hz)
     mid = data.preprocess(rec, frames=(10, 60))
     assert mid.frame[0] == 10 and not any("dropped" in n for n in mid.notes)  # none was: no "0 frame(s)" note
+
+
+def test_frames_without_an_origin_are_masked_not_nan():
+    rec, _ = _synthetic_recording(frames=200, points=10, turn_rate=0.0, velocity=(0.0, 0.0))
+    xy, mask = rec.xy.copy(), rec.mask.copy()
+    xy[80:120, 0], mask[80:120, 0] = np.nan, False  # the head lost for two periods: no origin there
+    mid = data.preprocess(dataclasses.replace(rec, xy=xy, mask=mask), steady=None)
+    assert np.all(np.isfinite(mid.x[mid.mask])) and np.all(np.isfinite(mid.y[mid.mask]))
+    assert not mid.mask[mid.frame == 100].any() and mid.mask[mid.frame == 60].all()
 
 
 def test_steady_stretch_excludes_a_burst():
