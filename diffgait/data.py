@@ -912,7 +912,8 @@ def preprocess(rec: Recording, *, mm_per_unit=None, frames=None, max_gap=0, n_po
         if not (math.isfinite(s) and s > 0):
             raise ValueError(f"--scale {mm_per_unit} mm per {unit} must be a finite number > 0")
         if unit == "m":
-            raise ValueError(f"{src}: coordinates are already in mm (from the file); drop --scale")
+            raise ValueError(f"{src}: coordinates are already in physical units (the file's mm, cm or m, or a "
+                             "segment length); drop --scale")
         xy, unit = xy * s * 1e-3, "m"
     if int(n_points) < 3:
         raise ValueError(f"n_points = {n_points} must be >= 3")

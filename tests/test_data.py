@@ -237,8 +237,11 @@ def test_scale_and_frames(truth):
         data.preprocess(rec, frames=(0, 3))
     with pytest.raises(ValueError, match=r"--scale -1 mm per px must be"):
         data.preprocess(rec, mm_per_unit=-1)
-    with pytest.raises(ValueError, match="already in mm"):
+    with pytest.raises(ValueError, match="already in physical units"):
         data.preprocess(data.load(FIX / "midline.csv"), mm_per_unit=0.1)
+    metres = data.load(FIX / "tail_angles.csv", format="tail-angles", fps=50, segment_length=0.01)
+    with pytest.raises(ValueError, match="already in physical units"):  # said "mm" for a file in metres
+        data.preprocess(metres, mm_per_unit=0.1)
     assert data.parse_frames("10:") == (10, None) and data.parse_frames(":5") == (None, 5)
     for bad in ("5", "a:b", "7:3"):
         with pytest.raises(ValueError, match="--frames"):
