@@ -622,7 +622,10 @@ def project_to_limits(rays: gaits.Rays, params: gaits.GaitParams, limits: losses
     """Scale the gait (eagerly) until the servo limits hold on a ``samples`` grid.
 
     1. Rays (when the joints are the rays): per ray,
-       ``s_i = min(1, angle_i / peak|theta_i|, speed / peak|theta_i'|) (1 - safety)``; the
+       ``s_i = min(1, k angle_i / peak|theta_i|, k speed / peak|theta_i'|)`` with
+       ``k = (1 - safety) (1 - (pi H / samples)^2 / 2)`` (H harmonics: the grid's largest
+       shortfall on a peak of a degree-H trigonometric polynomial, so the limits hold between
+       the samples too); the
        amplitude ``A_i`` becomes ``s_i A_i`` (``angle="paper"``, exact) or ``f_e`` becomes
        ``s_i f_e`` (``"exact"``, conservative by the convexity of arcsin).
     2. Any joint still over the speed limit (a chain's joint, whose wave is fixed): the
@@ -648,15 +651,20 @@ def project_to_limits(rays: gaits.Rays, params: gaits.GaitParams, limits: losses
             values = factor * fe
         return dataclasses.replace(params, envelope=waves.ControlPointEnvelope(jnp.asarray(values), tuple(x)))
 
+    # The peaks are taken on a grid. A ray angle of the paper form is a trigonometric polynomial
+    # of degree H in time, as is its rate, so its true peak exceeds the grid's by at most a factor
+    # 1 / (1 - (pi H / samples)^2 / 2) (Bernstein's inequality at the nearest sample): scale by that too.
+    H = int(params.harmonics) if params.m is not None and params.harmonics is not None else 1
+    keep = (1 - safety) * (1 - 0.5 * (math.pi * H / samples) ** 2)
     s = np.ones_like(r)
     if joint_angles is None:
         peak, peak_rate = peaks(params)
         with np.errstate(divide="ignore"):
-            s = np.minimum.reduce([s, np.asarray(limits.angle) / peak, limits.speed / peak_rate]) * (1 - safety)
+            s = np.minimum.reduce([s, np.asarray(limits.angle) / peak * keep, limits.speed / peak_rate * keep])
     out = scaled(s)
     peak_rate = peaks(out)[1]
-    if np.any(peak_rate > limits.speed):
-        factor = float(np.min(limits.speed / peak_rate)) * (1 - safety)
+    if np.any(peak_rate > limits.speed * keep):
+        factor = float(np.min(limits.speed / peak_rate)) * keep
         out = dataclasses.replace(out, frequency=jnp.asarray(float(out.frequency) * factor))
         params = dataclasses.replace(params, frequency=out.frequency)
     if limits.power is not None and power_fn is not None and float(power_fn(out)) > limits.power:

@@ -195,6 +195,8 @@ def test_projection_meets_every_limit_exactly_scaled():
         p = optimize.project_to_limits(SPACE.rays(), loud, limits, angle=angle)
         mg = losses.constraint_margins(SPACE.rays(), p, limits, samples=1024, angle=angle)
         assert all(float(np.min(v)) >= 0 for v in mg.values())
+        dense = losses.constraint_margins(SPACE.rays(), p, limits, samples=1 << 16, angle=angle)
+        assert all(float(np.min(v)) >= 0 for v in dense.values())  # between the samples too
         binding = np.minimum(np.asarray(mg["angle"]) / limits.angle[0], np.asarray(mg["angular_velocity"]) / 2.0)
         assert float(np.max(binding)) < 1e-3 if angle == "paper" else float(np.min(binding)) < 0.05
 
