@@ -533,11 +533,15 @@ def solve_self_propelled(thrust: Callable, drag_factor, *, iterations: int = 8):
 
     ``thrust``: ``U -> N``, non-increasing on the bracket (module doc); ``drag_factor``:
     ``(1/2) rho C_D S`` in kg/m, > 0. The root lies in ``[0, sqrt(thrust(0) / c)]`` (or its
-    mirror). ``iterations`` (static) safeguarded Newton steps from the bracket's midpoint
-    refine it: a Newton step that leaves the current bracket is replaced by bisection, and the
-    bracket shrinks on the sign of each residual. A fixed count (no data-dependent loop) keeps
-    the cost predictable under vmap; Newton converges quadratically, so 8 steps reach float64
-    precision for the presets' gaits (6 sufficed over 2000 random knifefish8 gaits).
+    mirror). ``iterations`` (static) safeguarded Newton steps refine it, taken in
+    ``s = U |U|`` (in which Lighthill's residual is exactly linear, and the fin's nearly so)
+    from the bracket's end away from 0: a Newton step that leaves the current bracket is
+    replaced by bisection, and the bracket shrinks on the sign of each residual. A fixed count
+    (no data-dependent loop) keeps the cost predictable under vmap. (Plain Newton in U from
+    the midpoint stalled, bisecting only, where the root sits near either end of the bracket:
+    0.2 % off at a 10 um envelope, up to 50 % at a low drag; ``tests/test_hydro.py``.) 8
+    steps reach float64 precision there and for the presets' gaits; the worst case found, a
+    fin with 5000 times less drag and an envelope near the ray length, is within 4e-6.
     ``jax.lax.custom_root`` supplies the gradient. ``thrust(0) = 0`` gives U = 0 exactly, with
     finite (zero) gradients.
     """
@@ -559,11 +563,13 @@ def solve_self_propelled(thrust: Callable, drag_factor, *, iterations: int = 8):
             fu, du = jax.jvp(f, (u,), (jnp.ones_like(u),))
             a = jnp.where(fu >= 0, u, a)
             b = jnp.where(fu >= 0, b, u)
-            newton = u - fu / jnp.where(du < 0, du, -1.0)
-            inside = (du < 0) & (newton >= a) & (newton <= b)
+            # Newton in s = u |u| (ds/du = 2 |u|): thrust and drag are both near quadratic in U
+            s_new = u * jnp.abs(u) - 2 * jnp.abs(u) * fu / jnp.where(du < 0, du, -1.0)
+            newton = jnp.sign(s_new) * jnp.sqrt(jnp.abs(s_new))
+            inside = (du < 0) & (u != 0) & (newton >= a) & (newton <= b)
             return a, b, jnp.where(inside, newton, 0.5 * (a + b))
 
-        _, _, u = jax.lax.fori_loop(0, int(iterations), body, (lo, hi, 0.5 * (lo + hi)))
+        _, _, u = jax.lax.fori_loop(0, int(iterations), body, (lo, hi, sgn * bound))
         return jnp.where(bound > 0, u, 0.0)
 
     def tangent_solve(lin, y):

@@ -294,14 +294,24 @@ def test_self_propelled_speed_scales_with_frequency_and_efficiency_does_not():
 # ---- self-propelled speed -------------------------------------------------------------------------
 
 
-def test_reactive_self_propelled_speed_is_the_closed_form_root():
-    p = KF.gait_params()
-    a, V, w = 0.035, float(p.wavelength * p.frequency), 2 * math.pi * float(p.frequency)
+@pytest.mark.parametrize("a, lam, drag", [(0.035, 0.28, 0.5), (1e-5, 0.28, 0.5), (0.0799, 0.16, 1e-4)])
+def test_reactive_self_propelled_speed_is_the_closed_form_root(a, lam, drag):
+    # the default gait, then roots near either end of the bracket [0, sqrt(T(0) / c)]: a tiny envelope
+    # (drag-limited, root near the end) and a low drag (root near 0); Newton in U from the midpoint stalled there
+    preset = dataclasses.replace(KF, drag_coefficient=drag)
+    p = preset.gait_params(envelope=waves.PolynomialEnvelope(np.asarray([a])), wavelength=lam)
+    V, w = float(p.wavelength * p.frequency), 2 * math.pi * float(p.frequency)
     m = math.pi * KF.water_density * KF.tail_span**2 / 4
     A = m * a**2 * w**2 / 4
-    c = 0.5 * KF.water_density * KF.drag_coefficient * KF.drag_area
-    u = hydro.self_propelled_speed(KF, p, model="reactive")
+    c = 0.5 * KF.water_density * drag * KF.drag_area
+    u = hydro.self_propelled_speed(preset, p, model="reactive")
     assert float(u) == pytest.approx(math.sqrt(A / (A / V**2 + c)), rel=1e-12)
+
+
+def test_fin_self_propelled_speed_converges_for_a_tiny_envelope():
+    p = KF.gait_params(envelope=waves.PolynomialEnvelope(np.asarray([1e-5])), wavelength=1.12, m=1.8, harmonics=3)
+    u = hydro.self_propelled_speed(KF, p)
+    assert float(hydro.performance(KF, p, u).thrust) == pytest.approx(float(hydro.body_drag(u, KF)), rel=1e-10, abs=0)
 
 
 @pytest.mark.parametrize("preset, model", [(KF, "fin"), (MANTA, "fin"), (MANTA, "reactive"), (SERIAL, "reactive")])
