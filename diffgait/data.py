@@ -220,14 +220,21 @@ def _num(path, cell, line, column):
         _fail(path, f"line {line}, column {column!r}: {cell!r} is not a number")
 
 
+def _check_fields(path, row, width, line):
+    """A data row has the header's fields (extra ones only if empty, as a trailing comma leaves)."""
+    if len(row) < width:
+        _fail(path, f"line {line} has {len(row)} fields, the header has {width} (truncated file?)")
+    if any(c.strip() for c in row[width:]):
+        _fail(path, f"line {line} has {len(row)} fields, the header has {width} (a stray separator?)")
+
+
 def _table(path, rows, header, n_header_lines):
     """Rows below the header as a float array (NaN for empty); errors name line and column."""
     width = len(header)
     out = np.empty((len(rows), width))
     for i, row in enumerate(rows):
         line = i + n_header_lines + 1
-        if len(row) < width:
-            _fail(path, f"line {line} has {len(row)} fields, the header has {width} (truncated file?)")
+        _check_fields(path, row, width, line)
         out[i] = [_num(path, row[j], line, header[j]) for j in range(width)]
     return out
 
@@ -433,8 +440,7 @@ def load_sleap_csv(path, fps=None, keypoints=None, min_score=0.3) -> Recording:
     ci = {h: header.index(h) for h in numeric}
     sub = [[r[ci[h]] if ci[h] < len(r) else None for h in numeric] for r in data]
     for i, r in enumerate(data):
-        if len(r) < len(header):
-            _fail(path, f"line {i + 2} has {len(r)} fields, the header has {len(header)} (truncated file?)")
+        _check_fields(path, r, len(header), i + 2)
     a = _table(path, sub, numeric, 1)
     col = {h: i for i, h in enumerate(numeric)}
     grid, fi = _frame_grid(path, a[:, col["frame_idx"]])
@@ -513,8 +519,7 @@ def load_dlc_csv(path, fps=None, keypoints=None, min_score=0.3) -> Recording:
         _fail(path, "has a header but no data rows")
     index = []
     for i, r in enumerate(data):
-        if len(r) < width:
-            _fail(path, f"line {n + i + 1} has {len(r)} fields, the header has {width} (truncated file?)")
+        _check_fields(path, r, width, n + i + 1)
         try:
             index.append(float(r[0]))
         except ValueError:

@@ -128,6 +128,7 @@ def test_auto_detects_formats():
     ("t,frame,point,xmm,ymm\n", "bad.csv: has a header but no data rows"),
     ("t,frame,point,xmm,ymm\n0.02,1,1,3.0,4.0\n0.02,1,2,3.0\n", r"bad.csv: line 3 has 4 fields.*truncated"),
     ("t,frame,point,xmm,ymm\n0.02,1,1,abc,4.0\n", r"bad.csv: line 2, column 'xmm': 'abc' is not a number"),
+    ("t,frame,point,xmm,ymm\n0.02,1,1,,3.0,4.0\n", r"bad.csv: line 2 has 6 fields.*stray separator"),
     ("t,frame,pt,xmm,ymm\n0.02,1,1,3,4\n", r"bad.csv: format not recognised"),
     ("t,frame,point,xmm,ymm\n0.02,1,1,3,4\n0.02,1,2,5,4\n0.02,1,1,9,9\n",
      r"bad.csv: frame 1, point 1 appears 2 times \(first on line 2\)"),
