@@ -619,6 +619,16 @@ def to_preset(res: FitResult, preset, *, angle: str = "paper", rate: float = 50.
             if ratio <= margin:
                 break
             k_amp *= 0.995 * margin / ratio
+        else:  # a joint the envelope does not drive (a hybrid's own flapping chain) may stay over
+            th, limits = _preset_table(fine, preset, make(k_amp, f), angle)
+            over = np.abs(th).max(axis=0) / limits
+            if over.max() > 1:
+                from diffgait import chain
+
+                j = int(np.argmax(over))
+                raise ValueError(f"preset {preset.name!r}: joint {chain.preset_joint_names(preset)[j]} reaches "
+                                 f"{math.degrees(np.abs(th[:, j]).max()):.2f} deg, over its "
+                                 f"{math.degrees(limits[j]):.2f} deg limit, however far the fitted envelope is scaled")
     notes = []
     if k_amp < 1:
         notes.append(f"envelope scaled by {k_amp:.3f} to keep every joint within its angle limit")

@@ -225,6 +225,12 @@ def test_to_serial_preset_scales_into_joint_limits(lamprey):
     ratio = np.abs(pg.angles).max(axis=0) / lim
     assert pg.amplitude_factor < 1 and ratio.max() <= 0.98 + 1e-3 and ratio.max() > 0.95
     assert float(pg.params.wavelength) == pytest.approx(float(lamprey.params.wavelength) * 0.3, rel=1e-12)
+    # the manta's flapping chain keeps its own wave: a limit it breaks is an error, not an envelope scaled to nothing
+    manta = robots.get_preset("manta")
+    tight = dataclasses.replace(manta, chain=dataclasses.replace(manta.chain, joint_limits=(math.radians(60),
+                                                                                          math.radians(10))))
+    with pytest.raises(ValueError, match=r"joint ray2_joint2 reaches .* over its 10.00 deg limit, however far"):
+        fit.to_preset(lamprey, tight)
 
 
 def test_cli_fit_json_and_files(lamprey, tmp_path, capsys):
