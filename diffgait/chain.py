@@ -395,7 +395,10 @@ def harmonic_drive(t, harmonics: JointHarmonics, frequency, n_terms: int | None 
 
     ``n_terms = 1`` is the paper's serial drive ``A^s_i sin(2 pi f t + phi^s_i)``.
     """
-    H = harmonics.amplitude.shape[-1] if n_terms is None else int(n_terms)
+    available = harmonics.amplitude.shape[-1]
+    H = available if n_terms is None else int(n_terms)
+    if n_terms is not None and (H != n_terms or not 1 <= H <= available):
+        raise ValueError(f"n_terms = {n_terms} must be a whole number from 1 to {available} (the harmonics given)")
     t = jnp.asarray(t)
     j = jnp.arange(1, H + 1, dtype=harmonics.amplitude.dtype)
     arg = 2 * math.pi * frequency * t[..., None, None] * j + harmonics.phase[:, :H]

@@ -177,6 +177,13 @@ def test_harmonic_drive_inverts_joint_harmonics(a1, p1, a3, p3, c):
     assert np.max(np.abs(sig - one)) == pytest.approx(float(h.first_harmonic_error[0]), abs=1e-12)
 
 
+def test_harmonic_drive_refuses_more_terms_than_given():
+    h = C.joint_harmonics(np.sin(2 * np.pi * C.cycle_times(1.0, 16))[:, None], 3)
+    for n in (0, 4, 1.5):
+        with pytest.raises(ValueError, match=f"n_terms = {n} must be a whole number from 1 to 3"):
+            C.harmonic_drive(jnp.asarray([0.1]), h, 1.0, n_terms=n)
+
+
 def _angles_of(params_leaf, which):
     """Chain angles at three instants as a function of one wave parameter (for check_grads)."""
     t = jnp.asarray([0.1, 1.3, 2.9])
