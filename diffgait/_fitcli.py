@@ -6,8 +6,6 @@ mm, degrees and Hz at this edge; SI and body lengths inside (``diffgait.data``, 
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import json
 import math
 import sys
@@ -62,20 +60,10 @@ def register(sub) -> None:
     p.set_defaults(run=run)
 
 
-def _gait_csv(t, names, angles_rad) -> str:
-    import numpy as np
-
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["time_s"] + [f"{j}_deg" for j in names])
-    for ti, row in zip(t, np.degrees(angles_rad)):
-        w.writerow([f"{ti:.6f}"] + [f"{v:.6f}" for v in row])
-    return buf.getvalue()
-
-
 def run(args: argparse.Namespace) -> int:
     """Execute ``diffgait fit`` (errors are ``ValueError``: one line, exit 2, via ``cli.main``)."""
     from diffgait import data, fit, robots
+    from diffgait import _io
     from diffgait._io import atomic_write_text
 
     for name, v, lo in (("--points", args.points, 3), ("--harmonics", args.harmonics, 1),
@@ -119,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
             "gait_table": f"gait_{preset.name}.csv" if args.out else None,
             "notes": list(pg.notes),
         }
-        gait_text = _gait_csv(pg.t, joint_names, pg.angles)
+        gait_text = _io.angle_table_csv(pg.t, joint_names, pg.angles)
     text = json.dumps(rep, indent=1, allow_nan=False) + "\n"
     if args.out:
         out = Path(args.out)

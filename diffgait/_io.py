@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import csv
+import io
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -29,3 +32,16 @@ def atomic_write_bytes(path, data: bytes) -> None:
         except FileNotFoundError:
             pass
         raise
+
+
+def angle_table_csv(times, joints, angles_rad) -> str:
+    """The joint-angle table as CSV text: ``time_s,<joint>_deg,...``, angles converted to degrees.
+
+    ``times`` (s) has shape (T,), ``angles_rad`` shape (T, joints); six decimals.
+    """
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["time_s"] + [f"{j}_deg" for j in joints])
+    for ti, row in zip(times, angles_rad):
+        w.writerow([f"{float(ti):.6f}"] + [f"{math.degrees(float(v)):.6f}" for v in row])
+    return buf.getvalue()

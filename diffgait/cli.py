@@ -7,8 +7,6 @@ line on stderr, ``diffgait: error: ...``, and exit status 2, with no traceback.
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import json
 import math
 import sys
@@ -226,12 +224,9 @@ def _cmd_gait(args) -> int:
             doc["chain_joints"] = list(preset.chain.joint_names)
         text = json.dumps(doc) + "\n"
     else:
-        buf = io.StringIO()
-        w = csv.writer(buf, lineterminator="\n")
-        w.writerow(["time_s"] + [f"{j}_deg" for j in joints])
-        for ti, row in zip(t, deg):
-            w.writerow([f"{ti:.6f}"] + [f"{v:.6f}" for v in row])
-        text = buf.getvalue()
+        from diffgait._io import angle_table_csv
+
+        text = angle_table_csv(t, joints, angles)
     _emit(text, args.out)
     return 0
 

@@ -47,6 +47,8 @@ __all__ = [
 ]
 
 ANGLE_FORMS = ("paper", "exact")
+MAX_SAMPLES = 1_000_000
+"""Most instants one gait table may hold (a guard against a mistyped rate filling memory)."""
 
 
 @jax.tree_util.register_dataclass
@@ -178,4 +180,7 @@ def sample_times(frequency: float, rate: float, cycles: float = 1.0) -> np.ndarr
     n = int(round(cycles * rate / frequency))
     if n < 1:
         raise ValueError(f"{cycles:g} cycle(s) at {frequency:g} Hz sampled at {rate:g} Hz give no samples")
+    if n > MAX_SAMPLES:
+        raise ValueError(f"{cycles:g} cycle(s) at {frequency:g} Hz sampled at {rate:g} Hz give {n} samples; "
+                         f"at most {MAX_SAMPLES} are allowed: lower the rate or the cycles")
     return np.arange(n) / float(rate)

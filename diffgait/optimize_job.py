@@ -40,7 +40,10 @@ import io
 import json
 import math
 import sys
-import tomllib
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
 from pathlib import Path
 
 import jax
@@ -411,12 +414,7 @@ def write_outputs(job: dict, out) -> list[Path]:
     angle = doc["config"]["angle"]
     _io.atomic_write_text(out / "result.json", json.dumps(doc, indent=2) + "\n")
     t, names, angles = joint_table(preset, job["final"], angle)
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["time_s"] + [f"{j}_deg" for j in names])
-    for ti, row in zip(t, np.degrees(angles)):
-        w.writerow([f"{ti:.6f}"] + [f"{v:.6f}" for v in row])
-    _io.atomic_write_text(out / "gait.csv", buf.getvalue())
+    _io.atomic_write_text(out / "gait.csv", _io.angle_table_csv(t, names, angles))
     paths = [out / "result.json", out / "gait.csv"]
     paths += _figures(job, out)
     return paths

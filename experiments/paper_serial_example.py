@@ -75,7 +75,7 @@ def reconstructions() -> dict:
         "phi2_deg": {"value": d(math.atan((y0(R) - y0(r1)) / r2)) - round(phi1, 2),
                      "formula": "atan((f(R, 0) - f(r1, 0)) / r2) - phi1 = 29.37 - 7.53: the turn from the first "
                                 "chord to a second chord rising 67.54 mm over a run taken as r2 = 120 mm "
-                                f"(21.846 with phi1 unrounded)"},
+                                "(21.846 with phi1 unrounded)"},
         "eq2_at_link_ends_deg": [d(math.asin(fe(r1) / r1)), d(math.asin(fe(r1 + r2) / r2))],
         "eq2_at_half_and_full_R_deg": [d(math.asin(fe(R / 2) / r1)), d(math.asin(fe(R) / r2))],
         "wave_phase_at_link_ends_deg": [d(2 * math.pi * r1 / lam), d(2 * math.pi * (r1 + r2) / lam)],
@@ -173,7 +173,7 @@ def main(argv=None) -> dict:
     axes[0].set_ylabel("y (mm)")
     axes[0].set_ylim(-150, 150)
     axes[0].legend(fontsize=7, loc="lower left")
-    fig.suptitle(f"Fig. 11-like: links 170 + 120 mm on eq (12), f = 1/3.6 Hz (chosen: 0.9 s = T/4)", fontsize=10)
+    fig.suptitle("Fig. 11-like: links 170 + 120 mm on eq (12), f = 1/3.6 Hz (chosen: 0.9 s = T/4)", fontsize=10)
     fig.tight_layout()
     fig.savefig(out / "fig11_serial_chain.png", dpi=110, bbox_inches="tight")
     plt.close(fig)

@@ -1,7 +1,6 @@
 """Serial chains on the body wave: geometry against a root finder, kinematics, harmonics, gradients."""
 
 import dataclasses
-import math
 
 import jax
 import jax.numpy as jnp

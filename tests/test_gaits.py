@@ -170,3 +170,5 @@ def test_sample_times():
     assert len(t) == 75 and t[1] == pytest.approx(0.01)
     with pytest.raises(ValueError, match="rate = 0"):
         dg.sample_times(1.0, 0.0)
+    with pytest.raises(ValueError, match="give 1000000000 samples; at most 1000000 are allowed"):
+        dg.sample_times(1.0, 1e9)

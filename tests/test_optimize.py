@@ -363,18 +363,20 @@ def test_killed_process_resumes_to_the_uninterrupted_result(tmp_path, capsys):
     with np.load(ck / optimize.CHECKPOINT_NAME) as z:
         leaves = [z[k] for k in sorted(z.files) if k.startswith("leaf")]
     killed_at = int(leaves[-2])  # OptState.step (then the key)
-    assert 5 <= killed_at < 40 and killed_at % 5 == 0
-    code, out, _ = _cli(capsys, "optimize", "--config", str(cfg), "--steps", "40", "--checkpoint", str(ck),
-                        "--resume", "--json", "--quiet")
-    assert code == 0
+    assert killed_at >= 5 and killed_at % 5 == 0
+    total = str(killed_at + 20)  # the kill lands wherever the child was: resume 20 steps past it
+    code, out, err = _cli(capsys, "optimize", "--config", str(cfg), "--steps", total, "--checkpoint", str(ck),
+                          "--resume", "--json", "--quiet")
+    assert code == 0, err
     resumed = json.loads(out)
-    code, out, _ = _cli(capsys, "optimize", "--config", str(cfg), "--steps", "40", "--json", "--quiet")
+    code, out, err = _cli(capsys, "optimize", "--config", str(cfg), "--steps", total, "--json", "--quiet")
+    assert code == 0, err
     whole = json.loads(out)
     code, _, err = _cli(capsys, "optimize", "--config", str(cfg), "--preset", "manta", "--checkpoint", str(ck),
                         "--resume", "--quiet")
     assert code == 2 and 'written with preset = "knifefish8", this run has preset = "manta"' in err
     assert err.count("\n") == 1
-    assert resumed["steps"] == whole["steps"] == 40
+    assert resumed["steps"] == whole["steps"] == int(total)
     assert resumed["optimised"] == whole["optimised"] and resumed["final_loss_per_start"] == whole["final_loss_per_start"]
 
 
