@@ -82,11 +82,30 @@ def test_no_import_circles():
 
 
 def test_the_package_root_only_re_exports():
+    """The root holds a table of names and the two PEP 562 hooks that import them on first use."""
     tree = ast.parse((PKG / "__init__.py").read_text())
     for node in tree.body:
-        assert isinstance(node, (ast.Import, ast.ImportFrom, ast.Expr, ast.Assign)), ast.dump(node)[:80]
-        if isinstance(node, ast.Assign):  # only the version string
-            assert [t.id for t in node.targets] == ["__version__"]
+        assert isinstance(node, (ast.Import, ast.Expr, ast.Assign, ast.FunctionDef)), ast.dump(node)[:80]
+        if isinstance(node, ast.Assign):
+            assert [t.id for t in node.targets][0] in ("__version__", "_EXPORTS", "_WHERE", "__all__")
+        if isinstance(node, ast.FunctionDef):
+            assert node.name in ("__getattr__", "__dir__")
+    import diffgait
+
+    for name in diffgait.__all__:  # every re-exported name resolves, to what its module defines
+        value = getattr(diffgait, name)
+        if name in diffgait._WHERE:
+            module, attr = diffgait._WHERE[name]
+            assert value is getattr(sys.modules[module], attr)
+    with pytest.raises(AttributeError, match="no attribute 'no_such_name'"):
+        diffgait.no_such_name
+
+
+def test_importing_the_package_root_loads_nothing_heavy():
+    code = "import sys, diffgait; print(sorted(m for m in sys.modules if m.split('.')[0] in ('jax', 'diffgait')))"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "['diffgait']"
 
 
 def test_every_command_module_has_register_and_run():
