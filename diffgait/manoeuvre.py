@@ -28,8 +28,13 @@ and ``diffgait.sweep``):
 * ``hover``: a ``force`` target of zero thrust and zero side force with a required vertical
   force, at rest (U = 0).
 
-``reached`` says whether a force target was met (within ``tolerance`` of |F*|) and, if not,
-what the closest gait gives, for the one-line refusal of an unreachable target.
+``reached`` says whether a manoeuvre's asks were met, checked on the gait itself: a force
+target within ``tolerance`` of |F*| (if not, what the closest gait gives, for the one-line
+refusal of an unreachable target); a turn's thrust (or a free body's speed) within
+``tolerance`` of the required one and a yaw moment (heading rate) in the asked direction.
+``check_target`` refuses, before any work, a force target beyond ``force_ceiling``: far more
+than the whole fin could push broadside at the servos' top speed. ``unused_options`` names
+the settings an objective would silently ignore.
 """
 
 from __future__ import annotations
@@ -39,10 +44,33 @@ import math
 
 import jax.numpy as jnp
 
-__all__ = ["MANOEUVRES", "Manoeuvre", "loads", "objective", "reached", "describe"]
+__all__ = ["MANOEUVRES", "Manoeuvre", "loads", "objective", "reached", "requirements", "describe", "force_ceiling",
+           "check_target", "OPTION_USERS", "unused_options"]
 
 MANOEUVRES = ("turn", "force", "hover")
 _HINGE = 100.0  # weight of the thrust requirement in a turn, in units of the moment scale
+_CEILING_FACTOR = 100.0  # headroom of force_ceiling over the broadside estimate
+_TURN_FLOOR = 1e-9  # a yaw moment (rate) below this share of its scale is round-off, not a turn
+
+OPTION_USERS = {
+    "speed": ("thrust", "turn", "force"),
+    "turn": ("turn",),
+    "required_thrust": ("turn",),
+    "target_thrust": ("force",),
+    "target_lateral": ("force",),
+    "target_vertical": ("force", "hover"),
+}
+"""The objectives that read each manoeuvre setting (``speed`` m/s, ``turn``, the forces in N);
+any other objective would ignore it."""
+
+
+def unused_options(objective: str, **given) -> list[str]:
+    """The names in ``given`` (``OPTION_USERS`` keys) with a value (not None) that ``objective``
+    does not read, in ``OPTION_USERS`` order: settings a run would silently ignore."""
+    unknown = set(given) - set(OPTION_USERS)
+    if unknown:
+        raise TypeError(f"unknown manoeuvre settings {sorted(unknown)}")
+    return [k for k in OPTION_USERS if given.get(k) is not None and objective not in OPTION_USERS[k]]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,6 +120,40 @@ def loads(preset, params, speed, *, model: str | None = None):
     from diffgait import hydro
 
     return hydro.performance_fn(preset, params, model=model)(speed)
+
+
+def force_ceiling(preset, speed: float = 0.0) -> float:
+    """An upper bound (N) on any mean force the robot's fin can make at the speed U (m/s).
+
+    ``100 x 0.5 rho max(C_N, 1) A V^2``: the whole fin area A (the rays' lengths integrated
+    along the base) pushed broadside at ``V = r_max omega_max + |U|``, the fastest a ray's tip
+    moves at the servos' speed limit plus the flow, with two orders of magnitude of headroom
+    (no gait of the robot comes near it). ``inf`` for a robot without two rays.
+    """
+    x = [float(v) for v in preset.ray_positions]
+    r = [float(v) for v in preset.ray_lengths]
+    if len(x) < 2:
+        return math.inf
+    area = sum((x[i + 1] - x[i]) * (r[i] + r[i + 1]) / 2 for i in range(len(x) - 1))
+    v = max(r) * float(preset.speed_limit) + abs(float(speed))
+    cn = max(float(preset.fin_normal_coefficient), 1.0)
+    return _CEILING_FACTOR * 0.5 * float(preset.water_density) * cn * area * v * v
+
+
+def check_target(man: Manoeuvre, preset) -> None:
+    """``ValueError`` (one line) for a force target no gait of the robot could come near:
+    a component beyond ``force_ceiling`` at the manoeuvre's speed."""
+    if man.name == "turn":
+        limit = force_ceiling(preset, man.operating_speed(preset))
+        if man.required_thrust is not None and abs(man.required_thrust) > limit:
+            raise ValueError(f"required thrust {man.required_thrust:g} N is beyond anything robot {preset.name!r} "
+                             f"can push (at most about {limit:.3g} N, far above any gait's)")
+        return
+    limit = force_ceiling(preset, man.operating_speed(preset))
+    for key, value in zip(("thrust", "lateral", "vertical"), man.target()):
+        if value is not None and abs(value) > limit:
+            raise ValueError(f"target {key} force {value:g} N is beyond anything robot {preset.name!r} can push "
+                             f"(at most about {limit:.3g} N, far above any gait's)")
 
 
 def _target_scale(man: Manoeuvre) -> float:
@@ -150,19 +212,50 @@ def _free_turn(man: Manoeuvre, preset, params, rate_scale):
     return sign * res.heading_rate - _HINGE * rate_scale * short**2
 
 
+def requirements(man: Manoeuvre, preset, got: dict) -> list[dict]:
+    """What a turn asks of a gait, checked on its loads ``got`` (``reached``'s dict): each a dict
+    with ``what``, ``value``, ``required``, ``unit`` and ``met``. Empty for force and hover
+    (their target is the miss, ``reached``)."""
+    if man.name != "turn":
+        return []
+    sign = 1.0 if man.turn == "left" else -1.0
+    if "heading_rate_rad_s" in got:  # a free body: its speed held, its heading turning
+        need = preset.nominal_speed if man.speed is None else float(man.speed)
+        value, rate = got["speed_m_s"], got["heading_rate_rad_s"]
+        floor = _TURN_FLOOR * max(abs(value), need) / max(preset.body_length, 1e-3)
+        return [{"what": "speed", "value": value, "required": need, "unit": "m/s",
+                 "met": value >= need * (1 - man.tolerance)},
+                {"what": f"heading rate to the {man.turn}", "value": sign * rate, "required": 0.0, "unit": "rad/s",
+                 "met": sign * rate > floor}]
+    u = man.operating_speed(preset)
+    need = man.required_thrust
+    if need is None:
+        need = 0.5 * preset.water_density * preset.drag_coefficient * preset.drag_area * u * abs(u)
+    thrust, yaw = got["thrust_N"], got["yaw_moment_N_m"]
+    floor = _TURN_FLOOR * max(abs(thrust), abs(need)) * max(preset.body_length, 1e-3)
+    return [{"what": "thrust", "value": thrust, "required": need, "unit": "N",
+             "met": thrust >= need - man.tolerance * abs(need)},
+            {"what": f"yaw moment to the {man.turn}", "value": sign * yaw, "required": 0.0, "unit": "N m",
+             "met": sign * yaw > floor}]
+
+
 def reached(man: Manoeuvre, preset, params, *, model: str | None = None) -> tuple[bool, dict]:
-    """Whether a force target is met (``tolerance`` of |F*|), and the loads the gait gives (N, W)."""
+    """Whether the manoeuvre's asks are met by the gait, and the loads it gives (N, W; a free
+    body's speed m/s and heading rate rad/s). Force and hover: the miss within ``tolerance`` of
+    |F*| (``miss_N``). Turn: every ``requirements`` entry (under ``"requirements"``)."""
     if free_body(preset, model):
         from diffgait import multibody
 
         res = multibody.swim_gait(preset, params)
-        return True, {"speed_m_s": float(res.speed), "heading_rate_rad_s": float(res.heading_rate),
-                      "power_W": float(res.power)}
-    perf = loads(preset, params, man.operating_speed(preset), model=model)
-    got = {"thrust_N": float(perf.thrust), "lateral_N": float(perf.lateral), "vertical_N": float(perf.vertical),
-           "yaw_moment_N_m": float(perf.yaw_moment), "power_W": float(perf.power)}
+        got = {"speed_m_s": float(res.speed), "heading_rate_rad_s": float(res.heading_rate),
+               "power_W": float(res.power)}
+    else:
+        perf = loads(preset, params, man.operating_speed(preset), model=model)
+        got = {"thrust_N": float(perf.thrust), "lateral_N": float(perf.lateral), "vertical_N": float(perf.vertical),
+               "yaw_moment_N_m": float(perf.yaw_moment), "power_W": float(perf.power)}
     if man.name == "turn":
-        return True, got
+        got["requirements"] = requirements(man, preset, got)
+        return all(r["met"] for r in got["requirements"]), got
     miss = math.sqrt(sum((g - w) ** 2 for g, w in zip((got["thrust_N"], got["lateral_N"], got["vertical_N"]),
                                                        man.target()) if w is not None))
     got["miss_N"] = miss

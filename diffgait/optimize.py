@@ -180,7 +180,8 @@ class GaitSpace:
     ``reach_margin``: the envelope stays below ``(1 - reach_margin) r_i``.
     ``m_fixed``: hold m at this value instead of tuning it (e.g. 1, to see what m adds).
     ``nodal_range``: tune a nodal point of counter-propagating waves within ``(low, high)`` m,
-    ``x_n = low + (high - low) sigmoid(u)`` (``None``: one travelling wave).
+    ``x_n = low + (high - low) sigmoid(u)`` (``None``: not tuned). ``nodal_fixed``: a nodal point
+    held at this value, m, when it is not tuned (``None``: one travelling wave).
     """
 
     positions: tuple[float, ...]
@@ -194,6 +195,7 @@ class GaitSpace:
     knots_are_rays: bool = True
     m_fixed: float | None = None
     nodal_range: tuple[float, float] | None = None
+    nodal_fixed: float | None = None
 
     def __post_init__(self):
         if self.waveform not in WAVEFORMS:
@@ -213,16 +215,18 @@ class GaitSpace:
     @classmethod
     def from_preset(cls, preset, *, waveform: str = "gated", harmonics: int = 5, reach_margin: float = 0.1,
                     backward: bool = False, frequency_range=None, wavelength_range=None, m_fixed=None,
-                    nodal_point: bool = False) -> "GaitSpace":
+                    nodal_point: bool = False, nodal_fixed: float | None = None) -> "GaitSpace":
         """The space of a robot's envelope (``envelope_knots``), with its ``frequency_range`` and
         ``wavelength_bounds``; ``nodal_point``: also tune where counter-propagating waves meet
-        (anywhere between the first and the last ray)."""
+        (anywhere between the first and the last ray; the start is the gait's own,
+        ``from_gait``); ``nodal_fixed``: else hold them meeting there, m."""
         positions, caps, are_rays = envelope_knots(preset)
         if nodal_point and not are_rays:
             raise ValueError(f"robot {preset.name!r}: a nodal point is tuned on fin rays only")
         return cls(
             m_fixed=None if m_fixed is None else float(m_fixed),
             nodal_range=(positions[0], positions[-1]) if nodal_point else None,
+            nodal_fixed=None if nodal_point or nodal_fixed is None else float(nodal_fixed),
             positions=positions,
             lengths=caps,
             knots_are_rays=are_rays,
@@ -258,9 +262,9 @@ class GaitSpace:
         return 0 if self.nodal_range is None else 1
 
     def nodal_point(self, raw: RawParams):
-        """The nodal point x_n (m) of a raw point, or None."""
+        """The nodal point x_n (m) of a raw point (``nodal_fixed`` when not tuned), or None."""
         if self.nodal_range is None:
-            return None
+            return None if self.nodal_fixed is None else jnp.asarray(self.nodal_fixed, dtype=raw.frequency.dtype)
         lo, hi = self.nodal_range
         return lo + (hi - lo) * jax.nn.sigmoid(raw.nodal[0])
 

@@ -40,6 +40,7 @@ import functools
 import io
 import json
 import math
+import os
 try:
     import tomllib
 except ModuleNotFoundError:  # Python 3.10
@@ -52,16 +53,26 @@ import numpy as np
 
 from diffgait import _io, gaits, losses, manoeuvre, nonharmonic, optimize, robots, waves
 
-__all__ = ["JobConfig", "load_config", "build_problem", "run_job", "write_outputs", "OBJECTIVE_UNITS"]
+__all__ = ["JobConfig", "load_config", "build_problem", "run_job", "write_outputs", "summary_table", "objective_label",
+           "checkpoint_exists", "finite_json", "OBJECTIVE_UNITS", "MINIMISED"]
 
-OBJECTIVE_UNITS = {"speed": "m/s", "thrust": "N", "efficiency": "", "cost_of_transport": "(minus P / M g U)",
+OBJECTIVE_UNITS = {"speed": "m/s", "thrust": "N", "efficiency": "", "cost_of_transport": "",
                    "turn": "N m", "force": "", "hover": ""}
+"""The unit of each objective's value ("" dimensionless; a free body's turn is in rad/s)."""
+MINIMISED = ("cost_of_transport", "force", "hover")
+"""Objectives reported as the loss they minimise (the optimiser maximises minus it)."""
 LIMITS = {"steps": (0, 10_000_000), "starts": (1, 256), "checkpoint_every": (1, 100_000), "harmonics": (1, 64),
           "samples": (8, 4096)}
 """Bounds on the job's counts: beyond them a run exhausts memory or takes days on a workstation."""
 LIMIT_WHY = {"steps": " (longer runs: resume a --checkpoint in pieces)",
              "starts": " (each start holds its own copy of the problem in memory)",
              "samples": " (instants per period of the constraint check)"}
+
+
+_MANOEUVRE_KEYS = {"speed": "speed_m_s", "turn": "turn", "required_thrust": "required_thrust_n",
+                   "target_thrust": "target_thrust_n", "target_lateral": "target_lateral_n",
+                   "target_vertical": "target_vertical_n"}
+"""``manoeuvre.OPTION_USERS`` names -> JobConfig fields (``turn`` is checked when it is not the default)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -103,6 +114,7 @@ class JobConfig:
     power_weight: float = 0.01
     m_fixed: float | None = None
     nodal_point: bool | None = None
+    nodal_point_mm: float | None = None
     compare_m1: bool = True
 
     def __post_init__(self):
@@ -115,8 +127,16 @@ class JobConfig:
         known = hydro.OBJECTIVES + manoeuvre.MANOEUVRES
         if self.objective not in known:
             raise ValueError(f"unknown objective {self.objective!r}; known objectives: {', '.join(known)}")
+        given = {k: getattr(self, f) for k, f in _MANOEUVRE_KEYS.items()}
+        given["turn"] = None if self.turn == "left" else self.turn  # the default is not a choice
+        unused = manoeuvre.unused_options(self.objective, **given)
+        if unused:
+            raise ValueError(f"objective = {self.objective!r} does not use {_MANOEUVRE_KEYS[unused[0]]} "
+                             f"(only {', '.join(manoeuvre.OPTION_USERS[unused[0]])} do): drop one of them")
         if self.objective in manoeuvre.MANOEUVRES:
             self.manoeuvre()  # validates the targets
+        if self.nodal_point_mm is not None and not math.isfinite(self.nodal_point_mm):
+            raise ValueError(f"nodal_point_mm = {self.nodal_point_mm} must be a finite number (mm from the first ray)")
         if self.m_fixed is not None:
             nonharmonic.check_m(self.m_fixed)
         if self.model is not None and self.model not in hydro.MODELS:
@@ -283,14 +303,23 @@ def _build_problem(config: JobConfig):
 
     preset = config.robot_preset()
     man = config.manoeuvre()
+    if man is not None:
+        manoeuvre.check_target(man, preset)
     nodal = config.nodal_point if config.nodal_point is not None else config.objective == "hover"
+    xn = None if config.nodal_point_mm is None else config.nodal_point_mm / 1000.0
+    if xn is not None:
+        if preset.ray_positions:
+            gaits.check_nodal_point(preset.rays(), xn)
+        elif not 0 <= xn <= preset.body_length:
+            raise ValueError(f"nodal point {config.nodal_point_mm:g} mm is off the body (0 to "
+                             f"{preset.body_length * 1e3:g} mm)")
     space = optimize.GaitSpace.from_preset(
         preset, waveform=resolved_waveform(config), harmonics=resolved_harmonics(config), reach_margin=config.reach_margin,
         backward=config.backward, frequency_range=config.frequency_range_hz,
         wavelength_range=None if config.wavelength_range_mm is None else tuple(v / 1000 for v in config.wavelength_range_mm),
-        m_fixed=config.m_fixed, nodal_point=nodal)
+        m_fixed=config.m_fixed, nodal_point=nodal, nodal_fixed=xn)
     name, model, speed = config.objective, config.model, config.speed_m_s
-    baseline = preset.gait_params(backward=config.backward)
+    baseline = preset.gait_params(backward=config.backward, nodal_point=xn)
     free = (model or hydro.default_model(preset)) == "multibody"  # a serial body swimming free
     if free:
         from diffgait import multibody
@@ -392,6 +421,7 @@ def params_json(preset, params: gaits.GaitParams, angle: str) -> dict:
         "peak_joint_angles_deg": np.degrees(peak).round(6).tolist(),
         "joints": chain.preset_joint_names(preset),
         "envelope": waves.describe_envelope(params.envelope),
+        "nodal_point_mm": None if params.nodal_point is None else float(params.nodal_point) * 1e3,
     }
     if preset.kind == "serial":
         doc["waves_on_body"] = knots[-1] / float(params.wavelength)  # x from the nose
@@ -454,6 +484,20 @@ def joint_table(preset, params, angle, rate: float = 50.0):
     return t, chain.preset_joint_names(preset), np.asarray(chain.preset_angles(t, preset, params, angle))
 
 
+def _share_of_m(j: float, j1: float, scale: float, minimised: bool) -> tuple[float | None, str | None]:
+    """``(share, note)``: the part of the manoeuvre's objective ``j`` that m adds over ``j1`` (m = 1),
+    ``(j - j1) / j``, where that is a fraction from 0 to 1; else None and why it is not."""
+    if minimised:
+        return None, "the objective is a miss to minimise, not an amount: no share"
+    if not j > 1e-6 * scale:
+        return None, "with m free the manoeuvre is about zero or none: no share"
+    if j1 > j:
+        return None, "m held at 1 does better: no share"
+    if j1 < 0:
+        return None, "with m held at 1 there is no manoeuvre (its objective is below zero): no share"
+    return (j - j1) / j, None
+
+
 def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progress: bool = False,
             stop_after: int | None = None) -> dict:
     """Run a job; returns the report (``"json"``: the JSON document) and the objects behind it."""
@@ -469,11 +513,15 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
                                init_scale=config.init_scale, chunk=config.checkpoint_every, checkpoint=checkpoint,
                                resume=resume, fingerprint=fingerprint, progress=progress, stop_after=stop_after)
     soft_value = float(problem.objective(result.params))
-    final, _ = optimize.finalise(problem, result.raw)
-    value = float(problem.objective(final))
+    if result.steps == 0:  # nothing was optimised: the result is the baseline itself, unchanged
+        final, value, soft_value = baseline, base_value, base_value
+    else:
+        final, _ = optimize.finalise(problem, result.raw)
+        value = float(problem.objective(final))
     optimised = params_json(preset, final, config.angle)
-    optimised["soft_harmonic_count"] = float(problem.space.soft_count(result.raw))
-    if isinstance(result.params, optimize.GatedGaitParams):
+    if result.steps:
+        optimised["soft_harmonic_count"] = float(problem.space.soft_count(result.raw))
+    if result.steps and isinstance(result.params, optimize.GatedGaitParams):
         optimised["gates"] = np.asarray(result.params.gates, dtype=float).round(6).tolist()
     space = problem.space
     optimised["bounds"] = {"frequency_hz": list(space.frequency_range),
@@ -485,6 +533,8 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
         "objective_unit": ("rad/s" if config.objective == "turn" and problem.space.knots_are_rays is False
                            and (config.model or hydro.default_model(preset)) == "multibody"
                            else OBJECTIVE_UNITS[config.objective]),
+        "objective_label": objective_label(config, preset, (config.model or hydro.default_model(preset)) == "multibody"),
+        "objective_minimised": config.objective in MINIMISED,
         "model": config.model or hydro.default_model(preset),
         "baseline": {"objective": base_value, "params": params_json(preset, baseline, config.angle),
                      "constraints": constraints_json(problem, baseline)},
@@ -509,8 +559,6 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
         ok, got = manoeuvre.reached(man, preset, final, model=model)
         doc["manoeuvre"] = {**manoeuvre.describe(man), "reached": ok, "optimised_loads": got,
                             "baseline_loads": manoeuvre.reached(man, preset, baseline, model=model)[1]}
-        if final.nodal_point is not None:
-            doc["optimised"]["params"]["nodal_point_mm"] = float(final.nodal_point) * 1e3
         if config.compare_m1 and config.m_fixed is None and resolved_waveform(config) != "harmonic":
             # the same job with m held at 1: what the non-harmonic shape adds to the manoeuvre
             fixed = run_job(dataclasses.replace(config, m_fixed=1.0, compare_m1=False), progress=False)
@@ -518,29 +566,64 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
             doc["m_fixed_1"] = {"objective": f_doc["optimised"]["objective"], "params": f_doc["optimised"]["params"],
                                 "loads": f_doc["manoeuvre"]["optimised_loads"]}
             j1, j = f_doc["optimised"]["objective"], value
-            doc["from_m"] = {"objective_m_free": j, "objective_m_1": j1, "gain": j - j1,
-                             "share": (j - j1) / abs(j) if j != 0 else None,
-                             "m": doc["optimised"]["params"]["m"]}
+            share, note = _share_of_m(j, j1, problem.objective_scale, config.objective in MINIMISED)
+            doc["from_m"] = {"objective_m_free": j, "objective_m_1": j1, "gain": j - j1, "share": share,
+                             "share_note": note, "m": doc["optimised"]["params"]["m"]}
     return {"json": doc, "preset": preset, "problem": problem, "baseline": baseline, "final": final,
             "result": result}
 
 
+def objective_label(config: JobConfig, preset, free: bool) -> str:
+    """What the job optimises, in words with its unit: "minimise the cost of transport P/(M g U)
+    (dimensionless)". A minimised objective's reported score is minus the maximised value."""
+    name = config.objective
+    man = config.manoeuvre()
+    if name == "speed":
+        text = "maximise the self-propelled speed (m/s)"
+    elif name == "thrust":
+        u = preset.nominal_speed if config.speed_m_s is None else config.speed_m_s
+        text = f"maximise the thrust at {u:g} m/s (N)"
+    elif name == "efficiency":
+        text = "maximise the Froude efficiency at the self-propelled speed (dimensionless)"
+    elif name == "cost_of_transport":
+        text = "minimise the cost of transport P/(M g U) at the self-propelled speed (dimensionless)"
+    elif name == "turn" and free:
+        need = preset.nominal_speed if man.speed is None else man.speed
+        text = (f"maximise the heading rate to the {man.turn} (rad/s), less a penalty (rad/s) while the speed is "
+                f"below {need:g} m/s")
+    elif name == "turn":
+        need = man.required_thrust
+        what = "the body's drag" if need is None else f"{need:g} N"
+        text = (f"maximise the yaw moment to the {man.turn} (N m), less a penalty (N m) while the thrust is short of "
+                f"{what}")
+    else:
+        text = (f"minimise the force miss |F - F*|^2 / |F*|^2 plus {man.power_weight:g} x the power over the "
+                "baseline's (dimensionless)")
+    return text
+
+
 def summary_table(doc: dict) -> str:
-    """A short text table of a report."""
+    """A short text table of a report: what is optimised in words and units, the baseline and the
+    optimised gait, the improvement, the servo limits and a manoeuvre's asks, each met or NOT met."""
     unit = doc["objective_unit"]
+    sign = -1.0 if doc.get("objective_minimised") else 1.0  # a minimised loss is shown as itself
     b, o = doc["baseline"], doc["optimised"]
     rel = doc["improvement"]["relative"]
-    lines = [f"{doc['preset']}: maximise {doc['objective_name']}{f' ({unit})' if unit else ''}, "
-             f"{doc['steps']} steps x {doc['starts']} starts, seed {doc['seed']}",
-             f"{'':10s} {'objective':>11s} {'m':>6s} {'n':>3s} {'f Hz':>6s} {'lambda mm':>10s} {'peak deg':>10s}"]
-    for label, d in (("baseline", b), ("optimised", o)):
+    label = doc.get("objective_label") or f"maximise {doc['objective_name']}{f' ({unit})' if unit else ''}"
+    lines = [f"{doc['preset']}: {label}; {doc['steps']} steps x {doc['starts']} starts, seed {doc['seed']}",
+             f"{'':10s} {'score':>11s} {'m':>6s} {'n':>3s} {'f Hz':>6s} {'lambda mm':>10s} {'peak deg':>10s}"]
+    for name, d in (("baseline", b), ("optimised", o)):
         p = d["params"]
         m = "-" if p["m"] is None else f"{p['m']:.3f}"
         n = "-" if p["harmonics"] is None else str(p["harmonics"])
-        lines.append(f"{label:10s} {d['objective']:11.5g} {m:>6s} {n:>3s} {p['frequency_hz']:6.3f} "
+        lines.append(f"{name:10s} {sign * d['objective']:11.5g} {m:>6s} {n:>3s} {p['frequency_hz']:6.3f} "
                      f"{p['wavelength_mm']:10.1f} {max(p['peak_joint_angles_deg']):10.2f}")
-    lines.append(f"improvement {doc['improvement']['absolute']:+.5g}" + ("" if rel is None else f" ({100 * rel:+.1f} %)")
-                 + f"; constraints {'all satisfied' if doc['constraints']['satisfied'] else 'VIOLATED'}")
+    if doc["steps"] == 0:
+        change = "no steps: the result is the baseline, unchanged"
+    else:
+        change = f"improvement {doc['improvement']['absolute']:+.5g}{f' {unit}' if unit else ''}" + (
+            " (no percentage: the baseline's score is about zero)" if rel is None else f" ({100 * rel:+.1f} %)")
+    lines.append(f"{change}; servo limits {'all met' if doc['constraints']['satisfied'] else 'NOT met'}")
     if "manoeuvre" in doc:
         got = doc["manoeuvre"]["optimised_loads"]
         if "heading_rate_rad_s" in got:
@@ -549,23 +632,88 @@ def summary_table(doc: dict) -> str:
         else:
             lines.append(f"loads: thrust {got['thrust_N']:.4g} N, lateral {got['lateral_N']:.4g} N, vertical "
                          f"{got['vertical_N']:.4g} N, yaw {got['yaw_moment_N_m']:.4g} N m, power {got['power_W']:.4g} W")
+        for r in got.get("requirements", ()):
+            cmp = "at least" if r["required"] else "above"
+            lines.append(f"  {r['what']} {r['value']:.4g} {r['unit']} ({cmp} {r['required']:.4g} {r['unit']} asked): "
+                         f"{'met' if r['met'] else 'NOT met'}")
     if "from_m" in doc:
         fm = doc["from_m"]
-        share = "" if fm["share"] is None else f" ({100 * fm['share']:.0f} % of the manoeuvre)"
-        lines.append(f"with m held at 1: {fm['objective_m_1']:.5g}; m = {fm['m']:.3f} adds {fm['gain']:+.5g}{share}")
+        share = (f" ({fm['share_note']})" if fm["share"] is None
+                 else f" ({100 * fm['share']:.0f} % of the manoeuvre)")
+        lines.append(f"with m held at 1: {sign * fm['objective_m_1']:.5g}; m = {fm['m']:.3f} adds "
+                     f"{fm['gain']:+.5g}{share}")
     return "\n".join(lines) + "\n"
 
 
 def write_outputs(job: dict, out) -> list[Path]:
-    """Write ``result.json``, ``gait.csv`` (degrees) and ``loss.png``, ``gait.png`` into ``out``."""
+    """Write ``result.json``, ``gait.csv`` (degrees) and ``loss.png``, ``gait.png`` into ``out``.
+
+    All four are written into a fresh hidden folder beside ``out`` first, then moved in: a new
+    ``out`` appears whole (one rename) or not at all, and a failure (a full disk) removes what
+    this call created, the folders above ``out`` it made included; files already in an existing
+    ``out`` are replaced whole or kept.
+    """
+    import shutil
+    import tempfile
+
     out = Path(out)
     doc, preset = job["json"], job["preset"]
     angle = doc["config"]["angle"]
-    _io.atomic_write_text(out / "result.json", json.dumps(doc, indent=2) + "\n")
-    t, names, angles = joint_table(preset, job["final"], angle)
-    _io.atomic_write_text(out / "gait.csv", _io.angle_table_csv(t, names, angles))
-    paths = [out / "result.json", out / "gait.csv"]
-    from diffgait import plot
+    made = []  # the folders above out this call creates, outermost first
+    parent = out.parent
+    while not parent.exists():
+        made.insert(0, parent)
+        parent = parent.parent
+    stage = None
+    try:
+        for d in made:
+            d.mkdir()
+        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+        _io.atomic_write_text(stage / "result.json", json.dumps(finite_json(doc), indent=2, allow_nan=False) + "\n")
+        t, joints, angles = joint_table(preset, job["final"], angle)
+        _io.atomic_write_text(stage / "gait.csv", _io.angle_table_csv(t, joints, angles))
+        from diffgait import plot
 
-    paths += plot.optimisation_figures(job, out)
-    return paths
+        plot.optimisation_figures(job, stage)
+        names = sorted(f.name for f in stage.iterdir())
+        if out.exists():
+            for name in names:
+                os.replace(stage / name, out / name)
+        else:
+            os.chmod(stage, 0o777 & ~_umask())  # mkdtemp's folder is private; out gets a plain folder's mode
+            os.rename(stage, out)
+            stage = None
+    except BaseException:
+        if stage is not None:
+            shutil.rmtree(stage, ignore_errors=True)
+        for d in reversed(made):
+            try:
+                d.rmdir()
+            except OSError:
+                break
+        raise
+    if stage is not None:
+        shutil.rmtree(stage, ignore_errors=True)
+    return [out / name for name in names]
+
+
+def finite_json(obj):
+    """``obj`` with every non-finite float replaced by None (standard JSON has no NaN)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: finite_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [finite_json(v) for v in obj]
+    return obj
+
+
+def checkpoint_exists(directory) -> bool:
+    """Whether ``directory`` holds an optimisation checkpoint (``--resume`` has something to continue)."""
+    return directory is not None and (Path(directory) / optimize.CHECKPOINT_NAME).is_file()
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

@@ -47,6 +47,10 @@ __all__ = [
     "Objective",
     "parse_axis",
     "make_space",
+    "BYTES_PER_VALUE",
+    "bytes_per_point",
+    "max_frequency",
+    "MIN_STROKE_DEG",
     "scale_envelope",
     "point_params",
     "TABLE_OBJECTIVES",
@@ -167,7 +171,7 @@ def parse_axis(text: str) -> tuple[str, tuple[float, ...]]:
             f"grid {text!r}: {spec!r} must be LO:HI:N (N a whole number >= 1) or a comma-separated list of numbers"
         ) from None
     if len(parts) == 3:
-        _budget.check_memory(f"grid {text!r}", count, 8 * 8, "values")
+        _budget.check_memory(f"grid {text!r}", count, BYTES_PER_VALUE, "values")
         values = tuple(float(v) for v in np.linspace(lo, hi, count))
     if not values or not all(math.isfinite(v) for v in values):
         raise ValueError(f"grid {text!r}: values must be finite numbers")
@@ -209,6 +213,14 @@ def make_space(preset: str | robots.Preset, grid=(), *, random: int | None = Non
     for name in ("wavelength_mm", "frequency_hz", "amplitude_mm"):
         if name in axes:
             waves.check_positive(name, np.asarray(axes[name]))
+    if "wavelength_mm" in axes:  # the one wavelength check (rays: two spacings; a chain: twice its longest link)
+        robots.check_wavelength(preset, np.asarray(axes["wavelength_mm"]) / 1000.0, "wavelength_mm =", unit="")
+    if "frequency_hz" in axes and max(axes["frequency_hz"]) > max_frequency(preset):
+        raise ValueError(
+            f"frequency_hz {max(axes['frequency_hz']):g} Hz is beyond what robot {preset.name!r} can play: above "
+            f"{max_frequency(preset):.3g} Hz its servos ({math.degrees(preset.speed_limit):g} deg/s) swing a joint "
+            f"less than {MIN_STROKE_DEG:g} degree either way (its frequency range is "
+            f"{preset.frequency_range[0]:g}-{preset.frequency_range[1]:g} Hz)")
     for v in axes.get("nodal_point_mm", ()):
         gaits.check_nodal_point(preset.rays(), np.asarray(v / 1000.0))
     if random is not None:
@@ -223,9 +235,34 @@ def make_space(preset: str | robots.Preset, grid=(), *, random: int | None = Non
     if space.n_points < 1:
         raise ValueError("the sweep has no points")
     # the results (index, axes, harmonics, value) are held in memory and written at the end
-    _budget.check_memory("the sweep", space.n_points, 8 * (len(space.axes) + 3) * 2, "points")
+    _budget.check_memory("the sweep", space.n_points, bytes_per_point(len(space.axes)), "points")
     _check_reach(space, preset)
     return space
+
+
+BYTES_PER_VALUE = 320
+"""Host memory one grid value of an axis costs over a run, bytes: the Python float and its
+tuples, the manifest's JSON text, and the value table compiled into every chunk's program
+(measured: 2e6 values of one axis peak at about 300 bytes each beyond their points')."""
+
+
+def bytes_per_point(n_axes: int) -> int:
+    """Host memory one point of a sweep costs over a run, bytes: its ``n_axes + 3`` float64
+    columns (index, axes, harmonics, objective) about six times over (the chunks, their join,
+    the npz being written, the ranking, the map's grid; measured: 2e6 points of two axes peak at
+    about 240 bytes each)."""
+    return 8 * (int(n_axes) + 3) * 6
+
+
+MIN_STROKE_DEG = 1.0
+"""The smallest joint stroke (degrees either way) a sweep's frequency must leave the servos."""
+
+
+def max_frequency(preset: robots.Preset) -> float:
+    """The highest frequency a sweep may ask of the robot, Hz: where its servos, at their speed
+    limit, swing a joint no more than ``MIN_STROKE_DEG`` either way (a sine of amplitude A at f
+    peaks at 2 pi f A rad/s)."""
+    return float(preset.speed_limit) / (2 * math.pi * math.radians(MIN_STROKE_DEG))
 
 
 def _knots(preset: robots.Preset):
@@ -399,6 +436,8 @@ class Objective:
     """A named scalar objective ``fn(params) -> scalar`` (larger is better) with its unit.
 
     ``key`` identifies it in a sweep's manifest (a fit's key includes the target's hash).
+    ``scale``: the size of a meaningful value, in ``unit`` (a turn's thrust x body length, a
+    force miss's 1), against which a spread is round-off; ``None``: the values' own size.
     """
 
     name: str
@@ -406,6 +445,7 @@ class Objective:
     unit: str
     description: str
     key: str
+    scale: float | None = None
 
     def __call__(self, params):
         return self.fn(params)
@@ -436,12 +476,21 @@ def objective_names() -> tuple[str, ...]:
 @functools.lru_cache(maxsize=64)
 def _cached_objective(name, preset, key, man=None):
     if man is not None:
-        base = manoeuvre.loads(preset, preset.gait_params(), man.operating_speed(preset))
-        scales = dict(power_scale=max(abs(float(base.power)), 1e-12),
-                      moment_scale=max(abs(float(base.thrust)) * max(preset.body_length, 1e-3), 1e-12))
-        unit = "N m" if man.name == "turn" else ""
+        if manoeuvre.free_body(preset):  # a serial body swimming free turns by its heading rate (as optimize)
+            from diffgait import multibody
+
+            base = multibody.swim_gait(preset, preset.gait_params())
+            scales = dict(power_scale=max(abs(float(base.power)), 1e-12),
+                          moment_scale=max(abs(float(base.speed)) / max(preset.body_length, 1e-3), 1e-6))
+            unit = "rad/s"
+        else:
+            base = manoeuvre.loads(preset, preset.gait_params(), man.operating_speed(preset))
+            scales = dict(power_scale=max(abs(float(base.power)), 1e-12),
+                          moment_scale=max(abs(float(base.thrust)) * max(preset.body_length, 1e-3), 1e-12))
+            unit = "N m" if man.name == "turn" else ""
         return Objective(name, functools.partial(manoeuvre.objective, man, preset, **scales), unit,
-                         f"manoeuvre {name} (diffgait.manoeuvre): {json.dumps(manoeuvre.describe(man))}", key)
+                         f"manoeuvre {name} (diffgait.manoeuvre): {json.dumps(manoeuvre.describe(man))}", key,
+                         scales["moment_scale"] if man.name == "turn" else 1.0)
     if name.startswith("fit:"):
         target = read_target(name[4:])
         return Objective(name, fit_objective(target, preset), "rad",
@@ -467,6 +516,10 @@ def make_objective(name: str, preset: str | robots.Preset, man: "manoeuvre.Manoe
         man = manoeuvre.Manoeuvre(name) if man is None else man
         if man.name != name:
             raise ValueError(f"objective {name!r} with a {man.name!r} manoeuvre")
+        if manoeuvre.free_body(preset) and man.name != "turn":
+            raise ValueError(f"the {name} manoeuvre aims the mean force of a fin; robot {preset.name!r} swims free "
+                             "(its steady mean force is zero): sweep turn instead")
+        manoeuvre.check_target(man, preset)
         return _cached_objective(name, preset, f"{name}:{json.dumps(manoeuvre.describe(man), sort_keys=True)}", man)
     if name.startswith("fit:"):
         path = Path(name[4:])

@@ -40,7 +40,7 @@ from diffgait import _budget, _interrupt
 from diffgait._io import atomic_write_bytes, atomic_write_text
 from diffgait.sweep import Objective, Space, point_params
 
-__all__ = ["CSV_LIMIT", "SweepResult", "parse_memory", "run_sweep", "load_result"]
+__all__ = ["CSV_LIMIT", "SweepResult", "parse_memory", "run_sweep", "load_result", "objective_summary"]
 
 CSV_LIMIT = 10_000
 """Sweeps of at most this many points also get a CSV beside the npz."""
@@ -83,9 +83,9 @@ class SweepResult:
     computed: tuple[int, ...] = ()
 
     def best(self, k: int = 5) -> list[dict]:
-        """The ``k`` best points (NaN objectives last), as dicts of column values."""
+        """The ``k`` best points (NaN and infinite objectives last), as dicts of column values."""
         obj = self.columns["objective"]
-        order = np.argsort(np.where(np.isnan(obj), -np.inf, -obj), kind="stable")[:k]
+        order = np.argsort(np.where(np.isfinite(obj), -obj, np.inf), kind="stable")[:k]
         return [{c: v[i].item() for c, v in self.columns.items()} for i in order]
 
 
@@ -435,6 +435,13 @@ def _run(space, objective, out, parts, resume, chunk_size, max_chunk, max_memory
                     results[k] = {c: z[c] for c in z.files}
     columns = _join(results, range(len(plan)))
     result = SweepResult(columns, meta, tuple(computed))
+    obj = columns.get("objective", np.zeros(0))
+    if obj.size and not np.any(np.isfinite(obj)):  # nothing to rank: an error, not a result
+        if parts is not None:
+            shutil.rmtree(parts, ignore_errors=True)
+        raise ValueError(f"objective {objective.name} gave no number (NaN or infinite) at every one of the "
+                         f"{obj.size:,} points: nothing was written; check the objective's settings "
+                         "(a target or speed beyond the robot's reach?)")
     if out is not None:
         _write(result, out)
         shutil.rmtree(parts, ignore_errors=True)
@@ -460,8 +467,31 @@ def _write(result: SweepResult, out: Path) -> None:
         names = list(result.columns)
         w.writerow(names)
         for i in range(n):
-            w.writerow([repr(result.columns[c][i].item()) for c in names])
+            w.writerow([_cell(result.columns[c][i].item()) for c in names])
         atomic_write_text(out.with_suffix(".csv"), buf.getvalue())
+
+
+def _cell(v) -> str:
+    """A CSV cell: the exact repr of a number, empty for NaN or an infinity (no number)."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return ""
+    return repr(v)
+
+
+def objective_summary(result: SweepResult, scale: float | None = None, rel: float = 1e-9) -> dict:
+    """What the objective column says as a whole: ``n``, ``n_missing`` (NaN or infinite points),
+    ``low``/``high`` over the finite ones, and ``flat``: True when their spread is round-off,
+    at most ``rel`` of ``scale`` (the objective's natural size; default the largest magnitude),
+    so that a ranking would only order noise."""
+    obj = np.asarray(result.columns.get("objective", np.zeros(0)), dtype=float)
+    ok = np.isfinite(obj)
+    out = {"n": int(obj.size), "n_missing": int(obj.size - np.count_nonzero(ok)), "low": None, "high": None,
+           "flat": False}
+    if np.any(ok):
+        lo, hi = float(np.min(obj[ok])), float(np.max(obj[ok]))
+        size = max(float(np.max(np.abs(obj[ok]))), 0.0 if scale is None else abs(float(scale)))
+        out.update(low=lo, high=hi, flat=bool(np.count_nonzero(ok) > 1 and hi - lo <= rel * size))
+    return out
 
 
 def load_result(path) -> SweepResult:

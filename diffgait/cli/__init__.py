@@ -7,11 +7,30 @@ unknown preset, an unreadable or malformed file) ends in one line on stderr,
 
 from __future__ import annotations
 
-import argparse
+import os
+import signal
 import sys
 
+
+def _interrupted_while_starting(signum, frame):
+    """Ctrl-C before a command has begun its work: one line and exit 130, whatever is loading.
+
+    Raising ``KeyboardInterrupt`` here would print a traceback from the middle of an import, or
+    be swallowed by a library callback (the command would then run on and exit 0)."""
+    os.write(2, b"diffgait: interrupted while starting; nothing was run or written\n")
+    os._exit(130)
+
+
+if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # a plain process (not a host's own handler)
+    try:
+        signal.signal(signal.SIGINT, _interrupted_while_starting)
+    except ValueError:  # not the main thread
+        pass
+
+import argparse  # noqa: E402
+
 from diffgait.cli import animate, evaluate, export, fit, gait, optimize, robot, schedule, simulate, sweep
-from diffgait.cli._common import UsageError
+from diffgait.cli._common import UsageError  # noqa: E402
 
 __all__ = ["main", "build_parser", "UsageError", "COMMANDS"]
 
@@ -19,7 +38,10 @@ COMMANDS = (gait, animate, export, evaluate, simulate, optimize, sweep, fit, sch
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from diffgait import __version__
+
     parser = argparse.ArgumentParser(prog="diffgait", description="Gait planning for multi-joint robotic fish.")
+    parser.add_argument("--version", action="version", version=f"diffgait {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for module in COMMANDS:
         module.register(sub)
@@ -39,7 +61,9 @@ def main(argv=None) -> int:
     enable_compilation_cache()  # persistent XLA cache; $DIFFGAIT_CACHE_DIR overrides, "off" disables
     _interrupt.install()
     try:
-        return args.run(args)
+        status = args.run(args)
+        _interrupt.check()  # a Ctrl-C that a library callback swallowed still ends the command as interrupted
+        return status
     except (ValueError, OSError) as e:
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
         print(f"diffgait: error: {msg}", file=sys.stderr)
@@ -55,11 +79,19 @@ def _resume_hint(args, argv) -> str:
 
     again = " ".join(["diffgait"] + [shlex.quote(a) for a in argv] + ([] if "--resume" in argv else ["--resume"]))
     if args.command == "optimize":
-        if args.checkpoint:
+        from diffgait.optimize_job import checkpoint_exists
+
+        if args.checkpoint and checkpoint_exists(args.checkpoint):
             return f"the last checkpoint is in {args.checkpoint}; continue with: {again}"
+        if args.checkpoint:
+            return (f"stopped before the first checkpoint, so nothing was saved in {args.checkpoint}; "
+                    "run the same command again to start over")
         return "nothing was saved (give --checkpoint DIR to make a run resumable)"
     if args.command == "sweep":
         return f"finished chunks are kept under {args.out}.parts; continue with: {again}"
+    if args.command in ("schedule", "fit", "simulate", "animate", "gait"):  # several files, each written whole
+        return ("files are written atomically: each one present is complete, though one this run had not reached "
+                "may be from an earlier run; run the same command again to write them all")
     return "nothing was written"
 
 

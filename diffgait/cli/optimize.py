@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 
 from diffgait.cli import _common
@@ -28,6 +29,9 @@ def register(sub) -> None:
     m.add_argument("--target-lateral", type=float, default=None, metavar="N", help="force: target side force (+y)")
     m.add_argument("--target-vertical", type=float, default=None, metavar="N",
                    help="force, hover: target vertical force (+z)")
+    p.add_argument("--nodal-point-mm", type=float, default=None, metavar="X",
+                   help="counter-propagating waves meeting at X mm from the first ray: held there, or the start "
+                        "of the tuned nodal point (hover)")
     p.add_argument("--steps", type=int, default=None, metavar="N", help="optimiser steps (default 200)")
     p.add_argument("--starts", type=int, default=None, metavar="K", help="parallel seeded starts (default 4)")
     p.add_argument("--seed", type=int, default=None, metavar="S", help="PRNG seed of the starts (default 0)")
@@ -42,6 +46,24 @@ def register(sub) -> None:
     p.set_defaults(run=run)
 
 
+FLAGS = {"speed": "--speed", "turn": "--turn", "required_thrust": "--required-thrust",
+         "target_thrust": "--target-thrust", "target_lateral": "--target-lateral",
+         "target_vertical": "--target-vertical"}
+"""``manoeuvre.OPTION_USERS`` names -> this command's flags."""
+
+
+def check_options(objective: str, args) -> None:
+    """Refuse a manoeuvre flag that ``objective`` would silently ignore, naming both."""
+    from diffgait import manoeuvre
+
+    given = {k: getattr(args, k.replace("-", "_"), None) for k in manoeuvre.OPTION_USERS}
+    unused = manoeuvre.unused_options(objective, **given)
+    if unused:
+        users = manoeuvre.OPTION_USERS[unused[0]]
+        raise _common.UsageError(f"--objective {objective} does not use {FLAGS[unused[0]]} (only "
+                                 f"{', '.join(users)} do{'es' if len(users) == 1 else ''}): drop one of them")
+
+
 def config_of(args):
     """The job's ``JobConfig``: the config file, then the command-line flags over it."""
     import dataclasses
@@ -51,10 +73,13 @@ def config_of(args):
     config = optimize_job.load_config(args.config) if args.config else optimize_job.JobConfig()
     if args.preset is not None or args.robot is not None:  # a robot on the command line replaces the file's
         config = dataclasses.replace(config, preset=args.preset, robot=args.robot)
+    check_options(args.objective or config.objective, args)
+    if args.nodal_point_mm is not None and not math.isfinite(args.nodal_point_mm):
+        raise _common.UsageError(f"--nodal-point-mm {args.nodal_point_mm} must be a finite number")
     return config.replace(objective=args.objective, steps=args.steps, starts=args.starts, seed=args.seed,
                           turn=args.turn, speed_m_s=args.speed, required_thrust_n=args.required_thrust,
                           target_thrust_n=args.target_thrust, target_lateral_n=args.target_lateral,
-                          target_vertical_n=args.target_vertical)
+                          target_vertical_n=args.target_vertical, nodal_point_mm=args.nodal_point_mm)
 
 
 def run(args) -> int:
@@ -85,6 +110,14 @@ def run(args) -> int:
     elif not args.quiet:
         sys.stdout.write(optimize_job.summary_table(job["json"]))
     man = job["json"].get("manoeuvre")
+    if man is not None and not man["reached"] and man["name"] == "turn":
+        # an unmet ask is a result, not a usage error: the table says which; exit status 1
+        unmet = [r for r in man["optimised_loads"]["requirements"] if not r["met"]]
+        print("diffgait: turn NOT reached: " + "; ".join(
+            f"{r['what']} {r['value']:.4g} {r['unit']}, asked {'at least' if r['required'] else 'above'} "
+            f"{r['required']:.4g} {r['unit']}" for r in unmet) + (f" (written to {args.out})" if args.out else ""),
+            file=sys.stderr)
+        return 1
     if man is not None and not man["reached"]:
         got, want = man["optimised_loads"], man["target_N"]
         asked = ", ".join(f"{k} {v:g} N" for k, v in want.items() if v is not None)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import math
+import sys
 import time
 from pathlib import Path
 
@@ -29,7 +31,7 @@ def register(sub) -> None:
                         "better (default speed)")
     p.add_argument("--backward", action="store_true", help="sweep backward-swimming gaits")
     m = p.add_argument_group("manoeuvre objectives (turn, force, hover; as diffgait optimize)")
-    m.add_argument("--turn", choices=("left", "right"), default="left", help="turn: the yaw direction (default left)")
+    m.add_argument("--turn", choices=("left", "right"), default=None, help="turn: the yaw direction (default left)")
     m.add_argument("--speed", type=float, default=None, metavar="M_S", help="turn, force: the speed of the loads")
     m.add_argument("--target-thrust", type=float, default=None, metavar="N")
     m.add_argument("--target-lateral", type=float, default=None, metavar="N")
@@ -54,6 +56,7 @@ def register(sub) -> None:
 def run(args) -> int:
     """Run ``diffgait sweep`` from parsed arguments: sweep, print the best points, write the map."""
     import jax
+    import numpy as np
 
     from diffgait.plot import sweep_map
     from diffgait.sweep import AXES, make_objective, make_space
@@ -71,13 +74,18 @@ def run(args) -> int:
         raise ValueError(f"--top {args.top} must be >= 0")
     if not args.grid:
         raise ValueError("nothing to sweep: give at least one --grid NAME=... (" + ", ".join(AXES) + ")")
+    from diffgait import manoeuvre
+    from diffgait.cli.optimize import check_options
+
+    check_options(args.objective, args)
+    if args.speed is not None and args.objective not in ("turn", "force"):  # a sweep's thrust is at the nominal speed
+        raise ValueError(f"--objective {args.objective} does not use --speed in a sweep (only turn, force do; thrust "
+                         "is taken at the robot's nominal speed): drop one of them")
     preset = _common.robot_of(args)
     space = make_space(preset, args.grid, random=args.random, seed=args.seed, backward=args.backward)
-    from diffgait import manoeuvre
-
     man = None
     if args.objective in manoeuvre.MANOEUVRES:
-        man = manoeuvre.Manoeuvre(args.objective, speed=args.speed, turn=args.turn, thrust=args.target_thrust,
+        man = manoeuvre.Manoeuvre(args.objective, speed=args.speed, turn=args.turn or "left", thrust=args.target_thrust,
                                   lateral=args.target_lateral, vertical=args.target_vertical)
     objective = make_objective(args.objective, preset, man)
     out = Path(args.out)
@@ -98,18 +106,59 @@ def run(args) -> int:
     print(f"{n} points ({'random, seed ' + str(space.seed) if space.random else 'grid'}), objective "
           f"{objective.name}{unit}, {result.meta['n_chunks']} chunk(s) of {result.meta['chunk_size']}, "
           f"{len(result.computed)} computed now, {devices} device(s), {dt:.2f} s")
+    from diffgait.sweep_run import objective_summary
+
+    summary = objective_summary(result, objective.scale)
+    if summary["n_missing"]:
+        print(f"diffgait: warning: {summary['n_missing']:,} of {n:,} points gave no number (NaN or infinite) for "
+              f"{objective.name}: they rank last and are blank in the CSV", file=sys.stderr)
+    if objective.name == "speed" and summary["high"] is not None:
+        from diffgait.cli.evaluate import MAX_BODY_LENGTHS_PER_S
+
+        fast = int(np.count_nonzero(np.abs(result.columns["objective"]) > MAX_BODY_LENGTHS_PER_S * preset.body_length))
+        if fast:
+            print(f"diffgait: warning: {fast:,} of {n:,} points swim faster than {MAX_BODY_LENGTHS_PER_S:g} body "
+                  "lengths per second, far beyond what fish and robots reach: the surrogate is not to be trusted "
+                  "there", file=sys.stderr)
     cols = [c for c in result.columns if c != "index"]
     best = result.best(args.top)
-    if best:
+    if summary["flat"]:
+        print(f"the objective does not vary beyond round-off over the sweep ({summary['low']:.6g} to "
+              f"{summary['high']:.6g}{' ' + objective.unit if objective.unit else ''}): no ranking")
+    elif best:
+        flags = _servo_flags(preset, best, space)
         widths = [max(len(c), 12) for c in cols]
-        print("  ".join(["rank"] + [c.rjust(w) for c, w in zip(cols, widths)]))
-        for r, row in enumerate(best, 1):
-            print("  ".join([f"{r:4d}"] + [_fmt(row[c]).rjust(w) for c, w in zip(cols, widths)]))
+        print("  ".join(["rank"] + [c.rjust(w) for c, w in zip(cols, widths)] + ["servos"]))
+        for r, (row, flag) in enumerate(zip(best, flags), 1):
+            print("  ".join([f"{r:4d}"] + [_fmt(row[c]).rjust(w) for c, w in zip(cols, widths)] + [flag]))
+        over = flags.count("OVER")
+        if over:
+            print(f"diffgait: warning: {over} of the {len(best)} best points outrun the servos' "
+                  f"{math.degrees(preset.speed_limit):g} deg/s (servos OVER): no servo plays them as planned",
+                  file=sys.stderr)
     fig = Path(args.figure) if args.figure else out.with_suffix(".png")
     sweep_map(result, fig)
     wrote = [str(out)] + ([str(out.with_suffix(".csv"))] if n <= CSV_LIMIT else []) + [str(fig)]
     print("wrote " + ", ".join(wrote))
     return 0
+
+
+def _servo_flags(preset, rows, space) -> list[str]:
+    """``"ok"`` or ``"OVER"`` per ranked point: whether its peak joint speed stays within the servos'."""
+    import jax.numpy as jnp
+
+    from diffgait import chain
+    from diffgait.sweep import point_params
+
+    peak = _common.peak_rate_fn(preset, "paper")
+    out = []
+    for row in rows:
+        values = [row[name] for name in space.names]
+        h = row.get("harmonics") if space.harmonics is not None else None
+        p = point_params(space, jnp.asarray(values, dtype=float), None if h is None else int(h))
+        t = jnp.asarray(chain.cycle_times(float(p.frequency), 128))
+        out.append("OVER" if float(peak(t, p)) > preset.speed_limit else "ok")
+    return out
 
 
 def _fmt(v) -> str:
