@@ -261,10 +261,12 @@ __all__ = [
 
 CYCLES = 1
 """Default periods integrated after the Newton steps, the last one reported (module doc)."""
-NEWTON = 3
+NEWTON = 16
 """Default Newton steps on the period map (module doc, "Finding the periodic state")."""
 STEPS_PER_CYCLE = 24
 """Default RK4 steps per gait cycle (module doc, "Integration")."""
+RTOL = 1e-6
+"""Default relative tolerance behind ``SwimResult.ok`` (module doc, "Finding the periodic state")."""
 
 
 @jax.tree_util.register_dataclass
@@ -971,30 +973,92 @@ def _periodic(su: _Setup, nu0, newton: int, chords: int):
     return _steady(g, main, dt, jax.lax.stop_gradient(nu0), jax.lax.stop_gradient(scale), newton, chords)
 
 
-def _fd_jacobian(g, main, dt, x, step):
-    """Residual R(x) = nu(T) - nu and the inverse of its forward-difference Jacobian: the
-    period integrated from x and three perturbed states at once."""
+def _fd_system(g, main, dt, x, step):
+    """Residual R(x) = nu(T) - nu and its forward-difference Jacobian: the period integrated
+    from x and three perturbed states at once."""
     dtype = x.dtype
     R = jax.vmap(lambda n: _period(g, dt, main, _start(n))[3:6] - n)(
         x + jnp.concatenate([jnp.zeros((1, 3), dtype), jnp.diag(step)]))
-    return R[0], _inv3(((R[1:] - R[0]) / step[:, None]).T)
+    return R[0], ((R[1:] - R[0]) / step[:, None]).T
+
+
+def _fd_jacobian(g, main, dt, x, step):
+    """Residual R(x) and the inverse of its forward-difference Jacobian (``_fd_system``)."""
+    R, J = _fd_system(g, main, dt, x, step)
+    return R, _inv3(J)
+
+
+TOLERANCE = 1e-9
+"""Where the Newton iteration stops: a correction below ``TOLERANCE f L`` (m/s, or rad/s times
+L; module doc, "Finding the periodic state")."""
+EXPANSION = 0.05
+"""First step along the surge, in units of ``f L``, when Newton's surge step cannot be taken and
+no bracket is known yet (module doc, "Finding the periodic state"); it doubles at each retry."""
+
+
+def _safeguarded_step(x, R, J, lo, hi, e, fL, L):
+    """Newton's step from x, its surge component safeguarded (module doc): the surge residual
+    with the sway and yaw eliminated, ``r = R_u - J_uf J_ff^-1 R_f``, and its slope ``s``; a
+    surge ``u`` with the sway and yaw settled (their correction below the surge's) and ``r > 0``
+    is a lower bound of the steady surge, ``r < 0`` an upper one. Newton's surge step is taken
+    when ``s < 0`` (the surge relaxes there) and it stays inside the bracket; otherwise the
+    bracket's midpoint, or without a bracket a step of ``EXPANSION f L 2^e`` in the direction
+    the surge relaxes. The sway and yaw follow by their Newton equations. Returns (next x, lo,
+    hi, e, the Newton correction at x)."""
+    ji = _inv3(J)
+    delta = -ji @ R
+    a, b, c, d = J[1, 1], J[1, 2], J[2, 1], J[2, 2]
+    det = a * d - b * c
+    ff = jnp.stack([jnp.stack([d, -b]), jnp.stack([-c, a])]) / det  # J_ff^-1
+    g_u = J[0, 1:] @ ff
+    r = R[0] - g_u @ R[1:]
+    slope = J[0, 0] - g_u @ J[1:, 0]
+    settled = _size(jnp.stack([jnp.zeros_like(r), delta[1], delta[2]]), L) <= jnp.abs(delta[0])
+    lo = jnp.where(settled & (r > 0), jnp.maximum(lo, x[0]), lo)
+    hi = jnp.where(settled & (r < 0), jnp.minimum(hi, x[0]), hi)
+    u_newton = x[0] + delta[0]
+    newton_ok = (slope < 0) & (u_newton > lo) & (u_newton < hi) & jnp.isfinite(u_newton)
+    bracket = jnp.isfinite(lo) & jnp.isfinite(hi)
+    u_next = jnp.where(newton_ok, u_newton,
+                       jnp.where(bracket, 0.5 * (lo + hi), x[0] + jnp.sign(r) * EXPANSION * fL * 2.0**e))
+    e = jnp.where(newton_ok | bracket, 0.0, e + 1)
+    du = u_next - x[0]
+    dvw = -ff @ (R[1:] + J[1:, 0] * du)
+    return x + jnp.concatenate([du[None], dvw]), lo, hi, e, delta
 
 
 def _newton(g, main, dt, nu0, scale, newton: int, chords: int):
+    """Safeguarded Newton on ``R(nu) = nu(T) - nu`` (``_safeguarded_step``): at most ``newton``
+    steps, each from the residual and the forward-difference Jacobian at the last iterate (four
+    periods at once), stopping once the Newton correction is below ``TOLERANCE f L``; then
+    ``chords`` chord steps with the last Jacobian. Returns (nu, inverse Jacobian at nu, the
+    last two correction sizes)."""
     dtype = nu0.dtype
     L = jnp.sum(g.length)
-    inf = jnp.full((), jnp.inf, dtype)
+    fL = scale[0]
     step = math.sqrt(float(jnp.finfo(dtype).eps)) * scale
-
-    def newton_step(carry, _):
-        x, _, (_, d) = carry
-        R, ji = _fd_jacobian(g, main, dt, x, step)
-        delta = -ji @ R
-        return (x + delta, ji, (d, _size(delta, L))), None
+    tol = TOLERANCE * fL
+    inf = jnp.full((), jnp.inf, dtype)
 
     # one plain period first lets the fast sway and yaw modes settle (the guess knows no turning)
     x0 = _period(g, dt, main, _start(nu0))[3:6]
-    (x, ji, sizes), _ = jax.lax.scan(newton_step, (x0, jnp.eye(3, dtype=dtype), (inf, inf)), None, length=newton)
+    R0, J0 = _fd_system(g, main, dt, x0, step)
+
+    def going(carry):
+        k, x, R, J = carry[:4]
+        size = _size(_inv3(J) @ R, L)
+        return (k < newton) & jnp.isfinite(size) & (size > tol)
+
+    def iterate(carry):
+        k, x, R, J, lo, hi, e, _ = carry
+        x1, lo, hi, e, _ = _safeguarded_step(x, R, J, lo, hi, e, fL, L)
+        R1, J1 = _fd_system(g, main, dt, x1, step)
+        return (k + 1, x1, R1, J1, lo, hi, e, _size(x1 - x, L))
+
+    carry = (jnp.zeros((), jnp.int32), x0, R0, J0, -inf, inf, jnp.zeros((), dtype), inf)
+    _, x, R, J, _, _, _, d_prev = jax.lax.while_loop(going, iterate, carry)
+    ji = _inv3(J)
+    sizes = (d_prev, _size(ji @ R, L))
 
     def chord(carry, _):
         x, (_, d) = carry
@@ -1127,7 +1191,7 @@ def _swim_core(body, harmonics, frequency, fluid, wavelength, initial, rtol, cyc
 
     ratio = jnp.where(jnp.isfinite(d_prev) & (d_prev > 0), d_last / jnp.where(d_prev > 0, d_prev, 1.0), 0.95)
     ratio = jnp.where(d_last > 0, jnp.clip(ratio, 0.0, 0.95), 0.0)
-    converged = d_last / (1 - ratio) <= rtol * u_abs + 1e-3 * f * L
+    converged = d_last / (1 - ratio) <= rtol * (u_abs + 0.1 * f * L)
     bound = 1e3 * (f * L + jnp.hypot(nu0[0], nu0[1]) + L * jnp.abs(nu0[2]))
     finite = jnp.all(jnp.isfinite(y_end)) & jnp.all(jnp.isfinite(torque)) & jnp.isfinite(power)
     blown = ~finite | (jnp.max(rec["speed"]) > bound)
@@ -1169,7 +1233,7 @@ def _check_run(body, harmonics, frequency, fluid, cycles, steps_per_cycle, newto
 
 def swim(body: SerialBody, harmonics: chain.JointHarmonics, frequency, *, fluid: Fluid = Fluid(),
          cycles: int = CYCLES, steps_per_cycle: int = STEPS_PER_CYCLE, wavelength=None,
-         initial: State | None = None, newton: int = NEWTON, rtol: float = 1e-2) -> SwimResult:
+         initial: State | None = None, newton: int = NEWTON, rtol: float = RTOL) -> SwimResult:
     """Steady free swimming under the prescribed joint motion (module doc).
 
     Args:
