@@ -43,6 +43,9 @@ __all__ = [
     "to_csv",
     "to_json",
     "to_c_header",
+    "c_comment",
+    "c_string",
+    "c_unstring",
     "read_csv",
     "read_c_header",
     "format_report",
@@ -233,6 +236,65 @@ def _c_ident(name: str) -> str:
     return s if not s[:1].isdigit() else "_" + s
 
 
+def c_comment(text) -> str:
+    """``text`` made safe inside a C block comment, on one line: no ``*/`` (nor ``/*``) can close
+    or open one; control characters (newlines among them) and the backslash appear as escapes
+    (``\\n``, ``\\x5c``) and ``??`` as ``?\\x3f``, so no line splice or trigraph forms; other
+    characters as they are (UTF-8 is allowed in comments)."""
+    out = []
+    for ch in str(text):
+        o = ord(ch)
+        if ch == "\\":
+            out.append("\\x5c")
+        elif o < 32 or o == 127 or 0x80 <= o < 0xA0 or ch in "\u2028\u2029":
+            out.append({"\n": "\\n", "\r": "\\r", "\t": "\\t"}.get(ch, f"\\x{o:02x}" if o < 256 else f"\\u{o:04x}"))
+        else:
+            out.append(ch)
+    return "".join(out).replace("??", "?\\x3f").replace("*/", "* /").replace("/*", "/ *")
+
+
+_C_PLAIN = frozenset(chr(c) for c in range(32, 127)) - {'"', "\\", "?"}
+
+
+def c_string(text) -> str:
+    """``text`` as a C string literal (with its quotes) holding its UTF-8 bytes: printable ASCII as
+    it is, except ``"``, ``\\`` and ``?`` (escaped, so no ``??`` trigraph forms), every other byte
+    as a three-digit octal escape (so a following digit is never read into it)."""
+    out = []
+    for b in str(text).encode("utf-8"):
+        ch = chr(b)
+        if ch in _C_PLAIN:
+            out.append(ch)
+        elif ch in '"\\?':
+            out.append("\\" + ch)
+        else:
+            out.append(f"\\{b:03o}")
+    return '"' + "".join(out) + '"'
+
+
+def c_unstring(literal: str) -> str:
+    """The text of a C string literal written by ``c_string`` (quotes included); ``ValueError`` if it is not one."""
+    m = re.fullmatch(r'"((?:[^"\\]|\\[0-7]{1,3}|\\["\\?\'abfnrtv])*)"', literal.strip())
+    if m is None:
+        raise ValueError(f"not a C string literal: {literal[:40]!r}")
+    simple = {"a": 7, "b": 8, "f": 12, "n": 10, "r": 13, "t": 9, "v": 11}
+    out = bytearray()
+    body, i = m.group(1), 0
+    while i < len(body):
+        if body[i] != "\\":
+            out += body[i].encode("utf-8")
+            i += 1
+            continue
+        octal = re.match(r"[0-7]{1,3}", body[i + 1:])
+        if octal:
+            out.append(int(octal.group(0), 8) & 0xFF)
+            i += 1 + len(octal.group(0))
+        else:
+            out.append(simple.get(body[i + 1], ord(body[i + 1])))
+            i += 2
+    return out.decode("utf-8")
+
+
 def to_c_header(table: ServoTable, meta: dict | None = None, prefix: str = "DIFFGAIT", loop: bool = True) -> str:
     """A C header: ``const`` arrays of integer counts per sample and joint, with the scale.
 
@@ -253,9 +315,9 @@ def to_c_header(table: ServoTable, meta: dict | None = None, prefix: str = "DIFF
     if meta:
         desc = ", ".join(f"{k} = {v:.6g}" if isinstance(v, float) else f"{k} = {v}"
                          for k, v in meta.items() if not isinstance(v, (dict, list)) and v is not None)
-        lines.append(f" * Gait: {desc}.")
+        lines.append(f" * Gait: {c_comment(desc)}.")
     lines += [
-        f" * Joints: {', '.join(table.joints)}.",
+        f" * Joints: {c_comment(', '.join(table.joints))}.",
         f" * Command (deg) = count * {P}_RESOLUTION_DEG; {P}_CENTER_DEG is the body axis (angle 0).",
         (f" * Play row k at k * {P}_SAMPLE_PERIOD_US microseconds and loop ({n} rows = one period)." if loop else
          f" * Play row k at k * {P}_SAMPLE_PERIOD_US microseconds, once ({n} rows: the whole plan)."),
@@ -275,7 +337,7 @@ def to_c_header(table: ServoTable, meta: dict | None = None, prefix: str = "DIFF
         f"#define {P}_CENTER_DEG {table.center_deg!r}",
         "",
         f"static const char *const {p}_joint_names[{P}_N_JOINTS] = {{"
-        + ", ".join(json.dumps(j) for j in table.joints) + "};",
+        + ", ".join(c_string(j) for j in table.joints) + "};",
         f"static const float {p}_limit_deg[{P}_N_JOINTS] = {{"
         + ", ".join(f"{v:.6f}f" for v in table.limits_deg) + "};",
         f"static const {ctype} {p}_counts[{P}_N_SAMPLES][{P}_N_JOINTS] = {{",
@@ -309,11 +371,11 @@ def read_c_header(text: str, prefix: str = "DIFFGAIT") -> dict:
             raise ValueError(f"no {P}_{name} in the header")
         return m.group(1).rstrip("UL")
 
-    names = re.search(rf"{p}_joint_names\[[^\]]*\]\s*=\s*\{{([^}}]*)\}}", text)
+    names = re.search(rf'{p}_joint_names\[[^\]]*\]\s*=\s*\{{((?:\s*"(?:[^"\\]|\\.)*"\s*,?)*)\s*\}};', text)
     body = re.search(rf"{p}_counts\[[^\]]*\]\[[^\]]*\]\s*=\s*\{{(.*?)\n\}};", text, re.S)
     if names is None or body is None:
         raise ValueError("not a diffgait servo header")
-    joints = json.loads("[" + names.group(1) + "]")
+    joints = [c_unstring(v) for v in re.findall(r'"(?:[^"\\]|\\.)*"', names.group(1))]
     counts = np.array([[int(v) for v in r.split(",")] for r in re.findall(r"\{([^{}]*)\}", body.group(1))])
     n, J = int(define("N_SAMPLES")), int(define("N_JOINTS"))
     if counts.shape != (n, J):
@@ -323,15 +385,23 @@ def read_c_header(text: str, prefix: str = "DIFFGAIT") -> dict:
             "sample_period_us": int(define("SAMPLE_PERIOD_US"))}
 
 
-def format_report(table: ServoTable) -> str:
-    """The ``--check`` table: per-joint peak angle and speed against the limits."""
-    head = f"{'joint':<14}{'peak_deg':>10}{'limit_deg':>11}{'peak_deg_s':>12}{'limit_deg_s':>13}  status"
-    lines = [head]
-    for r in table.report:
-        status = "ok" if r["angle_ok"] and r["speed_ok"] else ", ".join(
-            s for s, ok in (("ANGLE OVER", r["angle_ok"]), ("SPEED OVER", r["speed_ok"])) if not ok)
-        lines.append(f"{r['joint']:<14}{r['peak_deg']:>10.2f}{r['limit_deg']:>11.2f}"
-                     f"{r['peak_speed_deg_s']:>12.1f}{r['speed_limit_deg_s']:>13.1f}  {status}")
+def format_report(table: ServoTable, torque=None, torque_limit=None) -> str:
+    """The ``--check`` table: per-joint peak angle and speed against the limits; with ``torque``
+    (peak N m per joint, steady free swimming) and ``torque_limit`` (the servo's stall torque,
+    N m), the torque too."""
+    head = f"{'joint':<14}{'peak_deg':>10}{'limit_deg':>11}{'peak_deg_s':>12}{'limit_deg_s':>13}"
+    if torque is not None:
+        head += f"{'peak_n_m':>11}{'limit_n_m':>11}"
+    lines = [head + "  status"]
+    for j, r in enumerate(table.report):
+        checks = [("ANGLE OVER", r["angle_ok"]), ("SPEED OVER", r["speed_ok"])]
+        row = (f"{r['joint']:<14}{r['peak_deg']:>10.2f}{r['limit_deg']:>11.2f}"
+               f"{r['peak_speed_deg_s']:>12.1f}{r['speed_limit_deg_s']:>13.1f}")
+        if torque is not None:
+            checks.append(("TORQUE OVER", torque[j] <= torque_limit))
+            row += f"{torque[j]:>11.3g}{torque_limit:>11.3g}"
+        status = "ok" if all(ok for _, ok in checks) else ", ".join(s for s, ok in checks if not ok)
+        lines.append(f"{row}  {status}")
     return "\n".join(lines) + "\n"
 
 

@@ -97,10 +97,7 @@ of mass along the head's heading (averaged over one period), positive head first
 from __future__ import annotations
 
 import math
-import os
 import re
-import tempfile
-from pathlib import Path
 from typing import NamedTuple
 from xml.sax.saxutils import quoteattr
 
@@ -112,6 +109,8 @@ __all__ = [
     "SERVO_HZ",
     "DAMPING_RATIO",
     "MAX_TRACKING_ERROR_DEG",
+    "MAX_STEPS",
+    "check_size",
     "MUJOCO_MIN",
     "MujocoResult",
     "check_available",
@@ -137,6 +136,7 @@ DENSITY = 1000.0
 VISCOSITY = 1e-3
 """Water, Pa s."""
 MAX_TIMESTEP = 1e-3
+MAX_STEPS = 5_000_000  # per run: minutes of MuJoCo, a few hundred MB of trace
 """The longest step, s (module doc)."""
 MUJOCO_MIN = "3.14"
 """The oldest MuJoCo accepted (module doc: before it the fluid model underflows for small, slow segments)."""
@@ -515,21 +515,10 @@ def _ramp(t, duration):
 
 
 def _write_atomic(path, text: str) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    """The MJCF file, atomically, with the mode a plain ``open`` gives (``diffgait._io``)."""
+    from diffgait._io import atomic_write_text
+
+    atomic_write_text(path, text)
 
 
 def _load(mujoco, xml):
@@ -563,6 +552,36 @@ def _settled(u, rtol, atol) -> bool:
     r = d2 / d1 if d1 != 0 else 0.0
     remaining = abs(d2) * r / (1 - r) if 0 <= r < 0.9 else 10 * abs(d2)
     return remaining <= rtol * abs(u[-1]) + atol
+
+
+def _check_size(seconds, period, timestep, n_joints, need_cycles: int = 6) -> None:
+    """Refuse, before any work, a run of more than ``MAX_STEPS`` steps or whose arrays the machine
+    cannot hold (``_budget.check_memory``), saying what fits. ``need_cycles``: the fewest periods a
+    run plays (the ramp, ``min_cycles`` and ``average_cycles``)."""
+    from diffgait import _budget
+
+    per = max(period / timestep, 16.0)  # steps per period (float: a huge period must not overflow an int)
+    total = per * max(seconds / period, 1.0)
+    if per * need_cycles > MAX_STEPS:
+        slowest = need_cycles / (MAX_STEPS * timestep)
+        raise ValueError(f"a gait of {1 / period:g} Hz needs at least {need_cycles} periods of {period:g} s, "
+                         f"{per * need_cycles:g} steps of {timestep:g} s; at most {MAX_STEPS:g} steps: give a "
+                         f"frequency of at least {slowest:.2g} Hz")
+    if not total <= MAX_STEPS:
+        raise ValueError(f"seconds = {seconds:g} s is {total:g} steps of {period / per:g} s; at most {MAX_STEPS:g} "
+                         f"steps ({MAX_STEPS / per * period:g} s at {1 / period:g} Hz): lower seconds")
+    _budget.check_memory(f"seconds = {seconds:g} s", int(total) + 1, 8 * (9 + 6 * n_joints), "steps")
+
+
+def check_size(frequency, seconds=None, n_joints: int = 1, timestep=None, servo_hz: float = SERVO_HZ) -> None:
+    """``simulate``'s size checks, before any work: the run (``seconds``, default as ``simulate``'s,
+    at ``frequency`` Hz, ``timestep`` s, default ``mjcf``'s) must fit in ``MAX_STEPS`` steps and
+    in memory; ``ValueError`` saying what fits."""
+    frequency = _check_number("frequency", frequency, "Hz")
+    seconds = max(60.0, 40 / frequency) if seconds is None else _check_number("seconds", seconds, "s")
+    if timestep is None:
+        timestep = min(MAX_TIMESTEP, 1 / (50 * _check_number("servo_hz", servo_hz, "Hz")))
+    _check_size(seconds, 1 / frequency, _check_number("timestep", timestep, "s"), int(n_joints))
 
 
 def simulate(body, harmonics, frequency, *, seconds: float | None = None, min_cycles: int = 3, average_cycles: int = 2,
@@ -612,6 +631,7 @@ def simulate(body, harmonics, frequency, *, seconds: float | None = None, min_cy
     if timestep is None:
         timestep = min(MAX_TIMESTEP, 1 / (50 * _check_number("servo_hz", model.get("servo_hz", SERVO_HZ), "Hz")))
     timestep = _check_number("timestep", timestep, "s")
+    _check_size(seconds, period, timestep, n_joints, 1 + int(min_cycles) + int(average_cycles))
     steps = max(math.ceil(period / timestep - 1e-9), 16)
     dt = period / steps
     max_cycles = math.floor(seconds / period + 1e-9)

@@ -47,7 +47,8 @@ halfway point of a forward-to-backward switch is the standing wave in between.
 
 Limits: every sample's angle against the joint's limit and its angular speed (exact,
 ``d theta/dt = d theta/d psi psi' + sum d theta/dC C'``) against the servo's. A plan that
-cannot meet one is refused, naming the segment or the transition and the joint.
+cannot meet one is refused naming the joint and what is to blame: each segment's own gait is checked
+first and named; a transition (or the stop) is named only when the segments on its ends pass.
 """
 
 from __future__ import annotations
@@ -102,6 +103,10 @@ class Plan:
         return float(sum(s.duration for s in self.segments))
 
 
+_KIND_WORDS = {"num": "a finite number", "int": "a whole number", "bool": "true or false", "str": "a string",
+               "list": "a list of [[segment]] tables"}
+
+
 def _type_ok(kind, v):
     if kind == "num":
         return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
@@ -116,7 +121,7 @@ def plan_from_dict(doc: dict, where: str = "plan", base: Path | None = None) -> 
         if key not in _PLAN_KEYS:
             raise ValueError(f"{where}: unknown key {key!r}; known keys: {', '.join(_PLAN_KEYS)}")
         if not _type_ok(_PLAN_KEYS[key], value):
-            raise ValueError(f"{where}: {key} = {value!r} has the wrong type")
+            raise ValueError(f"{where}: {key} = {value!r} must be {_KIND_WORDS[_PLAN_KEYS[key]]}")
     if "robot" not in doc:
         raise ValueError(f"{where}: robot is missing (a preset name or a robot file)")
     name = doc["robot"]
@@ -149,15 +154,18 @@ def plan_from_dict(doc: dict, where: str = "plan", base: Path | None = None) -> 
             if key not in GAIT_KEYS:
                 raise ValueError(f"{label}: unknown gait key {key!r}; known: duration_s, {', '.join(GAIT_KEYS)}")
             if not _type_ok(GAIT_KEYS[key], value):
-                raise ValueError(f"{label}: {key} = {value!r} must be a {GAIT_KEYS[key].replace('num', 'number')}")
+                raise ValueError(f"{label}: {key} = {value!r} must be {_KIND_WORDS[GAIT_KEYS[key]]}")
             if key != "name":
                 gait.append((key, value))
         segments.append(Segment(float(d), tuple(gait), seg.get("name", f"segment {i}")))
     plan = Plan(preset, tuple(segments), transition, rate, bool(doc.get("from_rest", True)),
                 bool(doc.get("to_rest", True)))
     n = round(plan.duration * rate)
+    if n < 2:
+        raise ValueError(f"{where}: {plan.duration:g} s at rate_hz = {rate:g} is {n:g} sample(s); at least 2 "
+                         f"(rate_hz >= {2 / plan.duration:g} for this plan)")
     if n > MAX_SAMPLES:
-        raise ValueError(f"{where}: {plan.duration:g} s at {rate:g} Hz is {n:,} samples; at most {MAX_SAMPLES:,} "
+        raise ValueError(f"{where}: {plan.duration:g} s at {rate:g} Hz is {n:g} samples; at most {MAX_SAMPLES:g} "
                          "(lower rate_hz or split the plan)")
     for i, seg in enumerate(plan.segments):
         need = transition * ((i > 0 or plan.from_rest) + (i == len(plan.segments) - 1 and plan.to_rest))
@@ -196,17 +204,18 @@ def segment_params(preset, seg: Segment):
     if m is not None and harmonics is None:
         harmonics = 3
     if harmonics is not None and not 1 <= harmonics <= HARMONICS:
-        raise ValueError(f"{seg.name}: harmonics = {harmonics} must be from 1 to {HARMONICS}")
+        raise ValueError(f"harmonics = {harmonics} must be from 1 to {HARMONICS}")  # play() names the segment
     for key in ("frequency_hz", "wavelength_mm", "envelope_scale"):
         if key in g and not g[key] > 0:
-            raise ValueError(f"{seg.name}: {key} = {g[key]:g} must be > 0")
+            raise ValueError(f"{key} = {g[key]:g} must be > 0")
     env = None
     if "envelope_scale" in g:
         env = sweep.scale_envelope(preset.envelope, float(g["envelope_scale"]))
     params = preset.gait_params(
         frequency=g.get("frequency_hz"), wavelength=None if "wavelength_mm" not in g else g["wavelength_mm"] / 1e3,
         m=m, harmonics=harmonics, backward=bool(g.get("backward", False)), envelope=env,
-        nodal_point=None if "nodal_point_mm" not in g else g["nodal_point_mm"] / 1e3)
+        nodal_point=None if "nodal_point_mm" not in g else g["nodal_point_mm"] / 1e3,
+        labels={"wavelength": ("wavelength_mm =", 1e3, ""), "frequency": ("frequency_hz =", 1.0, "")})
     return params
 
 
@@ -310,28 +319,52 @@ def play(plan: Plan, *, angle: str = "paper", check: bool = True) -> Table:
                       + np.einsum("sjk,sk->sj", dC[:, :, 1:K + 1], sin) + np.einsum("sjk,sk->sj", dC[:, :, K + 1:], cos))
     joints = chain.preset_joint_names(preset)
     limits = np.asarray(chain.preset_joint_limits(preset))
+    if check:  # each segment's own gait first: a transition is blamed only when the gaits on its ends pass
+        for seg, (fi, Ci) in zip(plan.segments, series):
+            pa, pv = _own_peaks(fi, Ci)
+            _check_part(seg.name, pa, pv, limits, preset.speed_limit, joints,
+                        "lower that segment's frequency or envelope (a longer transition_s cannot help)")
     report = []
     for i, seg in enumerate(plan.segments):
         sel = k == i
         ramp = sel & (u < 1)
-        for part, mask in ((f"the transition into {seg.name}", ramp), (seg.name, sel & ~ramp)):
+        stop = sel & stopping & ~ramp
+        for part, mask in ((f"the transition into {seg.name}", ramp), (f"the stop at the end of {seg.name}", stop),
+                           (seg.name, sel & ~ramp & ~stop)):
             if not mask.any():
                 continue
             pa = np.max(np.abs(angles[mask]), axis=0)
             pv = np.max(np.abs(speeds[mask]), axis=0)
             report.append({"part": part, "peak_deg": np.degrees(pa).tolist(), "peak_deg_s": np.degrees(pv).tolist()})
             if check:
-                over = pa > limits * (1 + 1e-9)
-                if over.any():
-                    j = int(np.argmax(pa / limits))
-                    raise ValueError(f"{part}: joint {joints[j]} reaches {np.degrees(pa[j]):.4g} deg, over its "
-                                     f"{np.degrees(limits[j]):.4g} deg limit; lower that segment's envelope")
-                if np.any(pv > preset.speed_limit * (1 + 1e-9)):
-                    j = int(np.argmax(pv))
-                    raise ValueError(f"{part}: joint {joints[j]} turns at {np.degrees(pv[j]):.4g} deg/s, over the "
-                                     f"servos' {np.degrees(preset.speed_limit):.4g} deg/s; lower the frequency or "
-                                     "the envelope, or lengthen transition_s")
+                _check_part(part, pa, pv, limits, preset.speed_limit, joints,
+                            "lower the frequency or the envelope, or lengthen transition_s")
     return Table(t, joints, angles, speeds, k, psi, f, report)
+
+
+def _own_peaks(frequency, C, samples: int = 16 * HARMONICS):
+    """Peak |angle| (rad) and |speed| (rad/s) per joint of one segment's own gait, over a period
+    (its series ``C`` (J, 2K + 1) at ``frequency`` Hz, ``segment_series``)."""
+    K = HARMONICS
+    psi = 2 * math.pi * np.arange(samples) / samples
+    kk = np.arange(1, K + 1)
+    sin, cos = np.sin(psi[:, None] * kk), np.cos(psi[:, None] * kk)  # (S, K)
+    a, b = C[:, 1:K + 1], C[:, K + 1:]
+    theta = C[:, 0] + sin @ a.T + cos @ b.T
+    speed = 2 * math.pi * frequency * ((cos * kk) @ a.T - (sin * kk) @ b.T)
+    return np.max(np.abs(theta), axis=0), np.max(np.abs(speed), axis=0)
+
+
+def _check_part(part, pa, pv, limits, speed_limit, joints, advice):
+    """``ValueError`` naming ``part`` and the joint when a peak angle or speed is over its limit."""
+    if np.any(pa > limits * (1 + 1e-9)):
+        j = int(np.argmax(pa / limits))
+        raise ValueError(f"{part}: joint {joints[j]} reaches {np.degrees(pa[j]):.4g} deg, over its "
+                         f"{np.degrees(limits[j]):.4g} deg limit; lower that segment's envelope")
+    if np.any(pv > speed_limit * (1 + 1e-9)):
+        j = int(np.argmax(pv))
+        raise ValueError(f"{part}: joint {joints[j]} turns at {np.degrees(pv[j]):.4g} deg/s, over the "
+                         f"servos' {np.degrees(speed_limit):.4g} deg/s; {advice}")
 
 
 def _phase(plan, starts, f_seg, k, t):

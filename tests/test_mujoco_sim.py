@@ -6,6 +6,7 @@ envelope ``(0.02 - 0.0825 X + 0.1625 X^2) L``; gaits come from ``chain.chain_har
 """
 
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -84,7 +85,12 @@ def test_mjcf_loads_with_the_robots_bodies_joints_actuators_and_mass(tmp_path):
     assert list(m.jnt_type) == [mujoco.mjtJoint.mjJNT_SLIDE] * 2 + [mujoco.mjtJoint.mjJNT_HINGE] * 5
     np.testing.assert_array_equal(m.jnt_axis[2:], np.tile([0, 0, 1.0], (5, 1)))
     # the file simulate writes for the viewer is the same model, written whole
-    ms.simulate(body, harmonics(2.0), 2.0, seconds=3.0, min_cycles=1, average_cycles=1, mjcf_out=out)
+    mask = os.umask(0o022)
+    try:
+        ms.simulate(body, harmonics(2.0), 2.0, seconds=3.0, min_cycles=1, average_cycles=1, mjcf_out=out)
+    finally:
+        os.umask(mask)
+    assert out.stat().st_mode & 0o777 == 0o644  # the mode a plain open gives under the umask, as every output
     m2 = mujoco.MjModel.from_xml_path(str(out))
     assert (m2.nbody, m2.njnt, m2.nu) == (6, 7, 4)
     np.testing.assert_allclose(m2.body_mass, models["complete"].body_mass, rtol=1e-9)

@@ -75,8 +75,24 @@ def test_each_segment_plays_its_own_gait_after_its_transition(tmp_path):
 
 def test_a_plan_over_a_limit_is_refused_naming_the_segment(tmp_path):
     text = PLAN.format(robot="knifefish8", rate=50).replace("frequency_hz = 0.7", "frequency_hz = 3.0")
-    with pytest.raises(ValueError, match=r"segment 3: joint ray\d turns at .* deg/s, over the servos' 300 deg/s"):
+    with pytest.raises(ValueError, match=r"^segment 3: joint ray\d turns at .* deg/s, over the servos' 300 deg/s"):
         schedule.play(_plan(tmp_path, text=text))
+
+
+def test_a_segment_over_the_servo_speed_is_blamed_not_its_transition(tmp_path):
+    """The chain's tail joint outruns the servos at m = 1.6 on its own: that segment is named
+    (a longer transition cannot help), not the transition into it, however long."""
+    transition = 2.5
+    text = (f'robot = "{FISH4}"\ntransition_s = {transition}\n[[segment]]\nduration_s = 6\n'
+            '[[segment]]\nduration_s = 6\nname = "turn"\nm = 1.6\n')
+    with pytest.raises(ValueError) as e:
+        schedule.play(_plan(tmp_path, text=text))
+    msg = str(e.value)
+    assert msg.startswith("turn: joint joint4 turns at ") and "transition" not in msg.split(";")[0], msg
+    # a transition is blamed when the segments on its ends pass: from rest to the full gait in 50 ms
+    fast = text.replace("m = 1.6", "").replace(f"transition_s = {transition}", "transition_s = 0.05\nrate_hz = 1000")
+    with pytest.raises(ValueError, match=r"^the transition into segment 1: joint joint\d turns at "):
+        schedule.play(_plan(tmp_path, text=fast))
 
 
 @pytest.mark.parametrize("bad,message", [

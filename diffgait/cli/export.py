@@ -23,8 +23,8 @@ def register(sub) -> None:
     p.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="samples per second (default 50)")
     p.add_argument("--out", default=None, metavar="FILE", help="write here (atomically) instead of stdout")
     p.add_argument("--check", action="store_true",
-                   help="print each joint's peak angle and speed against its limits and write nothing "
-                        "(exit 1 if any is over)")
+                   help="print each joint's peak angle and speed (and, for a free-swimming serial robot, its "
+                        "torque) against its limits and write nothing (exit 1 if any is over)")
     p.set_defaults(run=run, cycles=1.0)
 
 
@@ -38,8 +38,11 @@ def run(args) -> int:
                                  resolution_deg=args.resolution_deg,
                                  limit_mode="clamp" if args.check else args.limits)
     if args.check:
-        sys.stdout.write(export.format_report(table))
+        torque = _free_body_torque(preset, params, args.angle)
+        sys.stdout.write(export.format_report(table, torque, preset.torque_limit))
         ok = all(r["angle_ok"] and r["speed_ok"] for r in table.report)
+        if torque is not None:
+            ok = ok and all(v <= preset.torque_limit for v in torque)
         return 0 if ok else 1
     for w in table.warnings:
         print(f"diffgait: warning: {w}", file=sys.stderr)
@@ -50,3 +53,17 @@ def run(args) -> int:
         meta.update(angles_are="relative", chain_joints=list(preset.chain.joint_names))
     _common.emit(export.render(table, fmt, meta), args.out)
     return 0
+
+
+def _free_body_torque(preset, params, angle):
+    """Peak joint torques (N m) in steady free swimming, as ``robot check`` finds them
+    (``multibody.swim_gait``), for a robot with a servo torque and a free-swimming model; else ``None``."""
+    import numpy as np
+
+    from diffgait import hydro
+
+    if preset.torque_limit is None or hydro.default_model(preset) != "multibody":
+        return None
+    from diffgait import multibody
+
+    return [float(v) for v in np.asarray(multibody.swim_gait(preset, params, angle).torque_peak, dtype=float)]

@@ -6,7 +6,7 @@ from __future__ import annotations
 import sys
 
 from diffgait.cli import _common
-from diffgait.cli.animate import add_animate_option
+from diffgait.cli.animate import add_animate_option, check_distinct
 
 __all__ = ["register", "run"]
 
@@ -19,7 +19,8 @@ def register(sub) -> None:
     p.add_argument("--format", choices=("csv", "json", "c-header"), default=None,
                    help="output format (default: from --out's suffix .csv/.json/.h, else csv)")
     p.add_argument("--out", default=None, metavar="FILE", help="write the servo table here (atomically), else stdout")
-    p.add_argument("--figure", default=None, metavar="PNG", help="the joint angles over the whole plan")
+    p.add_argument("--figure", default=None, metavar="PNG",
+                   help="the joint angles over the whole plan (.png, .jpg, .svg or .pdf, by the suffix)")
     p.add_argument("--center-deg", type=float, default=90.0, metavar="DEG", help="servo command at angle 0 (default 90)")
     p.add_argument("--resolution-deg", type=float, default=1.0, metavar="DEG",
                    help="command step in degrees (default 1; 0 = unquantised, csv/json only)")
@@ -31,15 +32,16 @@ def register(sub) -> None:
 def run(args) -> int:
     import numpy as np
 
-    from diffgait import chain, export, schedule
+    from diffgait import chain, export, plot, schedule
 
+    if args.figure:
+        plot.check_figure_path(args.figure, "--figure")
+    if args.animate:
+        plot.check_animation_path(args.animate)
+    check_distinct(("--out", args.out), ("--figure", args.figure), ("--animate", args.animate))
     _common.check_writable(args.out)
     _common.check_writable(args.figure, "--figure")
-    if args.animate:
-        from diffgait import plot
-
-        plot.check_animation_path(args.animate)
-        _common.check_writable(args.animate, "--animate")
+    _common.check_writable(args.animate, "--animate")
     plan = schedule.load_plan(args.plan)
     table = schedule.play(plan, angle=args.angle)
     preset = plan.preset
@@ -54,8 +56,6 @@ def run(args) -> int:
         meta = {k: v for k, v in meta.items() if not isinstance(v, list)}
     _common.emit(export.render(servo, fmt, meta, loop=False), args.out)
     if args.figure:
-        from diffgait import plot
-
         plot.schedule_figure(table, plan, args.figure)
     if args.animate:
         plot.animate_table(preset, table.time_s, table.angles, args.animate, title=f"{preset.name}: {args.plan}")

@@ -6,7 +6,7 @@ import json
 import sys
 
 from diffgait.cli import _common
-from diffgait.cli.animate import add_animate_option
+from diffgait.cli.animate import add_animate_option, check_distinct
 
 __all__ = ["register", "run"]
 
@@ -43,7 +43,12 @@ def run(args) -> int:
 
         plot.check_animation_path(args.animate)
         _common.check_writable(args.animate, "--animate")
+    check_distinct(("--mjcf", args.mjcf), ("--animate", args.animate))
     preset, params = _common.gait_setup(args)
+    if args.engine == "mujoco" and preset.chain is not None:  # the run's size, before any work
+        from diffgait import mujoco_sim
+
+        mujoco_sim.check_size(float(params.frequency), args.seconds, len(preset.chain.link_lengths))
     _common.check_gait(preset, params, args.angle)
     body = multibody.preset_body(preset)
     harmonics = multibody.gait_harmonics(preset, params, args.angle)
