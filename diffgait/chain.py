@@ -78,6 +78,7 @@ __all__ = [
     "chain_angles",
     "forward_kinematics",
     "check_chain",
+    "check_fits",
     "cycle_times",
     "joint_harmonics",
     "chain_harmonics",
@@ -242,6 +243,11 @@ def chain_joints(t, chain: Chain, params: gaits.GaitParams, *, method: str = "im
     if method not in CHAIN_METHODS:
         raise ValueError(f"chain solve method {method!r} is not one of {', '.join(CHAIN_METHODS)}")
     _check_links(chain)
+    return _chain_joints(t, chain, params, method, newton_steps)
+
+
+def _chain_joints(t, chain: Chain, params: gaits.GaitParams, method: str = "implicit", newton_steps: int = 4):
+    """``chain_joints`` on values already checked (no validation)."""
     lengths = jnp.asarray(chain.link_lengths)
     if not jnp.issubdtype(lengths.dtype, jnp.floating):
         lengths = lengths.astype(jnp.result_type(float))
@@ -326,6 +332,12 @@ def check_chain(chain: Chain, params: gaits.GaitParams, samples: int = 64) -> No
     """
     _check_links(chain)
     gaits.check_gait(gaits.Rays(jnp.zeros((0,)), jnp.zeros((0,))), params)
+    check_fits(chain, params, samples)
+
+
+def check_fits(chain: Chain, params: gaits.GaitParams, samples: int = 64) -> None:
+    """The part of ``check_chain`` a validated robot and gait still need: that the wave holds the
+    chain (no joint passes the active length R at any of ``samples`` instants of a period)."""
     R = nonharmonic._concrete(chain.active_length) if chain.active_length is not None else None
     f = nonharmonic._concrete(params.frequency)
     if R is None or f is None or nonharmonic._concrete(chain.link_lengths) is None:
@@ -333,9 +345,9 @@ def check_chain(chain: Chain, params: gaits.GaitParams, samples: int = 64) -> No
     R = float(R)
     if not (math.isfinite(R) and R > 0):
         raise ValueError(f"active length R = {R * 1e3:g} mm must be a finite number > 0")
-    t = cycle_times(float(f), samples)
+    t = _cycle_times(float(f), samples)
     try:
-        pts = np.asarray(chain_joints(t, chain, params))
+        pts = np.asarray(_chain_joints(t, chain, params))
     except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
         return
     if not np.all(np.isfinite(pts)):
@@ -355,6 +367,10 @@ def cycle_times(frequency: float, samples: int) -> np.ndarray:
     waves.check_positive("frequency", frequency, "Hz")
     if int(samples) != samples or samples < 3:
         raise ValueError(f"samples = {samples} must be a whole number >= 3")
+    return _cycle_times(frequency, samples)
+
+
+def _cycle_times(frequency: float, samples: int) -> np.ndarray:
     return np.arange(int(samples)) / (float(frequency) * int(samples))
 
 

@@ -46,9 +46,16 @@ __all__ = [
     "sample_times",
     "safe_arcsin",
     "ANGLE_FORMS",
+    "MAX_HARMONICS",
+    "check_values",
+    "check_reach",
+    "concrete",
 ]
 
 ANGLE_FORMS = ("paper", "exact")
+MAX_HARMONICS = 64
+"""Most terms of eq (11) a gait may ask for: b_j falls as 1/j^3, so more add nothing visible."""
+concrete = nonharmonic._concrete  # ``np.asarray(x)`` of a concrete value, ``None`` for a tracer
 MAX_SAMPLES = 1_000_000
 """Most instants one gait table may hold (a guard against a mistyped rate filling memory)."""
 
@@ -107,6 +114,28 @@ class GatedGaitParams(GaitParams):
         return nonharmonic.fourier_wave(phase, b)
 
 
+def check_values(*, frequency=None, m=None, harmonics=None, labels=None) -> None:
+    """``ValueError`` naming the first bad concrete gait value: frequency (Hz) finite and > 0,
+    m inside ``nonharmonic.M_RANGE``, harmonics a whole number from 1 to ``MAX_HARMONICS``.
+
+    ``labels``: ``{"frequency": (text, factor, unit), "harmonics": (text, 1, "")}`` naming the
+    values in messages (``robots.Preset.gait_params``, the edge that calls this). Traced values pass.
+    """
+    lab = {"frequency": ("frequency =", 1.0, " Hz"), "harmonics": ("harmonics =", 1, "")} | dict(labels or {})
+    f = None if frequency is None else concrete(frequency)
+    if f is not None and np.any(~np.isfinite(f) | (f <= 0)):
+        text, k, unit = lab["frequency"]
+        v = np.ravel(f)[np.argmax(np.ravel(~np.isfinite(f) | (f <= 0)))]
+        raise ValueError(f"{text} {float(v) * k:g}{unit} must be a finite number > 0")
+    whole = (isinstance(harmonics, (int, np.integer)) and not isinstance(harmonics, bool)) or (
+        isinstance(harmonics, float) and harmonics.is_integer())
+    if harmonics is not None and not (whole and 1 <= harmonics <= MAX_HARMONICS):
+        raise ValueError(f"{lab['harmonics'][0]} {harmonics} must be a whole number from 1 to {MAX_HARMONICS} "
+                         f"(b_j falls as 1/j^3: the {MAX_HARMONICS}th term is below 1e-5 of the first)")
+    if m is not None:
+        nonharmonic.check_m(m)
+
+
 def phase_lags(positions, wavelength, backward: bool = False, nodal_point=None):
     """Eq (3) resolved: ``phi_i = -d 2 pi x_i / lambda`` (radians), positions in m; with a
     ``nodal_point`` x_n, ``x_i`` becomes ``x_n - |x_i - x_n|`` (``waves.wave_phase``)."""
@@ -156,22 +185,35 @@ def _check_reach(envelope, rays, peak):
 
 
 def check_gait(rays: Rays, params: GaitParams, angle: str = "paper") -> None:
-    """Validate concrete inputs (``ValueError`` naming the value); traced values pass."""
+    """Validate concrete inputs (``ValueError`` naming the value); traced values pass.
+
+    Every value of a hand-made ``GaitParams``; a gait from ``robots.Preset.gait_params`` is
+    checked there already, and its robot's rays need only ``check_reach``.
+    """
     if angle not in ANGLE_FORMS:
         raise ValueError(f"angle form {angle!r} is not one of {', '.join(ANGLE_FORMS)}")
     waves.check_positive("wavelength", params.wavelength, "m")
     waves.check_positive("frequency", params.frequency, "Hz")
     if params.harmonics is not None and (int(params.harmonics) != params.harmonics or params.harmonics < 1):
         raise ValueError(f"harmonics = {params.harmonics} must be a whole number >= 1")
-    peak = 1.0
     if params.m is not None:
         nonharmonic.check_m(params.m)
-        if angle == "exact":
-            m = nonharmonic._concrete(params.m)
-            if m is not None:
-                peak = nonharmonic.wave_peak(float(m), params.harmonics)
-    _check_reach(params.envelope, rays, peak)
+    check_reach(rays, params, angle)
     check_nodal_point(rays, params.nodal_point)
+
+
+def check_reach(rays: Rays, params: GaitParams, angle: str = "paper") -> None:
+    """Eq (2) needs ``|f_e(x_i)| < r_i``: ``ValueError`` naming the first ray the gait's wave
+    outreaches (with ``angle="exact"``, times the waveform's peak, which a partial sum lifts
+    above 1); the angle form must be one of ``ANGLE_FORMS``. Traced values pass."""
+    if angle not in ANGLE_FORMS:
+        raise ValueError(f"angle form {angle!r} is not one of {', '.join(ANGLE_FORMS)}")
+    peak = 1.0
+    if params.m is not None and angle == "exact":
+        m = nonharmonic._concrete(params.m)
+        if m is not None:
+            peak = nonharmonic.wave_peak(float(m), params.harmonics)
+    _check_reach(params.envelope, rays, peak)
 
 
 def check_nodal_point(rays: Rays, nodal_point) -> None:

@@ -216,13 +216,23 @@ def check_speed(speed) -> None:
                          f"robot; give at most {MAX_SPEED:g} m/s either way")
 
 
+_UNITS = {"water_density": "kg/m^3", "drag_area": "m^2", "tail_span": "m", "nominal_speed": "m/s", "mass": "kg"}
+
+
 def check_hydro(preset) -> None:
-    """``ValueError`` naming the first bad hydrodynamic field of a preset (module doc)."""
-    for name, unit in (("water_density", "kg/m^3"), ("drag_coefficient", ""), ("drag_area", "m^2"),
-                       ("tail_span", "m"), ("fin_normal_coefficient", ""), ("mass", "kg")):
-        waves.check_positive(f"preset {preset.name!r} {name}", getattr(preset, name), unit)
-    _check_nonnegative(f"preset {preset.name!r} fin_tangential_coefficient", preset.fin_tangential_coefficient, "")
-    check_speed(preset.nominal_speed)
+    """``ValueError`` naming the first bad hydrodynamic field of a preset (module doc), by the same
+    rule the robot loader applies (``robots.HYDRO_BOUNDS``): for a preset made in Python (e.g.
+    ``dataclasses.replace``); one read from a robot file already passed it."""
+    from diffgait.robots import HYDRO_BOUNDS
+
+    for field, bound in HYDRO_BOUNDS.items():
+        name, value, unit = f"preset {preset.name!r} {field}", getattr(preset, field), _UNITS.get(field, "")
+        if bound == "pos":
+            waves.check_positive(name, value, unit)
+        elif bound == "nonneg":
+            _check_nonnegative(name, value, unit)
+        else:
+            check_speed(value)
 
 
 def default_model(preset) -> str:

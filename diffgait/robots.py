@@ -81,6 +81,9 @@ import dataclasses
 import functools
 import hashlib
 import math
+import os
+import stat
+import unicodedata
 from importlib import resources
 from pathlib import Path
 
@@ -94,10 +97,25 @@ except ModuleNotFoundError:  # Python 3.10
 from diffgait import gaits, waves
 
 __all__ = ["Preset", "ChainSpec", "PRESETS", "get_preset", "preset_names", "load", "loads", "dump", "resolve",
-           "preset_path", "KINDS", "load_robot", "dump_robot", "resolve_robot"]
+           "preset_path", "KINDS", "load_robot", "dump_robot", "resolve_robot", "check_wavelength",
+           "shortest_wavelength", "MAX_FILE_BYTES", "MIN_PART_MM", "MAX_LENGTH_MM", "MAX_POLY_TERMS"]
 
 KINDS = ("rays", "chain")
 _DEFAULT_MASS = 1.5
+MAX_FILE_BYTES = 1 << 20
+"""Largest robot file read (1 MiB; the presets are about 2 KB): a bigger file is not a robot file."""
+MIN_PART_MM = 1.0
+"""Smallest ray or link length, ray spacing, body width or height, mm. Below about 1 mm a part
+swimming at 0.1 m/s has a Reynolds number under 100 (nu = 1e-6 m^2/s): the flow there is viscous,
+and every model here is inertial (quadratic drag, added mass). Measured on the fish4 chain: at
+1 mm widths and heights the free-swimming speeds at m = 0.5 and m = 2 agree to 3e-4 (they must
+be equal, ``hydro`` module doc); at 0.1 mm the periodic solve no longer converges and they differ
+in sign."""
+MAX_LENGTH_MM = 1e5
+"""Largest length (or |position|) in a robot file, mm: 100 m, beyond any swimming robot."""
+MAX_POLY_TERMS = 8
+"""Most coefficients of ``envelope_poly_mm`` (degree 7): the presets use 3; a wilder envelope is
+better written as ``envelope_mm`` at the joints, and the mm-to-SI factor 1000^(k-1) stays finite."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -189,8 +207,8 @@ class Preset:
         """
         if self.wavelength_range is not None:
             return self.wavelength_range
-        if len(self.ray_positions) < 2:
-            return (self.wavelength / 2, self.wavelength * 2)
+        if len(self.ray_positions) < 2:  # never below what the chain can follow (``shortest_wavelength``)
+            return (max(self.wavelength / 2, shortest_wavelength(self)[0]), self.wavelength * 2)
         fin = max(self.ray_positions) - min(self.ray_positions)
         return (4 * fin / (len(self.ray_positions) - 1), 4 * fin)
 
@@ -231,10 +249,37 @@ class Preset:
         return gaits.Rays(jnp.asarray(self.ray_positions), jnp.asarray(self.ray_lengths))
 
     def gait_params(self, *, frequency=None, wavelength=None, m=None, harmonics=None,
-                    backward=False, envelope=None, nodal_point=None) -> gaits.GaitParams:
-        """The preset's ray gait with any value overridden (SI units; ``nodal_point`` in m)."""
+                    backward=False, envelope=None, nodal_point=None, labels=None) -> gaits.GaitParams:
+        """The preset's ray gait with any value overridden (SI units; ``nodal_point`` in m).
+
+        The edge where a gait's numbers are checked, once (``ValueError`` naming the value; traced
+        values pass): frequency finite and > 0, a wavelength the robot can play
+        (``check_wavelength``), m in ``nonharmonic.M_RANGE``, harmonics from 1 to
+        ``gaits.MAX_HARMONICS``, a nodal point on the fin or body. ``labels`` names the values in
+        messages, ``{"frequency": (text, factor)}`` (the value shown times factor), as a command's
+        options (``--wavelength``, mm) or a file's keys say them.
+        """
         import jax.numpy as jnp
 
+        lab = {"frequency": ("frequency =", 1.0, " Hz"), "wavelength": ("wavelength =", 1e3, " mm"),
+               "nodal_point": ("nodal point", 1e3, " mm"), "harmonics": ("harmonics =", 1, ""), "m": ("m =", 1, "")}
+        for key, value in (labels or {}).items():
+            lab[key] = (value[0], value[1], "") if len(value) == 2 else tuple(value)
+        gaits.check_values(frequency=frequency, m=m, harmonics=harmonics, labels=lab)
+        if wavelength is not None:
+            check_wavelength(self, wavelength, lab["wavelength"][0], factor=lab["wavelength"][1],
+                             unit=lab["wavelength"][2])
+        if nodal_point is not None:
+            xn = gaits.concrete(nodal_point)
+            lo, hi = ((min(self.ray_positions), max(self.ray_positions)) if self.ray_positions
+                      else (0.0, self.body_length))
+            if xn is not None and not (np.all(np.isfinite(xn)) and np.all((lo <= xn) & (xn <= hi))):
+                text, k, unit = lab["nodal_point"]
+                shown = f"{text} {float(np.ravel(xn)[0]) * k:g}{unit}"
+                if self.ray_positions:
+                    raise ValueError(f"{shown} is off the fin: it must lie from the first ray ({lo * 1e3:g} mm) to "
+                                     f"the last ({hi * 1e3:g} mm)")
+                raise ValueError(f"{shown} is off the body (0 to {hi * 1e3:g} mm)")
         return gaits.GaitParams(
             envelope=self.envelope if envelope is None else envelope,
             wavelength=jnp.asarray(self.wavelength if wavelength is None else wavelength),
@@ -244,6 +289,56 @@ class Preset:
             backward=backward,
             nodal_point=None if nodal_point is None else jnp.asarray(nodal_point),
         )
+
+
+# ----------------------------------------------------------------------------- the shortest wave
+
+
+def shortest_wavelength(preset) -> tuple[float, str]:
+    """``(wavelength m, why)``: the shortest body wave the robot's joints can represent.
+
+    Parallel rays sample the wave at their base positions, so a wave shorter than two ray spacings
+    (the smallest spacing) is sampled below its Nyquist limit: the rays play an aliased, longer
+    wave travelling the other way. A serial chain follows the wave with rigid links whose joints
+    sit on it (``diffgait.chain``): a link longer than half the wave spans a crest and the
+    neighbouring trough, so its two joints sample the wave below the Nyquist limit too and the
+    body between them stays straight where the wave has a whole hump; every link must fit in
+    half a wave, so the bound is twice the LONGEST link (the shortest would let one long link
+    skip a crest unseen). A chain on a ray (the manta) keeps its own wavelength (checked when the
+    file is read); the gait's wavelength there is the rays'. One ray and no chain: no bound (0).
+    """
+    if len(preset.ray_positions) >= 2:
+        return 2 * float(np.min(np.diff(preset.ray_positions))), "two ray spacings"
+    if preset.chain is not None and not preset.ray_positions:
+        return 2 * max(preset.chain.link_lengths), "twice the longest link"
+    return 0.0, ""
+
+
+def _check_wave(wavelength, floor: float, why: str, name: str, what: str, factor: float, unit: str, joints: str):
+    """The body of ``check_wavelength``: ``joints`` is "rays" or "links" (what the wave's samples are)."""
+    w = gaits.concrete(wavelength)
+    if w is None:
+        return
+    w = np.ravel(np.asarray(w, dtype=float))
+    bad = ~np.isfinite(w) | (w <= 0)
+    if np.any(bad):
+        raise ValueError(f"{what} {float(w[np.argmax(bad)]) * factor:g}{unit} must be a finite number > 0")
+    if w.size and float(np.min(w)) < floor:
+        low = float(np.min(w))
+        effect = ("would play an aliased, longer wave" if joints == "rays" else
+                  "cannot follow it (a link longer than half a wave cuts across its crests)")
+        raise ValueError(f"{what} {low * factor:g}{unit} is shorter than {why} ({floor * 1e3:g} mm): the {joints} of "
+                         f"{name} {effect}; give at least {floor * factor:g}{unit}")
+
+
+def check_wavelength(preset, wavelength, what: str = "wavelength =", *, factor: float = 1e3, unit: str = " mm") -> None:
+    """``ValueError`` unless every concrete ``wavelength`` (m, a number or an array) is finite, > 0
+    and at least ``shortest_wavelength(preset)``: the one check of a gait's wavelength, for the
+    robot loader, ``Preset.gait_params``, sweeps and schedules. ``what`` names the value in the
+    message, shown times ``factor`` with ``unit`` (default: mm). Traced values pass."""
+    floor, why = shortest_wavelength(preset)
+    joints = "rays" if preset.ray_positions else "links"
+    _check_wave(wavelength, floor, why, preset.name, what, factor, unit, joints)
 
 
 # ----------------------------------------------------------------------------- units at the edge
@@ -301,16 +396,20 @@ _WAVE = {"envelope_mm": "nums", "envelope_poly_mm": "nums", "wavelength_mm": "nu
 _CHAIN_WAVE = {"envelope_mm": "nums", "envelope_poly_mm": "nums", "wavelength_mm": "num"}
 _SERVO = {"angle_limit_deg": "num", "speed_deg_s": "num", "torque_n_m": "num"}
 _RANGES = {"frequency_hz": "pair", "wavelength_mm": "pair"}
-# hydro key -> (Preset field, conversion to SI, lower bound: "pos" > 0 or "nonneg" >= 0 or "any")
+# hydro key -> (Preset field, conversion to SI, bound: "pos" > 0, "nonneg" >= 0 or "speed" |v| <= hydro.MAX_SPEED)
 _HYDRO = {
     "water_density_kg_m3": ("water_density", _same, "pos"),
-    "drag_coefficient": ("drag_coefficient", _same, "nonneg"),
-    "drag_area_mm2": ("drag_area", _mm2, "nonneg"),
+    "drag_coefficient": ("drag_coefficient", _same, "pos"),
+    "drag_area_mm2": ("drag_area", _mm2, "pos"),
     "tail_span_mm": ("tail_span", _mm, "pos"),
-    "fin_normal_coefficient": ("fin_normal_coefficient", _same, "nonneg"),
+    "fin_normal_coefficient": ("fin_normal_coefficient", _same, "pos"),
     "fin_tangential_coefficient": ("fin_tangential_coefficient", _same, "nonneg"),
-    "nominal_speed_m_s": ("nominal_speed", _same, "any"),
+    "nominal_speed_m_s": ("nominal_speed", _same, "speed"),
 }
+HYDRO_BOUNDS = {field: bound for field, _, bound in _HYDRO.values()} | {"mass": "pos"}
+"""The one rule for each hydrodynamic field of a ``Preset`` (and its mass): the loader and
+``hydro.check_hydro`` both apply it. "pos": > 0 (a zero drag, area or normal coefficient leaves the
+self-propelled speed undefined or infinite), "nonneg": >= 0, "speed": a speed within ``hydro.MAX_SPEED``."""
 _TYPES = {"str": "a string", "num": "a number", "int": "a whole number", "nums": "a list of numbers",
           "strs": "a list of strings", "pair": "a list of two numbers [low, high]", "table": "a table"}
 _UNIT_SUFFIXES = ("_mm", "_m", "_cm", "_deg", "_rad", "_hz", "_rad_s", "_deg_s", "_n_m", "_kg", "_g", "_mm2", "_m2",
@@ -354,10 +453,22 @@ class _Reader:
         }[kind]
         if not ok:
             raise ValueError(f"{self.where}: {self._name(key)} must be {_TYPES[kind]}, got {_show(value)}")
-        if kind in ("num", "nums", "pair"):
-            for v in value if isinstance(value, list) else [value]:
+        many = isinstance(value, list)
+        if kind in ("num", "nums", "pair", "int"):
+            for i, v in enumerate(value if many else [value]):
+                at = f"{self._name(key)}[{i}]" if many else self._name(key)
+                if isinstance(v, int) and abs(v) >= 2**53:  # also keeps a 400-digit integer out of float()
+                    raise ValueError(f"{self.where}: {at} is a {len(str(abs(v)))}-digit whole number; numbers in a "
+                                     f"robot file must be below 2^53 (about {2.0**53:.4g})")
                 if not math.isfinite(v):
                     raise ValueError(f"{self.where}: {self._name(key)} = {_show(value)} must hold finite numbers")
+        if kind in ("str", "strs"):
+            for i, v in enumerate(value if many else [value]):
+                bad = [c for c in v if unicodedata.category(c) == "Cc"]
+                if bad:
+                    at = f"{self._name(key)}[{i}]" if many else self._name(key)
+                    raise ValueError(f"{self.where}: {at} = {_show(v)} holds the control character {bad[0]!r}; "
+                                     "names and descriptions are one line of printable text")
 
     def get(self, key, default=None):
         return self.table.get(key, default)
@@ -377,8 +488,27 @@ class _Reader:
                 raise ValueError(f"{self.where}: {self._name(key)}{at} = {v:g} must be {need}")
         return value
 
+    def size(self, key, value, *, zero_ok=False, low=MIN_PART_MM):
+        """Check lengths in mm (one or a list): > 0 (or 0 where ``zero_ok``), then each from ``low``
+        (``MIN_PART_MM``: what the models hold) to ``MAX_LENGTH_MM``."""
+        self.positive(key, value, allow_zero=zero_ok)
+        values = value if isinstance(value, list) else [value]
+        for i, v in enumerate(values):
+            if zero_ok and v == 0:
+                continue
+            at = f"[{i}]" if isinstance(value, list) else ""
+            if v < low:
+                raise ValueError(f"{self.where}: {self._name(key)}{at} = {v:g} mm is below {low:g} mm"
+                                 + (" (or 0)" if zero_ok else "") + ", smaller than the models hold (in water a part "
+                                 "under 1 mm swims in viscous flow; every model here is inertial)")
+            if v > MAX_LENGTH_MM:
+                raise ValueError(f"{self.where}: {self._name(key)}{at} = {v:g} mm is beyond any swimming robot; "
+                                 f"give at most {MAX_LENGTH_MM:g} mm")
+        return value
+
 
 def _show(value) -> str:
+    """A value for a message: its type and a short repr (control characters escaped, at most 60)."""
     text = repr(value)
     return f"{type(value).__name__} {text if len(text) < 60 else text[:57] + '...'}"
 
@@ -393,7 +523,16 @@ def _envelope(r: _Reader, knots: tuple[float, ...], what: str):
         c = r.table["envelope_poly_mm"]
         if not c:
             raise ValueError(f"{r.where}: [{r.section}] envelope_poly_mm is empty; give at least the constant term")
-        return waves.PolynomialEnvelope(np.asarray(_poly_from_mm(c), dtype=np.float64))
+        if len(c) > MAX_POLY_TERMS:
+            raise ValueError(f"{r.where}: [{r.section}] envelope_poly_mm has {len(c)} coefficients; at most "
+                             f"{MAX_POLY_TERMS} (degree {MAX_POLY_TERMS - 1}) are allowed: for a wilder envelope give "
+                             "envelope_mm at each ray or joint")
+        si = np.asarray(_poly_from_mm(c), dtype=np.float64)
+        if not np.all(np.isfinite(si)):
+            k = int(np.argmax(~np.isfinite(si)))
+            raise ValueError(f"{r.where}: [{r.section}] envelope_poly_mm[{k}] = {c[k]:g} is too large: in SI it is "
+                             "not a finite number")
+        return waves.PolynomialEnvelope(si)
     values = r.table["envelope_mm"]
     if len(values) != len(knots):
         raise ValueError(f"{r.where}: [{r.section}] envelope_mm has {len(values)} value(s); {what} needs {len(knots)}")
@@ -444,6 +583,7 @@ def _check_range(where, key, pair, conv):
 
 def loads(text: str, where: str = "robot file", *, source: str | None = None) -> Preset:
     """The robot described by TOML ``text`` (module doc); ``ValueError`` naming any bad key."""
+    text = text.removeprefix("\ufeff")  # a byte-order mark (Windows editors) is not TOML
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -485,7 +625,14 @@ def loads(text: str, where: str = "robot file", *, source: str | None = None) ->
             if not pos_mm[i] > pos_mm[i - 1]:
                 raise ValueError(f"{where}: [rays] positions_mm[{i}] = {pos_mm[i]:g} mm is not beyond positions_mm[{i - 1}] "
                                  f"= {pos_mm[i - 1]:g} mm; rays must be in order along the base, none overlapping")
-        rays.positive("lengths_mm", len_mm)
+            if pos_mm[i] - pos_mm[i - 1] < MIN_PART_MM:
+                raise ValueError(f"{where}: [rays] positions_mm[{i}] = {pos_mm[i]:g} mm is {pos_mm[i] - pos_mm[i - 1]:.4g} mm "
+                                 f"from positions_mm[{i - 1}]; rays must be at least {MIN_PART_MM:g} mm apart")
+        for i, v in enumerate(pos_mm):
+            if abs(v) > MAX_LENGTH_MM:
+                raise ValueError(f"{where}: [rays] positions_mm[{i}] = {v:g} mm is beyond any swimming robot; "
+                                 f"give positions within +-{MAX_LENGTH_MM:g} mm")
+        rays.size("lengths_mm", len_mm)
         positions = tuple(_mm(v) for v in pos_mm)
         lengths = tuple(_mm(v) for v in len_mm)
         names = _names(rays, n, "ray", "rays")
@@ -522,20 +669,33 @@ def loads(text: str, where: str = "robot file", *, source: str | None = None) ->
                     "hydro")
     ref = hydro.table.get("reference_point_mm")
     if ref is not None:
-        if len(ref) != 3:
-            raise ValueError(f"{where}: [hydro] reference_point_mm = {ref} must be three numbers [x, y, z] in mm")
+        if len(ref) != 3 or any(abs(v) > MAX_LENGTH_MM for v in ref):
+            raise ValueError(f"{where}: [hydro] reference_point_mm = {_show(ref)} must be three numbers [x, y, z] in mm, "
+                             f"each within +-{MAX_LENGTH_MM:g} mm")
         fields["reference_point"] = tuple(_mm(v) for v in ref)
     for key, value in hydro.table.items():
         if key == "reference_point_mm":
             continue
         field, conv, bound = _HYDRO[key]
-        if bound != "any":
+        if bound == "speed":
+            from diffgait.hydro import MAX_SPEED
+
+            if abs(value) > MAX_SPEED:
+                raise ValueError(f"{where}: [hydro] {key} = {value:g} is beyond any swimming robot; give at most "
+                                 f"{MAX_SPEED:g} m/s either way")
+        elif key == "tail_span_mm":
+            hydro.size(key, value)
+        else:
             hydro.positive(key, value, allow_zero=bound == "nonneg")
         fields[field] = float(conv(value))
-    return Preset(name=name, description=top.get("description", ""), frequency=frequency, wavelength=wavelength,
-                  envelope=envelope, speed_limit=speed, torque_limit=torque, angle_limit=angle_limit,
-                  mass=float(mass) if mass is not None else _DEFAULT_MASS,
-                  source=source if source is not None else where, **fields)
+    preset = Preset(name=name, description=top.get("description", ""), frequency=frequency, wavelength=wavelength,
+                    envelope=envelope, speed_limit=speed, torque_limit=torque, angle_limit=angle_limit,
+                    mass=float(mass) if mass is not None else _DEFAULT_MASS,
+                    source=source if source is not None else where, **fields)
+    check_wavelength(preset, wavelength, f"{where}: [wave] wavelength_mm =", unit="")
+    if preset.wavelength_range is not None:
+        check_wavelength(preset, preset.wavelength_range[0], f"{where}: [ranges] wavelength_mm low end", unit="")
+    return preset
 
 
 def _chain(where, table, angle_limit, mass, *, hybrid, rays=(), wave=None, wavelength=None):
@@ -548,8 +708,8 @@ def _chain(where, table, angle_limit, mass, *, hybrid, rays=(), wave=None, wavel
     links_mm = c.need("link_lengths_mm")
     if not links_mm:
         raise ValueError(f"{where}: [chain] link_lengths_mm is empty; a chain needs at least one link")
-    c.positive("link_lengths_mm", links_mm)
-    head_mm = c.positive("head_length_mm", c.get("head_length_mm", 0.0), allow_zero=True)
+    c.size("link_lengths_mm", links_mm)
+    head_mm = c.size("head_length_mm", c.get("head_length_mm", 0.0), zero_ok=True)
     n = len(links_mm)
     segments = n + (1 if head_mm > 0 else 0)
     dims = {}
@@ -559,11 +719,11 @@ def _chain(where, table, angle_limit, mass, *, hybrid, rays=(), wave=None, wavel
             if len(v) != segments:
                 what = f"the head and each of the {n} links" if head_mm > 0 else f"each of the {n} links (no head)"
                 raise ValueError(f"{where}: [chain] {key} has {len(v)} value(s); {what} need {segments}")
-            c.positive(key, v)
+            c.size(key, v)
             dims[key.replace("_mm", "")] = tuple(_mm(x) for x in v)
     total_mm = head_mm + sum(links_mm)
     active_mm = c.get("active_length_mm", total_mm)
-    c.positive("active_length_mm", active_mm)
+    c.size("active_length_mm", active_mm)
     head, links = _mm(head_mm), tuple(_mm(v) for v in links_mm)
     knots = [head]
     for r in links:
@@ -582,6 +742,8 @@ def _chain(where, table, angle_limit, mass, *, hybrid, rays=(), wave=None, wavel
         w = _Reader(where, table["wave"], _CHAIN_WAVE, "chain.wave")
         envelope = _envelope(w, tuple(knots), f"one value at each of the {n} joints and at the tip")
         wavelength = _mm(w.positive("wavelength_mm", w.need("wavelength_mm")))
+        _check_wave(wavelength, 2 * max(links), "twice the longest link", "the chain", f"{where}: [chain.wave] "
+                    "wavelength_mm =", 1e3, "", "links")
     else:
         if "on_ray" in table:
             raise ValueError(f"{where}: [chain] on_ray is for a chain on a ray (kind = \"rays\"); this robot is "
@@ -591,7 +753,7 @@ def _chain(where, table, angle_limit, mass, *, hybrid, rays=(), wave=None, wavel
         envelope = _envelope(wave, tuple(knots), f"one value at each of the {n} joints and at the tail tip")
     fe = np.abs(waves.envelope_numpy(envelope, knots))
     for i, (x, a) in enumerate(zip(knots, fe)):
-        if a >= active_mm / 1000.0:
+        if not a < active_mm / 1000.0:
             raise ValueError(f"{where}: the envelope reaches {a * 1e3:.6g} mm at x = {x * 1e3:g} mm, more than the "
                              f"body's {active_mm:g} mm: no chain can follow that wave")
     spec = ChainSpec(link_lengths=links, active_length=_mm(active_mm), envelope=envelope, wavelength=wavelength,
@@ -600,15 +762,44 @@ def _chain(where, table, angle_limit, mass, *, hybrid, rays=(), wave=None, wavel
     return spec, on_ray, mass
 
 
-def load(path) -> Preset:
-    """Read a robot file (module doc)."""
-    p = Path(path)
+def _read_capped(p: Path, what: str) -> str:
+    """The UTF-8 text of the regular file ``p``, at most ``MAX_FILE_BYTES``; ``ValueError`` otherwise.
+
+    Opened without blocking (a named pipe is refused, not waited on) and checked to be a plain
+    file before a byte is read, so ``/dev/zero`` or a folder is one line, not a hang or a MemoryError.
+    """
     try:
-        text = p.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise ValueError(f"robot file {p}: not a text file (TOML expected)") from None
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
     except OSError as e:
-        raise ValueError(f"robot file {p}: {e.strerror or e}") from None
+        raise ValueError(f"{what} {p}: {e.strerror or e}") from None
+    try:
+        info = os.fstat(fd)
+        if stat.S_ISDIR(info.st_mode):
+            raise ValueError(f"{what} {p} is a folder; give a robot file (.toml)")
+        if not stat.S_ISREG(info.st_mode):
+            raise ValueError(f"{what} {p} is not a regular file (a device or pipe); give a robot file (.toml)")
+        with os.fdopen(os.dup(fd), "rb") as f:
+            data = f.read(MAX_FILE_BYTES + 1)
+    except OSError as e:
+        raise ValueError(f"{what} {p}: {e.strerror or e}") from None
+    finally:
+        os.close(fd)
+    if len(data) > MAX_FILE_BYTES:
+        raise ValueError(f"{what} {p} is larger than {MAX_FILE_BYTES // 1024} KiB; a robot file is a few KB of TOML")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ValueError(f"{what} {p}: not a text file (TOML expected)") from None
+    return text
+
+
+def load(path) -> Preset:
+    """Read a robot file (module doc): a regular UTF-8 file of at most ``MAX_FILE_BYTES`` (a leading
+    byte-order mark, as some editors write, is dropped)."""
+    p = Path(path)
+    if not str(path).strip():
+        raise ValueError("robot file: the file name is empty; give a robot file (.toml)")
+    text = _read_capped(p, "robot file")
     return loads(text, f"robot file {p}", source=str(p))
 
 
@@ -619,8 +810,13 @@ def _list(values, to_user, from_user) -> str:
     return "[" + ", ".join(_number(float(v), to_user, from_user) for v in values) + "]"
 
 
+_ESCAPES = {'"': '\\"', "\\": "\\\\", "\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f", "\r": "\\r"}
+
+
 def _str(s: str) -> str:
-    return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    """``s`` as a TOML basic string: quote, backslash and every control character escaped (TOML 1.0)."""
+    return '"' + "".join(_ESCAPES.get(c) or (f"\\u{ord(c):04X}" if ord(c) < 0x20 or ord(c) == 0x7F else c)
+                         for c in s) + '"'
 
 
 def _strs(values) -> str:
@@ -650,7 +846,7 @@ def dump(preset: Preset) -> str:
     mm = (lambda v: v * 1000.0, _mm)
     deg = (math.degrees, _deg)
     same = (_same, _same)
-    out = [f"# diffgait robot file: {preset.name}", "# lengths in mm, angles in degrees, frequencies in Hz",
+    out = [f"# diffgait robot file: {_str(preset.name)[1:-1]}", "# lengths in mm, angles in degrees, frequencies in Hz",
            f"name = {_str(preset.name)}", f"kind = {_str(preset.file_kind)}"]
     if preset.description:
         out.append(f"description = {_str(preset.description)}")
@@ -757,6 +953,8 @@ def resolve(preset: str | Preset | None = None, robot=None, *, default: str | No
     if preset is not None and robot is not None:
         raise ValueError(f"give a preset ({preset!r}) or a robot file ({robot}), not both")
     if robot is not None:
+        if not str(robot).strip():
+            raise ValueError("--robot needs a file name (a robot file, .toml)")
         return load(robot)
     if preset is not None:
         if str(preset).lower().endswith(".toml"):

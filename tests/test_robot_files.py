@@ -90,7 +90,7 @@ def test_the_preset_files_are_the_presets():
 def test_dump_writes_numbers_that_read_back_exactly():
     """The writer picks, per number, a decimal that converts back to the identical float."""
     p = robots.loads(MYFIN.read_text())
-    odd = dict(ray_lengths=tuple(v + 1e-7 / 3 for v in p.ray_lengths), frequency=1 / 3.0, wavelength=0.2 / 3)
+    odd = dict(ray_lengths=tuple(v + 1e-7 / 3 for v in p.ray_lengths), frequency=1 / 3.0, wavelength=0.4 / 3)
     import dataclasses
 
     q = dataclasses.replace(p, **odd)

@@ -62,11 +62,14 @@ def robot_of(args):
                           default=getattr(args, "default_preset", None))
 
 
-MAX_HARMONICS = 64  # terms of eq (11) a gait may ask for: b_j falls as j^-3, so more add nothing visible
+MAX_HARMONICS = 64  # gaits.MAX_HARMONICS (not imported here: building the parser imports no JAX)
+_LABELS = {"frequency": ("--frequency", 1.0, ""), "wavelength": ("--wavelength", 1e3, ""),
+           "harmonics": ("--harmonics", 1, "")}  # the options' names, in their units (mm, Hz)
 
 
 def gait_setup(args):
-    """Preset and GaitParams from the shared gait options (validated)."""
+    """Preset and GaitParams from the shared gait options, validated once by ``Preset.gait_params``
+    (messages name the options)."""
     preset = robot_of(args)
     harmonics = args.harmonics
     m = args.m
@@ -74,41 +77,13 @@ def gait_setup(args):
         m = 1.0
     if m is not None and harmonics is None:
         harmonics = 3
-    if harmonics is not None and not 1 <= harmonics <= MAX_HARMONICS:
-        raise UsageError(f"--harmonics {harmonics} must be a whole number from 1 to {MAX_HARMONICS} "
-                         f"(b_j falls as 1/j^3: the {MAX_HARMONICS}th term is below 1e-5 of the first)")
-    for name, value in (("--frequency", args.frequency), ("--wavelength", args.wavelength)):
-        if value is not None and not (math.isfinite(value) and value > 0):
-            raise UsageError(f"{name} {value:g} must be a finite number > 0")
+    nodal = getattr(args, "nodal_point_mm", None)
     params = preset.gait_params(
         frequency=args.frequency,
         wavelength=None if args.wavelength is None else args.wavelength / 1000.0,
         m=m, harmonics=harmonics, backward=args.backward,
-        nodal_point=None if getattr(args, "nodal_point_mm", None) is None else args.nodal_point_mm / 1000.0,
-    )
-    if params.nodal_point is not None:
-        from diffgait import gaits
-
-        if not math.isfinite(args.nodal_point_mm):
-            raise UsageError(f"--nodal-point-mm {args.nodal_point_mm} must be a finite number")
-        if preset.ray_positions:
-            gaits.check_nodal_point(preset.rays(), params.nodal_point)
-        elif not 0 <= params.nodal_point <= preset.body_length:
-            raise UsageError(f"--nodal-point-mm {args.nodal_point_mm:g} is off the body (0 to {preset.body_length * 1e3:g} mm)")
-    check_sampled(preset, float(params.wavelength), "--wavelength" if args.wavelength is not None else "the wavelength")
+        nodal_point=None if nodal is None else nodal / 1000.0, labels=_LABELS)
     return preset, params
-
-
-def check_sampled(preset, wavelength: float, what: str) -> None:
-    """Refuse a wave the rays cannot represent: shorter than two ray spacings, the rays sample it
-    below its Nyquist limit and play an aliased, longer wave travelling the other way."""
-    import numpy as np
-
-    if len(preset.ray_positions) >= 2:
-        spacing = float(np.min(np.diff(preset.ray_positions)))
-        if wavelength < 2 * spacing:
-            raise UsageError(f"{what} {wavelength * 1e3:g} mm is shorter than two ray spacings ({2 * spacing * 1e3:g} mm): "
-                             f"the rays of {preset.name} would play an aliased, longer wave")
 
 
 def servo_speed_warning(preset, params, angle: str):
@@ -140,13 +115,14 @@ def gait_table(args):
 
 
 def check_gait(preset, params, angle: str) -> None:
-    """The eager checks of a gait on a robot (rays within reach, a chain the wave can hold)."""
+    """The eager checks of a validated gait on a validated robot that need both: rays within reach,
+    a chain the wave can hold (``gaits.check_reach``, ``chain.check_fits``)."""
     from diffgait import chain, gaits
 
     if preset.ray_positions:
-        gaits.check_gait(preset.rays(), params, angle)
+        gaits.check_reach(preset.rays(), params, angle)
     if preset.chain is not None:
-        chain.check_chain(chain.preset_chain(preset), chain.chain_params(preset, params))
+        chain.check_fits(chain.preset_chain(preset), chain.chain_params(preset, params))
 
 
 @functools.lru_cache(maxsize=16)

@@ -52,12 +52,12 @@ def run(args) -> int:
         hydro.check_speed(args.speed)
     preset, params = _common.gait_setup(args)
     model = hydro.default_model(preset) if args.model is None else args.model
-    hydro.check_hydro(preset)
     _common.check_gait(preset, params, args.angle)
     if model == "multibody":
         return _multibody(args, preset, params)
     warnings = [w for w in [_common.servo_speed_warning(preset, params, args.angle)] if w]
     angle, self_propelled = args.angle, args.self_propelled
+    notes = [] if args.model is not None else [n for n in [_why_not_multibody(preset)] if n]
 
     @jax.jit  # one compiled evaluation: kinematics, the self-propelled root, the loads
     def compute(p, u):
@@ -70,7 +70,6 @@ def run(args) -> int:
     speed = preset.nominal_speed if args.speed is None else args.speed
     perf, speed, cot = compute(params, jax.numpy.asarray(float(speed)))
     speed = float(speed)
-    notes = []
     if self_propelled and speed == 0.0:
         notes.append("the gait makes no net thrust at rest, so it does not self-propel (speed 0)")
     elif self_propelled and speed < 0:
@@ -127,6 +126,19 @@ def run(args) -> int:
     lines += [f"note: {n}" for n in notes]
     sys.stdout.write("\n".join(lines) + "\n")
     return 0
+
+
+def _why_not_multibody(preset):
+    """For a serial robot on the reactive model by default: one line saying why the free-swimming
+    model is not the default and what the robot file needs for it (else None)."""
+    ch = preset.chain
+    if preset.kind != "serial":
+        return None
+    missing = [k for k, bad in (("head_length_mm > 0", not ch.head_length > 0), ("widths_mm", ch.widths is None),
+                                ("heights_mm", ch.heights is None)) if bad]
+    return (f"the reactive model (Lighthill, at a given speed) is the default here: the free-swimming model "
+            f"(--model multibody: its own speed, recoil and joint torques) needs {', '.join(missing)} in the robot "
+            "file's [chain]; add them and it becomes the default")
 
 
 def _multibody(args, preset, params) -> int:

@@ -24,7 +24,8 @@ def register(sub) -> None:
                         "check NAME|FILE: validate it and print its derived numbers")
     p.add_argument("robot", nargs="?", default=None, metavar="NAME|FILE",
                    help="a built-in robot's name or a robot file (.toml)")
-    p.add_argument("--json", action="store_true", help="check: print the derived numbers as JSON")
+    p.add_argument("--json", action="store_true",
+                   help="show: print the robot file's content as JSON; check: print the derived numbers as JSON")
     p.add_argument("--out", default=None, metavar="FILE", help="show: write the file here (atomically)")
     p.set_defaults(run=run)
 
@@ -32,7 +33,7 @@ def register(sub) -> None:
 def _robot(args):
     from diffgait import robots
 
-    if args.robot is None:
+    if args.robot is None or not args.robot.strip():
         raise _common.UsageError(f"robot {args.action} needs a robot: a name ({', '.join(robots.PRESETS)}) "
                                  "or a robot file")
     return robots.resolve(None, args.robot) if args.robot.lower().endswith(".toml") else robots.resolve(args.robot)
@@ -49,7 +50,12 @@ def run(args) -> int:
     preset = _robot(args)
     if args.action == "show":
         _common.check_writable(args.out)
-        _common.emit(robots.dump(preset), args.out)
+        text = robots.dump(preset)
+        if args.json:  # the same file, as JSON (every value finite: the loader refuses the rest)
+            from diffgait.robots import tomllib
+
+            text = json.dumps(tomllib.loads(text), indent=1, allow_nan=False) + "\n"
+        _common.emit(text, args.out)
         return 0
     doc = derived(preset)
     if args.json:
@@ -117,6 +123,11 @@ def derived(preset) -> dict:
     return doc
 
 
+def _g(v: float) -> str:
+    """A speed for the table: one decimal while it fits, else 4 significant digits (never 300 of them)."""
+    return f"{v:.1f}" if abs(v) < 1e5 else f"{v:.4g}"
+
+
 def _table(doc: dict) -> str:
     lines = [f"{doc['name']} ({doc['kind']}, {doc['source']}): {doc['description']}".rstrip(": "),
              f"default wave: {doc['frequency_hz']:.4g} Hz, wavelength {doc['wavelength_mm']:.4g} mm"]
@@ -134,7 +145,7 @@ def _table(doc: dict) -> str:
     lines.append(f"{'joint':<14}{'peak deg':>10}{'limit':>8}{'margin':>8}{'peak deg/s':>12}{'limit':>8}{'margin':>8}")
     for j in doc["joints"]:
         lines.append(f"{j['joint']:<14}{j['peak_deg']:>10.2f}{j['limit_deg']:>8.1f}{j['angle_margin_deg']:>8.2f}"
-                     f"{j['peak_speed_deg_s']:>12.1f}{j['speed_limit_deg_s']:>8.1f}{j['speed_margin_deg_s']:>8.1f}")
+                     f"{_g(j['peak_speed_deg_s']):>12}{_g(j['speed_limit_deg_s']):>8}{_g(j['speed_margin_deg_s']):>8}")
     if "free_swimming" in doc:
         fs = doc["free_swimming"]
         lines.append(f"swimming free (multibody): {fs['speed_m_s']:.3g} m/s, {fs['stride_length_body_lengths']:.3g} body "
