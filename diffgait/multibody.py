@@ -155,24 +155,46 @@ is or which way it points, and the period map in the head frame, ``nu(0) -> nu(T
 impulse-free rest state (``rest_state``) plus a surge guess (half the speed at which the
 straight body's friction would balance the mean surge force the gait makes at rest),
 integrates one plain period (the fast sway and yaw settle; the guess knows nothing of a
-turn), takes ``newton`` (default 3) Newton steps on ``R(nu) = nu(T) - nu`` with a
-forward-difference Jacobian (the period integrated from nu and three perturbed states at
-once), then ``cycles - 1`` (default 0) chord steps with the last Jacobian, and reports the
-next period. The largest error in nu (m/s, or rad/s times L), after the plain period and
-each Newton step: a straight gait 2e-2, 2e-3, 5e-6, 2e-10; a turning one (0.1 rad of mean
-bend) 4e-2, 5e-3, 1e-4, 7e-8. Cost: 14 periods of RK4 per gait. Derivatives come from the
-implicit function theorem (``_steady``, a ``jax.custom_jvp``): ``dnu = -(dR/dnu)^-1 dR/dp dp``
-with dR/dnu by forward differences at the solution (four periods) and dR/dp dp one
-linearised period, so the Newton iterations are not differentiated. ``ok`` says the state is
-finite and the reported period periodic to within ``rtol |U| + 1e-3 f L`` (the next Newton
-correction from the reported period's residual, continued as a geometric series at the
-observed contraction). A gait that makes almost no thrust settles at a speed inside the
-flux term's switch (``|U| <~ edge_gate``), where the surge is nearly undamped and the gate
-bends the period map sharply; Newton may not converge there in the default steps and ``ok``
-is False (about 3 % of the random gaits of the benchmark: waves of 0.6 to 0.7 body lengths,
-which four joints barely resolve and which make almost no thrust). ``newton = 0`` is plain
-relaxation from rest over ``cycles`` periods (differentiated through), the slow reference:
-on a turning gait 150 periods of it agree with the default to 2e-7.
+turn), then takes Newton steps on ``R(nu) = nu(T) - nu`` with a forward-difference Jacobian
+(the period integrated from nu and three perturbed states at once) until the correction is
+below ``TOLERANCE f L`` (1e-9 f L) or ``newton`` (default 16) steps are spent, then
+``cycles - 1`` (default 0) chord steps with the last Jacobian, and reports the next period.
+The largest correction (m/s, or rad/s times L), after the plain period and each Newton step:
+a straight gait 2e-2, 8e-4, 3e-6, 8e-11 (three steps); a turning one (0.1 rad of mean bend)
+4e-2, 5e-3, 1e-4, 4e-8, 5e-15 (four). Cost: 1 + 4 (k + 1) + 1 periods of RK4 for k steps, 18
+to 22 for most gaits; a batch under vmap runs until its slowest gait has converged.
+
+Newton alone fails where the surge is nearly undamped. Quadratic drag has no slope at U = 0,
+so for a gait that makes almost no thrust the surge residual is nearly flat, and it can dip
+to a small positive minimum short of its root (the ghost of a fold: a body started from rest
+lingers there for thousands of cycles before it settles); full Newton steps then jump about
+that minimum for ever (2 % of the benchmark's random gaits: waves of 0.6 to 0.7 body lengths,
+which four joints barely resolve). A solve stopped short also breaks the mirror symmetry: the
+gaits m and 1/m are one wave mirrored and shifted by half a period, so the solve starts them
+from states that are not mirror images, and short of convergence they differ (by 1 % in speed
+on a four-link fish, with turns of the same sign). The degeneracy lies in
+the surge: sway and yaw are damped by the beating body's normal drag even at rest. So each
+step is safeguarded along the surge (``_safeguarded_step``): eliminating sway and yaw from
+the linearised equations leaves the surge residual r and its slope s; once sway and yaw have
+settled (their correction below the surge's), a surge with r > 0 lies below the steady one
+(the period map raises it) and one with r < 0 above, which brackets it. Newton's surge step
+is taken where s < 0 (the surge relaxes there) and it stays inside the bracket; otherwise the
+bracket's midpoint, or, before both sides are known, a step of ``EXPANSION f L`` (0.05 f L),
+doubling at each retry, the way the surge relaxes; sway and yaw follow by their Newton
+equations. Steps that Newton would take are unchanged, so the step counts above hold; the
+hard gaits take 5 to 10 steps. Over random sweeps of the two serial presets' kind
+(``experiments/bench_multibody.py``, ``convergence``: carangiform4 and the README's fish4,
+1000 gaits each, wavelength 0.5 to 4 L, m 0.5 to 2, 1 to 5 harmonics) every gait converges.
+Derivatives come from the implicit function theorem (``_steady``, a ``jax.custom_jvp``):
+``dnu = -(dR/dnu)^-1 dR/dp dp`` with dR/dnu by forward differences at the solution (four
+periods) and dR/dp dp one linearised period, so the Newton iterations are not
+differentiated. ``ok`` says the state is finite and the reported period periodic to within
+``rtol (|U| + 0.1 f L)`` (``RTOL``, default 1e-6: the next Newton correction from the
+reported period's residual, continued as a geometric series at the observed contraction), so
+a gait and its mirror image both ``ok`` agree in speed to about 1e-6 (measured: 3e-8 and
+better). ``newton = 0`` is plain relaxation from rest over ``cycles`` periods (differentiated
+through), the slow reference: 150 periods of it agree with the default to 2e-15 on the
+turning gait and to 2e-7 on the straight one, whose surge is still relaxing.
 
 What swim reports (over the final period, samples at the step starts). The swimming frame
 turns at the mean heading rate ``Omega = (theta(T) - theta(0)) / T`` about the heading's
@@ -257,12 +279,13 @@ __all__ = [
     "swim_gait",
     "gait_objective",
     "OBJECTIVES",
+    "UNCONVERGED",
 ]
 
 CYCLES = 1
 """Default periods integrated after the Newton steps, the last one reported (module doc)."""
 NEWTON = 16
-"""Default Newton steps on the period map (module doc, "Finding the periodic state")."""
+"""Default most Newton steps on the period map (module doc, "Finding the periodic state")."""
 STEPS_PER_CYCLE = 24
 """Default RK4 steps per gait cycle (module doc, "Integration")."""
 RTOL = 1e-6
@@ -1249,8 +1272,10 @@ def swim(body: SerialBody, harmonics: chain.JointHarmonics, frequency, *, fluid:
       wavelength: the body wave's wavelength (m), for the slip; None gives NaN slip.
       initial: a ``State`` to start from instead of ``rest_state`` (its position and heading
         do not matter: the fluid is uniform).
-      newton: Newton steps on the period map (static; 0: plain relaxation).
-      rtol: relative tolerance of the convergence test behind ``ok``.
+      newton: the most safeguarded Newton steps on the period map; the solve stops once the
+        correction is below ``TOLERANCE f L`` (static; 0: plain relaxation).
+      rtol: relative tolerance of the convergence test behind ``ok``: the estimated error of
+        the periodic state within ``rtol (|U| + 0.1 f L)`` (m/s).
 
     Returns:
       ``SwimResult``. Called eagerly, an integration that blew up (a time step too large for
@@ -1432,6 +1457,9 @@ def towed(body: SerialBody, harmonics: chain.JointHarmonics, frequency, speed, *
 # ---- robots and gaits ---------------------------------------------------------------------------
 
 OBJECTIVES = ("speed", "thrust", "efficiency", "cost_of_transport")
+UNCONVERGED = ("the periodic steady state was not reached to the solver's tolerance for this gait; its numbers "
+               "are approximate")
+"""The one line the command line prints for a gait whose ``SwimResult.ok`` is False."""
 EXACT_HARMONICS = 8  # joint harmonics kept for the exact chain (the paper form plays the gait's own count)
 
 
@@ -1468,11 +1496,13 @@ def swim_gait(preset, params, angle: str = "paper", **options) -> SwimResult:
     return swim(preset_body(preset), gait_harmonics(preset, params, angle), params.frequency, **options)
 
 
-def gait_objective(name: str, preset, params, *, speed=None, angle: str = "paper"):
+def gait_objective(name: str, preset, params, *, speed=None, angle: str = "paper", unconverged=None):
     """A figure of merit of a serial robot's gait in the free-swimming model (larger is better):
     ``speed`` (m/s, steady free swimming), ``efficiency`` (Froude), ``cost_of_transport``
     (minus P / (m g U), U floored at 1 mm/s) or ``thrust`` (N, towed at ``speed``, default the
-    robot's nominal speed, no recoil). Traceable in the gait's leaves."""
+    robot's nominal speed, no recoil). Traceable in the gait's leaves. ``unconverged``: what a
+    swimming figure is where the periodic steady state was not reached (``SwimResult.ok``
+    False; a sweep passes NaN so that the point gives no number); None keeps the figure."""
     if name not in OBJECTIVES:
         raise ValueError(f"unknown objective {name!r} for the multibody model; known: {', '.join(OBJECTIVES)}")
     if name == "thrust":
@@ -1480,8 +1510,9 @@ def gait_objective(name: str, preset, params, *, speed=None, angle: str = "paper
         return towed(preset_body(preset), gait_harmonics(preset, params, angle), params.frequency, u).thrust
     res = swim_gait(preset, params, angle)
     if name == "speed":
-        return res.speed
-    if name == "efficiency":
-        return res.efficiency
-    u = jnp.maximum(res.speed, 1e-3)
-    return -res.power / (jnp.asarray(preset.mass) * GRAVITY * u)
+        value = res.speed
+    elif name == "efficiency":
+        value = res.efficiency
+    else:
+        value = -res.power / (jnp.asarray(preset.mass) * GRAVITY * jnp.maximum(res.speed, 1e-3))
+    return value if unconverged is None else jnp.where(res.ok, value, jnp.asarray(unconverged, value.dtype))

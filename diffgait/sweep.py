@@ -500,8 +500,12 @@ def _cached_objective(name, preset, key, man=None):
         return Objective(name, table_objective(name, preset), unit, desc, key)
     hydro = _hydro()
     units = dict(_HYDRO_UNITS, **getattr(hydro, "OBJECTIVE_UNITS", {}))
-    return Objective(name, functools.partial(hydro.objective, name, preset), str(units.get(name, "")),
-                     f"surrogate hydrodynamics: {name}", key)
+    fn = functools.partial(hydro.objective, name, preset)
+    if hydro.default_model(preset) == "multibody" and name != "thrust":  # no steady state reached: no number
+        from diffgait import multibody
+
+        fn = functools.partial(multibody.gait_objective, name, preset, unconverged=math.nan)
+    return Objective(name, fn, str(units.get(name, "")), f"surrogate hydrodynamics: {name}", key)
 
 
 def make_objective(name: str, preset: str | robots.Preset, man: "manoeuvre.Manoeuvre | None" = None) -> Objective:

@@ -14,6 +14,7 @@ a five-segment body), so the whole suite compiles the solve once.
 """
 
 import dataclasses
+import json
 import math
 from pathlib import Path
 
@@ -126,3 +127,27 @@ def test_every_gait_of_a_fixed_random_sample_converges(random_pairs):
     assert np.all(np.abs(speed[:, 1] - speed[:, 0]) <= 1e-6 * scale)
     assert np.all(np.abs(turn[:, 1] + turn[:, 0]) * L <= 1e-6 * scale)
     assert np.ptp(speed) > 0.05 and np.abs(turn).max() > 0.01  # the sample spans slow to fast, straight to turning
+
+
+def test_an_unconverged_gait_is_flagged_by_simulate_and_sweeps(monkeypatch, capsys):
+    """With a tolerance no state meets (rtol = 0, the same compiled solve), simulate --engine
+    multibody says so in its JSON and in one warning line, and a sweep's multibody objective
+    gives no number for the point (its summary line counts it); with the default, neither."""
+    from diffgait import sweep
+    from diffgait.cli import main
+
+    argv = ["simulate", "--engine", "multibody", "--preset", "carangiform4", "--json"]
+    objective = sweep.make_objective("speed", "carangiform4")
+    params = robots.get_preset("carangiform4").gait_params()
+    assert main(argv) == 0
+    out = capsys.readouterr()
+    assert json.loads(out.out)["converged"] is True and multibody.UNCONVERGED not in out.err
+    assert math.isfinite(float(objective(params)))
+    real = multibody.swim
+    monkeypatch.setattr(multibody, "swim", lambda *a, **k: real(*a, **{**k, "rtol": 0.0}))
+    assert main(argv) == 0
+    out = capsys.readouterr()
+    doc = json.loads(out.out)
+    assert doc["converged"] is False and doc["warnings"] == [multibody.UNCONVERGED]
+    assert out.err.count("diffgait: warning:") == 1 and multibody.UNCONVERGED in out.err
+    assert math.isnan(float(objective(params)))

@@ -61,7 +61,8 @@ def run(args) -> int:
                "joint_torque_peak_n_m": np.asarray(res.torque_peak).tolist(),
                "joint_torque_rms_n_m": np.asarray(res.torque_rms).tolist(), "power_w": float(res.power),
                "lateral_recoil_mm": 1e3 * float(res.lateral_recoil), "yaw_recoil_deg": float(np.degrees(res.yaw_recoil)),
-               "converged": bool(res.ok), "warnings": [], "params": meta}
+               "converged": bool(res.ok), "warnings": [] if bool(res.ok) else [multibody.UNCONVERGED],
+               "params": meta}
     else:
         from diffgait import mujoco_sim
 

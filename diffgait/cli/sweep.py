@@ -112,6 +112,12 @@ def run(args) -> int:
     if summary["n_missing"]:
         print(f"diffgait: warning: {summary['n_missing']:,} of {n:,} points gave no number (NaN or infinite) for "
               f"{objective.name}: they rank last and are blank in the CSV", file=sys.stderr)
+        from diffgait import hydro
+
+        if hydro.default_model(preset) == "multibody" and objective.name in ("speed", "efficiency",
+                                                                              "cost_of_transport"):
+            print("diffgait: warning: on the multibody model such a point is a gait whose periodic steady state was "
+                  "not reached", file=sys.stderr)
     if objective.name == "speed" and summary["high"] is not None:
         from diffgait.cli.evaluate import MAX_BODY_LENGTHS_PER_S
 
