@@ -80,18 +80,18 @@ def test_a_plan_over_a_limit_is_refused_naming_the_segment(tmp_path):
 
 
 def test_a_segment_over_the_servo_speed_is_blamed_not_its_transition(tmp_path):
-    """The chain's tail joint outruns the servos at m = 1.6 on its own: that segment is named
-    (a longer transition cannot help), not the transition into it, however long."""
-    transition = 2.5
-    text = (f'robot = "{FISH4}"\ntransition_s = {transition}\n[[segment]]\nduration_s = 6\n'
-            '[[segment]]\nduration_s = 6\nname = "turn"\nm = 1.6\n')
+    """A segment whose own gait outruns the servos is named (a longer transition cannot help), not
+    the transition into it, however long; a transition is named when the gaits on its ends pass."""
+    text = ('robot = "knifefish8"\ntransition_s = 2.5\n[[segment]]\nduration_s = 6\n'
+            '[[segment]]\nduration_s = 6\nname = "turn"\nfrequency_hz = 2.5\n')
     with pytest.raises(ValueError) as e:
         schedule.play(_plan(tmp_path, text=text))
     msg = str(e.value)
-    assert msg.startswith("turn: joint joint4 turns at ") and "transition" not in msg.split(";")[0], msg
-    # a transition is blamed when the segments on its ends pass: from rest to the full gait in 50 ms
-    fast = text.replace("m = 1.6", "").replace(f"transition_s = {transition}", "transition_s = 0.05\nrate_hz = 1000")
-    with pytest.raises(ValueError, match=r"^the transition into segment 1: joint joint\d turns at "):
+    assert msg.startswith("turn: joint ray") and "transition" not in msg.split(";")[0], msg
+    assert "a longer transition_s cannot help" in msg
+    # from rest to the full gait in 50 ms: the gaits pass, the start does not
+    fast = text.replace("frequency_hz = 2.5", "").replace("transition_s = 2.5", "transition_s = 0.05\nrate_hz = 1000")
+    with pytest.raises(ValueError, match=r"^the transition into segment 1: joint ray\d turns at "):
         schedule.play(_plan(tmp_path, text=fast))
 
 
