@@ -1,9 +1,22 @@
-"""Test configuration: float64 and strict dtype promotion, so precision slips fail loudly."""
+"""Test configuration: float64 and strict dtype promotion, so precision slips fail loudly; one
+persistent compilation cache for the whole run, shared by the test processes (pytest-xdist
+workers) and every command the tests start in a subprocess, so a kernel compiled once is not
+compiled again; the ``slow`` marker for the long end-to-end runs (README: Tests)."""
+
+import os
+from pathlib import Path
 
 import jax
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
+
+# Inherited by the subprocesses the tests start (the CLI reads it) and used here in process.
+os.environ.setdefault("DIFFGAIT_CACHE_DIR", str(Path(__file__).resolve().parents[1] / ".pytest_cache" / "jax"))
+
+from diffgait._cache import enable_compilation_cache  # noqa: E402
+
+enable_compilation_cache()
 
 from hypothesis import settings  # noqa: E402
 

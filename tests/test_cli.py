@@ -85,3 +85,36 @@ def test_subprocess_exit_code_and_no_traceback():
                        cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert r.stderr.strip().startswith("diffgait: error: shape parameter m = 7")
+
+
+def test_version_is_the_package_version(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0 and capsys.readouterr().out.strip() == f"diffgait {dg.__version__}"
+
+
+def test_ctrl_c_while_the_command_loads_is_one_line_and_exit_130():
+    """SIGINT in the middle of the imports (here: right after the CLI package loaded, before the
+    command's modules and JAX are in use): one line, no traceback, status 130."""
+    code = "import os, signal; import diffgait.cli; os.kill(os.getpid(), signal.SIGINT); import time; time.sleep(5)"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 130, r.stderr
+    assert r.stderr == "diffgait: interrupted while starting; nothing was run or written\n"
+
+
+def test_a_swallowed_ctrl_c_still_ends_the_command_as_interrupted(monkeypatch, capsys):
+    """A library callback may catch the KeyboardInterrupt (XLA's gc callback does): the command
+    must not then exit 0 as if it had finished."""
+    from diffgait import _interrupt
+    from diffgait.cli import gait
+
+    def run_and_swallow(args):
+        try:
+            _interrupt._handler(2, None)
+        except KeyboardInterrupt:
+            pass  # what the callback does
+        return 0
+
+    monkeypatch.setattr(gait, "run", run_and_swallow)
+    assert main(["gait", "--preset", "knifefish8"]) == 130
+    assert capsys.readouterr().err.startswith("diffgait: interrupted; ")

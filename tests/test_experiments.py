@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-ENV = {**os.environ, "DIFFGAIT_CACHE_DIR": "off"}
+ENV = dict(os.environ)  # the run's shared compilation cache (conftest)
 
 BENCH_KEYS = ("table_sets_per_s", "numpy_sets_per_s", "table_over_numpy", "roofline_fraction",
               "grad_over_forward", "scan_steps_per_s", "python_steps_per_s", "compile_s_first",
@@ -29,6 +29,7 @@ def _run(script, out, *extra):
     return r.stdout
 
 
+@pytest.mark.slow
 def test_bench_quick_prints_one_json_line(tmp_path):
     stdout = _run("bench.py", tmp_path, "--json")
     doc = json.loads(stdout.strip().splitlines()[-1])
@@ -42,6 +43,7 @@ def test_bench_quick_prints_one_json_line(tmp_path):
     assert (tmp_path / "bench.json").exists() and (tmp_path / "bench.png").stat().st_size > 5000
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("script,name", [("optimise_knifefish.py", "optimise_knifefish"),
                                          ("optimise_manta.py", "optimise_manta")])
 def test_optimisation_experiments_beat_the_analytic_gait(tmp_path, script, name):

@@ -11,8 +11,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
-ENV = {**os.environ, "DIFFGAIT_CACHE_DIR": "off"}
+ENV = dict(os.environ)  # the run's shared compilation cache (conftest)
 MODEL_KEYS = {"multibody": ("speed_m_s", "heading_rate_rad_s", "yaw_recoil_rad", "power_W", "ok"),
               "mujoco": ("speed_m_s", "heading_rate_rad_s", "yaw_recoil_rad", "power_W", "tracking_rms_deg",
                          "phase_lag_deg", "torque_peak_Nm", "converged", "warnings")}
@@ -23,6 +25,7 @@ def _finite(values):
     return all(isinstance(v, (int, float)) and math.isfinite(v) for v in flat)
 
 
+@pytest.mark.slow
 def test_validate_multibody_quick_writes_its_json_and_figures(tmp_path):
     r = subprocess.run([sys.executable, str(ROOT / "experiments" / "validate_multibody.py"), "--quick", "--out",
                         str(tmp_path)], cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=600)

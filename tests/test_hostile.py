@@ -171,7 +171,7 @@ def test_ctrl_c_ends_in_one_line_with_the_resume_command(command, tmp_path):
                 "--objective", "rms_angle", "--out", str(tmp_path / "s.npz")]
         ready = tmp_path / "s.npz.parts" / "manifest.json"
     code = "import sys; from diffgait.cli import main; sys.exit(main(sys.argv[1:]))"
-    env = dict(os.environ, DIFFGAIT_CACHE_DIR="off")
+    env = dict(os.environ)
     proc = subprocess.Popen([sys.executable, "-c", code] + argv, stderr=subprocess.PIPE, stdout=subprocess.PIPE,
                             text=True, env=env, cwd=tmp_path)
     deadline = time.time() + 240

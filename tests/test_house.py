@@ -133,7 +133,7 @@ def test_every_command_has_a_default_run_in_this_test():
 
 @pytest.mark.parametrize("command", sorted(DEFAULT_RUNS))
 def test_help_and_a_default_run_from_outside_the_repository(command, tmp_path):
-    env = dict(os.environ, DIFFGAIT_CACHE_DIR=str(tmp_path / "cache"))
+    env = dict(os.environ)  # the run's shared compilation cache (conftest)
     run = lambda *a: subprocess.run([sys.executable, "-m", "diffgait", *a], cwd=tmp_path, env=env,  # noqa: E731
                                     capture_output=True, text=True, timeout=600)
     (tmp_path / "plan.toml").write_text('robot = "manta"\n[[segment]]\nduration_s = 4\n[[segment]]\nduration_s = 3\n'

@@ -503,6 +503,7 @@ def test_cli_evaluate_subprocess():
     assert doc["model"] == "fin" and doc["speed_m_s"] == MANTA.nominal_speed and doc["thrust_N"] > 0
 
 
+@pytest.mark.slow
 def test_surrogate_maps_quick(tmp_path, capsys):
     import importlib.util
 

@@ -9,6 +9,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow
 def test_paper_figures_quick(tmp_path, capsys):
     spec = importlib.util.spec_from_file_location("paper_figures", ROOT / "experiments" / "paper_figures.py")
     mod = importlib.util.module_from_spec(spec)

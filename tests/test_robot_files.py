@@ -115,6 +115,7 @@ def test_chain_robot_geometry_and_derived_defaults():
     assert pts[0, 0] == pytest.approx(0.120) and np.allclose(np.hypot(*np.diff(pts, axis=0).T), ch.link_lengths)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("robot", [MYFIN, FISH4], ids=["six-ray fin", "four-link fish"])
 def test_users_robot_runs_through_every_command(robot, tmp_path, capsys):
     r = ["--robot", str(robot)]

@@ -361,7 +361,6 @@ CLI_ARGS = ["sweep", "--preset", "knifefish8", "--grid", "m=0.5:2:4", "--grid", 
 
 
 def test_cli_sweep(tmp_path, capsys, monkeypatch):
-    monkeypatch.setenv("DIFFGAIT_CACHE_DIR", "off")
     out = tmp_path / "s.npz"
     assert cli.main(CLI_ARGS + ["--out", str(out)]) == 0
     text = capsys.readouterr().out
@@ -379,7 +378,7 @@ def test_cli_sweep(tmp_path, capsys, monkeypatch):
 
 
 def _cli_env(**extra):
-    return dict(os.environ, DIFFGAIT_CACHE_DIR="off", JAX_PLATFORMS="cpu", **extra)
+    return dict(os.environ, JAX_PLATFORMS="cpu", **extra)
 
 
 def test_two_devices_in_a_subprocess_give_the_same_numbers(tmp_path):
@@ -397,6 +396,7 @@ def test_two_devices_in_a_subprocess_give_the_same_numbers(tmp_path):
         np.testing.assert_array_equal(two.columns[c], one.columns[c])
 
 
+@pytest.mark.slow
 def test_two_processes_with_jax_distributed(tmp_path):
     """The README's several-machines recipe, on one machine: two processes, each its own chunks."""
     with socket.socket() as s:
@@ -419,6 +419,7 @@ def test_two_processes_with_jax_distributed(tmp_path):
         np.testing.assert_array_equal(res.columns[c], one.columns[c])
 
 
+@pytest.mark.slow
 def test_sigkilled_cli_sweep_resumes(tmp_path):
     """A real kill (SIGKILL mid-sweep), then --resume: finished chunks kept, the rest computed."""
     target = tmp_path / "slow.json"  # a long target file makes each point cost about a millisecond
