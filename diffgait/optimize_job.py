@@ -127,12 +127,6 @@ class JobConfig:
         known = hydro.OBJECTIVES + manoeuvre.MANOEUVRES
         if self.objective not in known:
             raise ValueError(f"unknown objective {self.objective!r}; known objectives: {', '.join(known)}")
-        given = {k: getattr(self, f) for k, f in _MANOEUVRE_KEYS.items()}
-        given["turn"] = None if self.turn == "left" else self.turn  # the default is not a choice
-        unused = manoeuvre.unused_options(self.objective, **given)
-        if unused:
-            raise ValueError(f"objective = {self.objective!r} does not use {_MANOEUVRE_KEYS[unused[0]]} "
-                             f"(only {', '.join(manoeuvre.OPTION_USERS[unused[0]])} do): drop one of them")
         if self.objective in manoeuvre.MANOEUVRES:
             self.manoeuvre()  # validates the targets
         if self.nodal_point_mm is not None and not math.isfinite(self.nodal_point_mm):
@@ -170,6 +164,12 @@ class JobConfig:
             v = getattr(self, name)
             if v is not None and not (len(v) == 2 and all(math.isfinite(x) for x in v) and 0 < v[0] < v[1]):
                 raise ValueError(f"{name} = {list(v)} must be [low, high] with 0 < low < high")
+        given = {k: getattr(self, f) for k, f in _MANOEUVRE_KEYS.items()}
+        given["turn"] = None if self.turn == "left" else self.turn  # the default is not a choice
+        unused = manoeuvre.unused_options(self.objective, **given)
+        if unused:
+            raise ValueError(f"objective = {self.objective!r} does not use {_MANOEUVRE_KEYS[unused[0]]} "
+                             f"(only {', '.join(manoeuvre.OPTION_USERS[unused[0]])} do): drop one of them")
 
     def replace(self, **changes) -> "JobConfig":
         """A copy with the changes whose value is not None (command-line overrides)."""

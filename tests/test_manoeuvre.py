@@ -120,6 +120,11 @@ def test_turn_optimum_uses_m_and_beats_the_best_m_one_gait():
     need = float(hydro.body_drag(jnp.asarray(KF.nominal_speed), KF))
     assert got["yaw_moment_N_m"] > 0 and got["thrust_N"] >= 0.97 * need  # a left turn holding the speed
     assert doc["constraints"]["satisfied"]
+    # the asks, checked on the final gait's own loads, say so
+    req = {r["what"]: r for r in got["requirements"]}
+    assert req["thrust"]["required"] == pytest.approx(need) and req["thrust"]["value"] == got["thrust_N"]
+    assert req["thrust"]["met"] and req["yaw moment to the left"]["met"] and doc["manoeuvre"]["reached"]
+    assert "met" in optimize_job.summary_table(doc) and "NOT met" not in optimize_job.summary_table(doc)
 
 
 def test_force_target_reached_and_unreachable(tmp_path, capsys):

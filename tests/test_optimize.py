@@ -235,6 +235,7 @@ def test_progress_bar_on_a_terminal_only_and_never_when_quiet(monkeypatch, progr
     assert ("optimise" in term.text and "40/40" in term.text) if progress else term.text == ""
 
 
+@pytest.mark.slow
 def test_harmonic_count_experiment_quick(tmp_path):
     import importlib.util
     from pathlib import Path
@@ -302,6 +303,38 @@ def test_default_run_beats_the_analytic_baseline_within_every_constraint(default
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_steps_0_is_the_baseline_unchanged_and_says_so(default_run, capsys):
+    # after default_run: the same job but for its steps, so the same compiled problem (nothing new to compile)
+    assert cli.main(["optimize", "--preset", "knifefish8", "--steps", "0", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["steps"] == 0 and doc["improvement"]["absolute"] == 0.0 and doc["improvement"]["relative"] == 0.0
+    assert doc["optimised"]["objective"] == doc["baseline"]["objective"]
+    assert doc["optimised"]["params"]["m"] is None and doc["optimised"]["params"]["harmonics"] is None
+    assert doc["objective_label"] == "maximise the self-propelled speed (m/s)"
+    assert cli.main(["optimize", "--preset", "knifefish8", "--steps", "0"]) == 0
+    out = capsys.readouterr().out
+    assert "no steps: the result is the baseline, unchanged" in out and "%" not in out
+    assert out.startswith("knifefish8: maximise the self-propelled speed (m/s); 0 steps")
+
+
+def test_the_table_says_what_is_minimised_in_its_units_and_no_percent_of_about_zero():
+    doc = {"preset": "p", "objective_name": "cost_of_transport", "objective_unit": "", "objective_minimised": True,
+           "objective_label": "minimise the cost of transport P/(M g U) at the self-propelled speed (dimensionless)",
+           "steps": 3, "starts": 1, "seed": 0, "constraints": {"satisfied": True},
+           "baseline": {"objective": -0.3, "params": {"m": None, "harmonics": None, "frequency_hz": 1.0,
+                                                       "wavelength_mm": 280.0, "peak_joint_angles_deg": [20.0]}},
+           "optimised": {"objective": -0.2, "params": {"m": 1.2, "harmonics": 3, "frequency_hz": 1.0,
+                                                        "wavelength_mm": 280.0, "peak_joint_angles_deg": [20.0]}},
+           "improvement": {"absolute": 0.1, "relative": 1 / 3}}
+    text = optimize_job.summary_table(doc)
+    assert text.startswith("p: minimise the cost of transport P/(M g U) at the self-propelled speed (dimensionless)")
+    rows = {line.split()[0]: float(line.split()[1]) for line in text.splitlines()[2:4]}
+    assert rows == {"baseline": 0.3, "optimised": 0.2}  # the cost itself, lower is better
+    assert "improvement +0.1 (+33.3 %)" in text
+    doc["improvement"]["relative"] = None
+    assert "no percentage: the baseline's score is about zero" in optimize_job.summary_table(doc)
+
+
 def _cli(capsys, *argv):
     code = cli.main(list(argv))
     cap = capsys.readouterr()
@@ -335,6 +368,7 @@ def test_bad_command_lines_are_one_line_errors(capsys, argv, message):
     assert code == 2 and message in err and err.count("\n") == 1
 
 
+@pytest.mark.slow
 def test_killed_process_resumes_to_the_uninterrupted_result(tmp_path, capsys):
     """A real kill: a subprocess is SIGKILLed after its first checkpoint, then resumed here."""
     cfg = tmp_path / "job.toml"

@@ -53,8 +53,13 @@ FLAGS = {"speed": "--speed", "turn": "--turn", "required_thrust": "--required-th
 
 
 def check_options(objective: str, args) -> None:
-    """Refuse a manoeuvre flag that ``objective`` would silently ignore, naming both."""
-    from diffgait import manoeuvre
+    """Refuse a manoeuvre flag that ``objective`` would silently ignore, naming both (an unknown
+    objective is left to the check that names the known ones)."""
+    from diffgait import hydro, manoeuvre, sweep
+
+    if objective not in hydro.OBJECTIVES + manoeuvre.MANOEUVRES + tuple(sweep.TABLE_OBJECTIVES) \
+            and not objective.startswith("fit:"):
+        return
 
     given = {k: getattr(args, k.replace("-", "_"), None) for k in manoeuvre.OPTION_USERS}
     unused = manoeuvre.unused_options(objective, **given)
