@@ -6,6 +6,7 @@ import dataclasses
 import json
 import os
 import re
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -76,7 +77,6 @@ def test_hostile_robot_file_is_one_line(case, text, message, tmp_path, capsys):
 
 
 def test_robot_files_are_read_with_a_size_cap(tmp_path, capsys):
-    _refused(["evaluate", "--robot", "/dev/zero"], capsys, r"robot file /dev/zero is not a regular file")
     _refused(["evaluate", "--robot", str(tmp_path)], capsys, r"is a folder; give a robot file")
     _refused(["evaluate", "--robot", ""], capsys, r"^diffgait: error: --robot needs a file name")
     _refused(["robot", "check", ""], capsys, r"robot check needs a robot")
@@ -84,8 +84,20 @@ def test_robot_files_are_read_with_a_size_cap(tmp_path, capsys):
     big.write_text(FIN + "#" * (robots.MAX_FILE_BYTES + 1))
     _refused(["gait", "--robot", str(big)], capsys, r"big.toml is larger than 1024 KiB")
     fifo = tmp_path / "pipe.toml"
-    os.mkfifo(fifo)  # nobody writes to it: reading it would wait for ever
-    _refused(["gait", "--robot", str(fifo)], capsys, r"pipe.toml is not a regular file")
+    os.mkfifo(fifo)  # nobody writes to it: opening it to read would wait for ever
+
+    def hung(*_):
+        raise TimeoutError("reading a named pipe hung")
+
+    old = signal.signal(signal.SIGALRM, hung)
+    signal.alarm(20)
+    try:
+        _refused(["gait", "--robot", str(fifo)], capsys, r"pipe.toml is not a regular file")
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+    # last: without the cap this reads without end (a MemoryError after about 11 s)
+    _refused(["evaluate", "--robot", "/dev/zero"], capsys, r"robot file /dev/zero is not a regular file")
 
 
 def test_a_byte_order_mark_is_dropped(tmp_path):
