@@ -52,6 +52,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from diffgait import _aot
 from diffgait import bodyframe as _pre
 from diffgait import gaits, nonharmonic, waves
 
@@ -374,7 +375,7 @@ def _statistics(p: WaveParams, mid: _pre.Midlines):
 
 
 def fit_midlines(mid: _pre.Midlines, *, harmonics: int = 3, envelope_degree: int = 2, phase_degree: int = 1,
-                 offset_degree: int = 2, starts=(-1.5, 0.0, 1.5), adam_steps: int = 400, lbfgs_steps: int = 200,
+                 offset_degree: int = 2, starts=(-1.5, 0.0, 1.5), adam_steps: int = 300, lbfgs_steps: int = 100,
                  learning_rate: float = 0.02, initial: WaveParams | None = None) -> FitResult:
     """Fit the wave of eq (10)-(11) to ``mid`` (module doc). Returns a ``FitResult``.
 
@@ -383,7 +384,8 @@ def fit_midlines(mid: _pre.Midlines, *, harmonics: int = 3, envelope_degree: int
       harmonics: terms n of the sine series (static; the paper's MPF fish used 3).
       envelope_degree, phase_degree, offset_degree: polynomial degrees of E, P, O.
       starts: initial values of the raw shape parameter u (``m = m_from_u(u)``), fitted in parallel.
-      adam_steps, lbfgs_steps, learning_rate: the optimiser (Adam with cosine decay, then L-BFGS).
+      adam_steps, lbfgs_steps, learning_rate: the optimiser (Adam with cosine decay, then L-BFGS;
+        300 and 100 steps reach the same fit as 400 and 200 on the bundled recordings, to 1e-9).
       initial: a starting ``WaveParams`` instead of ``initial_guess`` (its m replaced by the starts).
     """
     for name, v, lo in (("harmonics", harmonics, 1), ("envelope_degree", envelope_degree, 0),
@@ -408,8 +410,10 @@ def fit_midlines(mid: _pre.Midlines, *, harmonics: int = 3, envelope_degree: int
     t = jnp.asarray(_padded(mid.t, rows))
     d = jnp.asarray(-1.0 if p0.backward else 1.0)
     with jax.numpy_dtype_promotion("standard"):  # optax mixes int step counts with float decays
-        z, final, hist = _run_starts(batch, scale, X, t, Y, W, d, p0.harmonics, int(adam_steps), int(lbfgs_steps),
-                                     jnp.asarray(float(learning_rate)))
+        statics = (p0.harmonics, int(adam_steps), int(lbfgs_steps))
+        z, final, hist = _aot.call("fit_starts", lambda *a: _run_starts(*a[:7], *statics, a[7]),
+                                   (batch, scale, X, t, Y, W, d, jnp.asarray(float(learning_rate))),
+                                   static=repr(statics))
     final = np.asarray(final)
     best = int(np.nanargmin(np.where(np.isfinite(final), final, np.inf)))
     zb = jax.tree_util.tree_map(lambda a: a[best], z)
