@@ -146,9 +146,9 @@ def chain_wave(params: gaits.GaitParams):
     """``y(x, t)`` in m (x m, t s) of the gait's body wave (eq 1 / 10, ``waves.body_wave``)."""
 
     def wave(x, t):
-        return waves.body_wave(x, t, params.envelope, params.wavelength, params.frequency,
-                               m=params.m, harmonics=params.harmonics, backward=params.backward,
-                               nodal_point=params.nodal_point)
+        return waves._body_wave(x, t, params.envelope, params.wavelength, params.frequency,
+                                m=params.m, harmonics=params.harmonics, backward=params.backward,
+                                nodal_point=params.nodal_point)  # checked where the gait entered
 
     return wave
 
@@ -293,6 +293,12 @@ def chain_angles(t, chain: Chain, params: gaits.GaitParams, *, relative: bool = 
     return relative_angles(joints) if relative else link_angles(joints)
 
 
+def _chain_angles(t, chain: Chain, params: gaits.GaitParams, relative: bool = True):
+    """``chain_angles`` (implicit solve) of a chain and gait already checked."""
+    joints = _chain_joints(t, chain, params)
+    return relative_angles(joints) if relative else link_angles(joints)
+
+
 def forward_kinematics(angles, link_lengths, base=None, *, relative: bool = True):
     """Joint positions from joint angles: ``(..., n) -> (..., n + 1, 2)`` in m.
 
@@ -434,10 +440,17 @@ def chain_harmonics(chain: Chain, params: gaits.GaitParams, n_harmonics: int = 5
 
     Differentiable in the chain and the wave; ``samples`` instants per period (static).
     """
+    _check_links(chain)
+    return _chain_harmonics(chain, params, n_harmonics, samples, relative)
+
+
+def _chain_harmonics(chain: Chain, params: gaits.GaitParams, n_harmonics: int = 5, samples: int = 256,
+                     relative: bool = True) -> JointHarmonics:
+    """``chain_harmonics`` of a chain and gait already checked."""
     f = params.frequency
     k = jnp.arange(int(samples), dtype=jnp.asarray(chain.link_lengths).dtype)
     t = k / (f * int(samples))
-    return joint_harmonics(chain_angles(t, chain, params, relative=relative), n_harmonics)
+    return joint_harmonics(_chain_angles(t, chain, params, relative), n_harmonics)
 
 
 # ---- presets ---------------------------------------------------------------------------------
@@ -491,9 +504,9 @@ def _chain_table(t, preset, params, angle):
     cp = chain_params(preset, params)
     check_chain(chain, cp)
     if angle == "exact" or (cp.m is not None and cp.harmonics is None):
-        return chain_angles(t, chain, cp)
+        return _chain_angles(t, chain, cp)
     n_terms = 1 if cp.m is None else int(cp.harmonics)
-    h = chain_harmonics(chain, cp, n_harmonics=n_terms, samples=max(64, 16 * n_terms))  # 64 resolve the series to 1e-8
+    h = _chain_harmonics(chain, cp, n_harmonics=n_terms, samples=max(64, 16 * n_terms))  # 64 resolve the series to 1e-8
     return harmonic_drive(t, h, cp.frequency)
 
 
@@ -507,11 +520,11 @@ def preset_angles(t, preset, params: gaits.GaitParams, angle: str = "paper"):
     * hybrid (the manta): the ray carrying the chain plays undulation + flapping joint 1,
       the next column the chain's joint 2 (module doc).
     """
-    if angle not in gaits.ANGLE_FORMS:
-        raise ValueError(f"angle form {angle!r} is not one of {', '.join(gaits.ANGLE_FORMS)}")
     t = jnp.asarray(t)
     if preset.kind == "parallel":
-        return gaits.ray_angles(t, preset.rays(), params, angle)
+        return gaits.ray_angles(t, preset.rays(), params, angle)  # its one check of the gait
+    if angle not in gaits.ANGLE_FORMS:
+        raise ValueError(f"angle form {angle!r} is not one of {', '.join(gaits.ANGLE_FORMS)}")
     chain_part = _chain_table(t, preset, params, angle)
     if preset.kind == "serial":
         return chain_part

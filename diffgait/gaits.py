@@ -90,8 +90,9 @@ class GaitParams:
     nodal_point: jax.Array | None = None
 
     def waveform(self, phase):
-        """The unit waveform W at ``phase`` (radians)."""
-        return waves.unit_waveform(phase, self.m, self.harmonics)
+        """The unit waveform W at ``phase`` (radians). The gait's m and harmonics are trusted here:
+        they are checked where the gait enters (``robots.Preset.gait_params``, ``check_gait``)."""
+        return waves._unit_waveform(phase, self.m, self.harmonics)
 
 
 @functools.partial(jax.tree_util.register_dataclass,
@@ -110,7 +111,7 @@ class GatedGaitParams(GaitParams):
     gates: jax.Array | None = None
 
     def waveform(self, phase):
-        b = nonharmonic.harmonic_coefficients(self.m, self.harmonics) * self.gates
+        b = nonharmonic._harmonic_coefficients(self.m, self.harmonics) * self.gates
         return nonharmonic.fourier_wave(phase, b)
 
 
@@ -140,6 +141,10 @@ def phase_lags(positions, wavelength, backward: bool = False, nodal_point=None):
     """Eq (3) resolved: ``phi_i = -d 2 pi x_i / lambda`` (radians), positions in m; with a
     ``nodal_point`` x_n, ``x_i`` becomes ``x_n - |x_i - x_n|`` (``waves.wave_phase``)."""
     waves.check_positive("wavelength", wavelength, "m")
+    return _phase_lags(positions, wavelength, backward, nodal_point)
+
+
+def _phase_lags(positions, wavelength, backward: bool = False, nodal_point=None):
     d = -1.0 if backward else 1.0
     x = jnp.asarray(positions)
     if nodal_point is not None:
@@ -242,8 +247,14 @@ def ray_angles(t, rays: Rays, params: GaitParams, angle: str = "paper"):
       array of shape ``S + (n_rays,)``.
     """
     check_gait(rays, params, angle)
+    return _ray_angles(t, rays, params, angle)
+
+
+def _ray_angles(t, rays: Rays, params: GaitParams, angle: str = "paper"):
+    """``ray_angles`` of a gait and rays already checked (``check_gait``): the layers below a
+    public entry (the surrogates' kinematics, a preset's joint table) repeat no check."""
     t = jnp.asarray(t)
-    phi = phase_lags(rays.positions, params.wavelength, params.backward, params.nodal_point)
+    phi = _phase_lags(rays.positions, params.wavelength, params.backward, params.nodal_point)
     phase = 2 * math.pi * params.frequency * t[..., None] + phi
     w = params.waveform(phase)
     ratio = params.envelope(rays.positions) / rays.lengths

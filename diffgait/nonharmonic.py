@@ -131,6 +131,11 @@ def spline_coefficients(m, period=1.0):
       Works under jit, vmap and grad.
     """
     check_m(m)
+    return _spline(m, period)
+
+
+def _spline(m, period=1.0):
+    """``spline_coefficients`` of an m already checked (the layers below a validated gait)."""
     m = _float(m)
     h = period / 2
     a = m * h / (m + 1)
@@ -165,7 +170,13 @@ def unit_wave(t, m, period=1.0):
     Positive hump on ``(0, T/2)`` peaking at ``t_m`` with value 1, its odd mirror on
     ``(-T/2, 0)``. Values lie in ``[-1, 1]`` for m in ``M_RANGE``.
     """
-    b3, b2, b1, _ = spline_coefficients(m, period)
+    check_m(m)
+    return _unit_wave(t, m, period)
+
+
+def _unit_wave(t, m, period=1.0):
+    """``unit_wave`` of an m already checked."""
+    b3, b2, b1, _ = _spline(m, period)
     s = t - period * jnp.floor(t / period + 0.5)
     return ((b3 * s + jnp.sign(s) * b2) * s + b1) * s
 
@@ -186,8 +197,15 @@ def harmonic_coefficients(m, n_harmonics: int):
     n_harmonics = int(n_harmonics)
     if n_harmonics < 1:
         raise ValueError(f"harmonics = {n_harmonics} must be a whole number >= 1")
+    check_m(m)
+    return _harmonic_coefficients(m, n_harmonics)
+
+
+def _harmonic_coefficients(m, n_harmonics: int):
+    """``harmonic_coefficients`` of an m and a count already checked (a validated gait)."""
+    n_harmonics = int(n_harmonics)
     m = _float(m)
-    b3, b2, _, _ = spline_coefficients(m, 2.0)  # h = 1: c_k = B_k
+    b3, b2, _, _ = _spline(m, 2.0)  # h = 1: c_k = B_k
     j = jnp.arange(1, n_harmonics + 1, dtype=m.dtype)
     sign = 1 - 2 * (jnp.arange(1, n_harmonics + 1) % 2).astype(m.dtype)  # (-1)^j
     n3 = (j * math.pi) ** 3

@@ -130,6 +130,11 @@ def wave_phase(x, t, wavelength, frequency, backward: bool = False, nodal_point=
     """
     check_positive("wavelength", wavelength, "m")
     check_positive("frequency", frequency, "Hz")
+    return _wave_phase(x, t, wavelength, frequency, backward, nodal_point)
+
+
+def _wave_phase(x, t, wavelength, frequency, backward: bool = False, nodal_point=None):
+    """``wave_phase`` of values already checked (a validated gait; no check repeated below it)."""
     d = -1.0 if backward else 1.0
     x = jnp.asarray(x)
     if nodal_point is not None:
@@ -151,6 +156,15 @@ def unit_waveform(phase, m=None, harmonics: int | None = None):
     return nonharmonic.fourier_wave(phase, nonharmonic.harmonic_coefficients(m, harmonics))
 
 
+def _unit_waveform(phase, m=None, harmonics: int | None = None):
+    """``unit_waveform`` of an m and a count already checked (``gaits.GaitParams.waveform``)."""
+    if m is None:
+        return jnp.sin(phase)
+    if harmonics is None:
+        return nonharmonic._unit_wave(phase, m, 2 * math.pi)
+    return nonharmonic.fourier_wave(phase, nonharmonic._harmonic_coefficients(m, harmonics))
+
+
 def body_wave(x, t, envelope: Envelope, wavelength, frequency, *, m=None,
               harmonics: int | None = None, backward: bool = False, nodal_point=None):
     """Lateral displacement ``y(x, t) = f_e(x) W(2 pi f t - d 2 pi x / lambda)`` (eq 1, 10), in m.
@@ -166,6 +180,14 @@ def body_wave(x, t, envelope: Envelope, wavelength, frequency, *, m=None,
     """
     phase = wave_phase(x, t, wavelength, frequency, backward, nodal_point)
     return envelope(x) * unit_waveform(phase, m, harmonics)
+
+
+def _body_wave(x, t, envelope: Envelope, wavelength, frequency, *, m=None, harmonics: int | None = None,
+               backward: bool = False, nodal_point=None):
+    """``body_wave`` of a gait already checked: what the chain solver and the surrogates evaluate
+    many times under a trace, where the public function's checks would only repeat."""
+    phase = _wave_phase(x, t, wavelength, frequency, backward, nodal_point)
+    return envelope(x) * _unit_waveform(phase, m, harmonics)
 
 
 def envelope_numpy(envelope: Envelope, x) -> np.ndarray:

@@ -91,9 +91,7 @@ def servo_speed_warning(preset, params, angle: str):
     import jax.numpy as jnp
     import numpy as np
 
-    from diffgait import chain
-
-    t = jnp.asarray(chain.cycle_times(float(params.frequency), 128))
+    t = jnp.asarray(np.arange(128) / (128 * float(params.frequency)))  # one period (a gait checked at the edge)
     peak = float(peak_rate_fn(preset, angle)(t, params))
     if peak > preset.speed_limit:
         return (f"the gait's peak joint speed, {np.degrees(peak):.4g} deg/s, is {peak / preset.speed_limit:.3g} times "
