@@ -59,6 +59,8 @@ __all__ = ["JobConfig", "load_config", "build_problem", "run_job", "write_output
 OBJECTIVE_UNITS = {"speed": "m/s", "thrust": "N", "efficiency": "", "cost_of_transport": "",
                    "turn": "N m", "force": "", "hover": ""}
 """The unit of each objective's value ("" dimensionless; a free body's turn is in rad/s)."""
+ROUND_OFF = 1e-9
+"""A change in the objective below this share of its scale is round-off, not an improvement."""
 MINIMISED = ("cost_of_transport", "force", "hover")
 """Objectives reported as the loss they minimise (the optimiser maximises minus it)."""
 LIMITS = {"steps": (0, 10_000_000), "starts": (1, 256), "checkpoint_every": (1, 100_000), "harmonics": (1, 64),
@@ -511,7 +513,10 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
     result = optimize.optimise(problem, start, steps=config.steps, starts=config.starts, seed=config.seed,
                                optimizer=config.optimizer, learning_rate=config.learning_rate,
                                init_scale=config.init_scale, chunk=config.checkpoint_every, checkpoint=checkpoint,
-                               resume=resume, fingerprint=fingerprint, progress=progress, stop_after=stop_after)
+                               resume=resume, fingerprint=fingerprint, progress=progress, stop_after=stop_after,
+                               # the settings and the robot fix the problem (a fit target's file may change)
+                               cache_key=None if config.fit_target is not None
+                               else json.dumps(fingerprint, sort_keys=True, default=str))
     soft_value = float(problem.objective(result.params))
     if result.steps == 0:  # nothing was optimised: the result is the baseline itself, unchanged
         final, value, soft_value = baseline, base_value, base_value
@@ -535,6 +540,7 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
                            else OBJECTIVE_UNITS[config.objective]),
         "objective_label": objective_label(config, preset, (config.model or hydro.default_model(preset)) == "multibody"),
         "objective_minimised": config.objective in MINIMISED,
+        "objective_scale": problem.objective_scale,
         "model": config.model or hydro.default_model(preset),
         "baseline": {"objective": base_value, "params": params_json(preset, baseline, config.angle),
                      "constraints": constraints_json(problem, baseline)},
@@ -542,7 +548,10 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
         "improvement": {"absolute": value - base_value,
                         # (none against a baseline of about zero, as a turn's straight gait is)
                         "relative": ((value - base_value) / abs(base_value)
-                                     if abs(base_value) > 1e-6 * problem.objective_scale else None)},
+                                     if abs(base_value) > 1e-6 * problem.objective_scale else None),
+                        # a change below ROUND_OFF of the objective's scale orders noise, not gaits
+                        "round_off": abs(value - base_value) <= ROUND_OFF * max(problem.objective_scale, abs(base_value),
+                                                                               abs(value))},
         "constraints": constraints_json(problem, final),
         "steps": result.steps,
         "seed": config.seed,
@@ -618,8 +627,11 @@ def summary_table(doc: dict) -> str:
         n = "-" if p["harmonics"] is None else str(p["harmonics"])
         lines.append(f"{name:10s} {sign * d['objective']:11.5g} {m:>6s} {n:>3s} {p['frequency_hz']:6.3f} "
                      f"{p['wavelength_mm']:10.1f} {max(p['peak_joint_angles_deg']):10.2f}")
+    scale = doc.get("objective_scale") or 0.0
     if doc["steps"] == 0:
         change = "no steps: the result is the baseline, unchanged"
+    elif abs(doc["improvement"]["absolute"]) <= ROUND_OFF * max(scale, abs(b["objective"]), abs(o["objective"])):
+        change = f"no change beyond round-off ({doc['improvement']['absolute']:+.3g}{f' {unit}' if unit else ''})"
     else:
         change = f"improvement {doc['improvement']['absolute']:+.5g}{f' {unit}' if unit else ''}" + (
             " (no percentage: the baseline's score is about zero)" if rel is None else f" ({100 * rel:+.1f} %)")

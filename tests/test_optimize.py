@@ -268,7 +268,7 @@ def default_run(tmp_path_factory):
     return code, out
 
 
-def test_default_run_beats_the_analytic_baseline_within_every_constraint(default_run):
+def test_default_run_beats_the_analytic_baseline_within_every_constraint(default_run, capsys):
     code, out = default_run
     assert code == 0
     doc = json.loads((out / "result.json").read_text())
@@ -301,10 +301,11 @@ def test_default_run_beats_the_analytic_baseline_within_every_constraint(default
     np.testing.assert_allclose(rows[:, 1:], np.degrees(dg.ray_angles(rows[:, 0], SPACE.rays(), final)), atol=1e-5)
     for png in ("loss.png", "gait.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    _steps_0_is_the_baseline_unchanged_and_says_so(capsys)  # here, beside the fixture's compiled problem
 
 
-def test_steps_0_is_the_baseline_unchanged_and_says_so(default_run, capsys):
-    # after default_run: the same job but for its steps, so the same compiled problem (nothing new to compile)
+def _steps_0_is_the_baseline_unchanged_and_says_so(capsys):
+    """The same job with no steps (the same compiled problem, nothing new to compile): the baseline itself."""
     assert cli.main(["optimize", "--preset", "knifefish8", "--steps", "0", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["steps"] == 0 and doc["improvement"]["absolute"] == 0.0 and doc["improvement"]["relative"] == 0.0
@@ -333,6 +334,10 @@ def test_the_table_says_what_is_minimised_in_its_units_and_no_percent_of_about_z
     assert "improvement +0.1 (+33.3 %)" in text
     doc["improvement"]["relative"] = None
     assert "no percentage: the baseline's score is about zero" in optimize_job.summary_table(doc)
+    doc.update(objective_scale=0.03, baseline={**doc["baseline"], "objective": 1e-19},
+               optimised={**doc["optimised"], "objective": 3e-19}, improvement={"absolute": 2e-19, "relative": 2.0})
+    text = optimize_job.summary_table(doc)  # a turn's 1e-19 N m against a scale of 0.03 N m
+    assert "no change beyond round-off (+2e-19)" in text and "%" not in text
 
 
 def _cli(capsys, *argv):
