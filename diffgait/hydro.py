@@ -280,6 +280,10 @@ def virtual_mass(span, density):
     """Lighthill's virtual mass per length ``m = pi rho s^2 / 4`` (kg/m), span s in m."""
     waves.check_positive("span", span, "m")
     waves.check_positive("water density", density, "kg/m^3")
+    return _virtual_mass(span, density)
+
+
+def _virtual_mass(span, density):
     return math.pi * density * jnp.asarray(span) ** 2 / 4
 
 
@@ -328,6 +332,10 @@ def _check_count(name, value) -> None:
 
 def _period_times(frequency, samples: int):
     _check_count("time_samples", samples)
+    return _times(frequency, samples)
+
+
+def _times(frequency, samples: int):
     f = _float(frequency)
     return jnp.arange(int(samples), dtype=f.dtype) / (int(samples) * f)
 
@@ -468,6 +476,10 @@ def _cells(positions, subdivisions: int):
     spacing ``(subdivisions,)``, and the node positions and weights ``((n - 1) * subdivisions,)``
     in m, segment by segment. ``positions`` (n,) increasing, m."""
     _check_count("subdivisions", subdivisions)
+    return _cell_nodes(positions, subdivisions)
+
+
+def _cell_nodes(positions, subdivisions: int):
     x = jnp.asarray(positions)
     n_sub = int(subdivisions)
     xi = (jnp.arange(n_sub, dtype=x.dtype) + 0.5) / n_sub  # (n_sub,)
@@ -493,12 +505,19 @@ def fin_kinematics(rays: gaits.Rays, params: gaits.GaitParams, *, angle: str = "
     pos = nonharmonic._concrete(rays.positions)
     if pos is not None and (pos.size < 2 or np.any(np.diff(pos) <= 0)):
         raise ValueError(f"ray positions {np.round(pos * 1e3, 3).tolist()} mm must be at least two, increasing")
-    t = _period_times(params.frequency, time_samples)
+    _check_count("time_samples", time_samples)
+    _check_count("subdivisions", subdivisions)
+    return _fin_kinematics(rays, params, angle, membrane, time_samples, subdivisions)
+
+
+def _fin_kinematics(rays, params, angle, membrane, time_samples, subdivisions):
+    """``fin_kinematics`` of values already checked (``performance_fn`` checks them once)."""
+    t = _times(params.frequency, time_samples)
     ones = jnp.ones_like(t)
-    xi, nodes, weights = _cells(rays.positions, subdivisions)
+    xi, nodes, weights = _cell_nodes(rays.positions, subdivisions)
     lengths = jnp.asarray(rays.lengths)
     if membrane == "rays":
-        th, th_t = jax.jvp(lambda tt: gaits.ray_angles(tt, rays, params, angle), (t,), (ones,))
+        th, th_t = jax.jvp(lambda tt: gaits._ray_angles(tt, rays, params, angle), (t,), (ones,))
 
         def lerp(q):
             return (q[..., :-1, None] * (1 - xi) + q[..., 1:, None] * xi).reshape(q.shape[:-1] + (-1,))
@@ -508,7 +527,7 @@ def fin_kinematics(rays: gaits.Rays, params: gaits.GaitParams, *, angle: str = "
         return lerp(th), lerp(th_t), th_x, lerp(lengths), weights
     positions = jnp.asarray(rays.positions)
 
-    def field(x, tt):
+    def field(x, tt):  # the public ray_angles: its reach check at every node is a check of its own
         r = jnp.interp(x, positions, lengths)
         return gaits.ray_angles(tt, gaits.Rays(x, r), params, angle)
 
@@ -531,9 +550,9 @@ def _chain_tip(preset, params, samples):
 
     ch = chain_mod.preset_chain(preset)
     cp = chain_mod.chain_params(preset, params)
-    chain_mod.check_chain(ch, cp)
-    t = _period_times(params.frequency, samples)
-    joints, d_joints = jax.jvp(lambda tt: chain_mod.chain_joints(tt, ch, cp), (t,), (jnp.ones_like(t),))
+    chain_mod.check_chain(ch, cp)  # the one check of this gait on this chain
+    t = _times(params.frequency, samples)
+    joints, d_joints = jax.jvp(lambda tt: chain_mod._chain_joints(tt, ch, cp), (t,), (jnp.ones_like(t),))
     tip_velocity = d_joints[:, -1, 1]
     link = joints[:, -1, :] - joints[:, -2, :]
     return tip_velocity, link[:, 1] / link[:, 0]
@@ -558,7 +577,7 @@ def performance_fn(preset, params: gaits.GaitParams, *, model: str | None = None
         th, th_t, th_x, span, w = fin_kinematics(preset.rays(), params, angle=angle, membrane=membrane,
                                                  time_samples=time_samples, subdivisions=subdivisions)
 
-        nodes = _cells(preset.rays().positions, subdivisions)[1]
+        nodes = _cell_nodes(preset.rays().positions, subdivisions)[1]  # subdivisions: checked just above
         reference = preset.reference
 
         def at(speed):
@@ -571,22 +590,23 @@ def performance_fn(preset, params: gaits.GaitParams, *, model: str | None = None
     if params.nodal_point is not None:
         raise ValueError("the reactive model sheds one travelling wave at one end; counter-propagating waves "
                          "(a nodal point) need the fin model (--model fin)")
-    mass = virtual_mass(preset.tail_span, rho)
+    mass = _virtual_mass(preset.tail_span, rho)  # span and density: check_hydro above
     d = -1 if params.backward else 1
+    _check_count("time_samples", time_samples)
     if preset.kind == "serial" and not params.backward:
         h_t, h_x = _chain_tip(preset, params, time_samples)
     else:
+        gaits.check_gait(preset.rays(), params, "paper")  # the gait's one check (no rays: its values only)
         if preset.kind == "serial":
             edge = 0.0
         else:
-            gaits.check_gait(preset.rays(), params, "paper")
             edge = min(preset.ray_positions) if params.backward else max(preset.ray_positions)
 
         def h(x, t):
-            return waves.body_wave(x, t, params.envelope, params.wavelength, params.frequency,
-                                   m=params.m, harmonics=params.harmonics, backward=params.backward)
+            return waves._body_wave(x, t, params.envelope, params.wavelength, params.frequency,
+                                    m=params.m, harmonics=params.harmonics, backward=params.backward)
 
-        t = _period_times(params.frequency, time_samples)
+        t = _times(params.frequency, time_samples)
         x = jnp.full_like(t, edge)
         ones = jnp.ones_like(t)
         h_t = jax.jvp(lambda tt: h(x, tt), (t,), (ones,))[1]
