@@ -164,37 +164,38 @@ a straight gait 2e-2, 8e-4, 3e-6, 8e-11 (three steps); a turning one (0.1 rad of
 4e-2, 5e-3, 1e-4, 4e-8, 5e-15 (four). Cost: 1 + 4 (k + 1) + 1 periods of RK4 for k steps, 18
 to 22 for most gaits; a batch under vmap runs until its slowest gait has converged.
 
-Newton alone fails where the surge is nearly undamped. Quadratic drag has no slope at U = 0,
-so for a gait that makes almost no thrust the surge residual is nearly flat, and it can dip
-to a small positive minimum short of its root (the ghost of a fold: a body started from rest
-lingers there for thousands of cycles before it settles); full Newton steps then jump about
-that minimum for ever (2 % of the benchmark's random gaits: waves of 0.6 to 0.7 body lengths,
-which four joints barely resolve). A solve stopped short also breaks the mirror symmetry: the
-gaits m and 1/m are one wave mirrored and shifted by half a period, so the solve starts them
-from states that are not mirror images, and short of convergence they differ (by 1 % in speed
-on a four-link fish, with turns of the same sign). The degeneracy lies in
-the surge: sway and yaw are damped by the beating body's normal drag even at rest. So each
-step is safeguarded along the surge (``_safeguarded_step``): eliminating sway and yaw from
-the linearised equations leaves the surge residual r and its slope s; once sway and yaw have
-settled (their correction below the surge's), a surge with r > 0 lies below the steady one
-(the period map raises it) and one with r < 0 above, which brackets it. Newton's surge step
-is taken where s < 0 (the surge relaxes there) and it stays inside the bracket; otherwise the
-bracket's midpoint, or, before both sides are known, a step of ``EXPANSION f L`` (0.05 f L),
-doubling at each retry, the way the surge relaxes; sway and yaw follow by their Newton
-equations. Steps that Newton would take are unchanged, so the step counts above hold; the
-hard gaits take 5 to 10 steps. Over random sweeps of the two serial presets' kind
-(``experiments/bench_multibody.py``, ``convergence``: carangiform4 and the README's fish4,
-1000 gaits each, wavelength 0.5 to 4 L, m 0.5 to 2, 1 to 5 harmonics) every gait converges.
-Derivatives come from the implicit function theorem (``_steady``, a ``jax.custom_jvp``):
-``dnu = -(dR/dnu)^-1 dR/dp dp`` with dR/dnu by forward differences at the solution (four
-periods) and dR/dp dp one linearised period, so the Newton iterations are not
-differentiated. ``ok`` says the state is finite and the reported period periodic to within
-``rtol (|U| + 0.1 f L)`` (``RTOL``, default 1e-6: the next Newton correction from the
-reported period's residual, continued as a geometric series at the observed contraction), so
-a gait and its mirror image both ``ok`` agree in speed to about 1e-6 (measured: 3e-8 and
-better). ``newton = 0`` is plain relaxation from rest over ``cycles`` periods (differentiated
-through), the slow reference: 150 periods of it agree with the default to 2e-15 on the
-turning gait and to 2e-7 on the straight one, whose surge is still relaxing.
+Newton alone fails where the surge is nearly undamped. Quadratic drag has no slope at U = 0, so
+for a gait that makes almost no thrust the surge residual is nearly flat, and it can dip to a
+small positive minimum short of its root (the ghost of a fold: a body started from rest lingers
+there for thousands of cycles before it settles); full Newton steps then jump about that
+minimum, for 5 to 30 steps or for ever (about 2 % of the benchmark's random gaits: waves of 0.6
+to 0.7 body lengths, which four joints barely resolve). A solve stopped short also breaks the
+mirror symmetry: the gaits m and 1/m are one wave mirrored and shifted by half a period, so the
+solve starts them from states that are not mirror images, and short of convergence they differ
+(by 1 % in speed on a four-link fish, with turns of the same sign). The degeneracy lies in the
+surge: sway and yaw are damped by the beating body's normal drag even at rest. So each step is
+safeguarded along the surge (``_safeguarded_step``): eliminating sway and yaw from the
+linearised equations leaves the surge residual r and its slope s; once sway and yaw have
+settled (their correction below the surge's), a surge with r > 0 lies below the steady one (the
+period map raises it) and one with r < 0 above, which brackets it. Newton's surge step is taken
+where s < 0 (the surge relaxes there) and it stays inside the bracket; otherwise the bracket's
+midpoint, or, before both sides are known, a step of ``EXPANSION f L`` (0.05 f L), doubling at
+each retry, the way the surge relaxes; sway and yaw follow by their Newton equations. Steps
+that Newton would take are unchanged, so the step counts above hold; the hard gaits take 5 to
+10 steps. Over random sweeps on two robots
+(``experiments/bench_multibody.py``, ``convergence``: carangiform4 and the README's fish4, 1000
+gaits each, wavelength 0.5 to 4 L, m 0.5 to 2, 1 to 5 harmonics, within the servos' limits)
+every gait converges, and so do their mirror images. Derivatives come from the implicit
+function theorem (``_steady``, a ``jax.custom_jvp``): ``dnu = -(dR/dnu)^-1 dR/dp dp`` with
+dR/dnu by forward differences at the solution (four periods) and dR/dp dp one linearised
+period, so the Newton iterations are not differentiated. ``ok`` says the state is finite and
+the reported period periodic to within ``rtol (|U| + 0.1 f L)`` (``RTOL``, default 1e-6: the
+next Newton correction from the reported period's residual, continued as a geometric series at
+the observed contraction), so a gait and its mirror image both ``ok`` agree in speed to about
+1e-6 (measured: at most 8e-8 over the convergence sweeps). ``newton = 0`` is plain relaxation
+from rest over ``cycles`` periods (differentiated through), the slow reference: 150 periods of
+it agree with the default to 2e-15 on the turning gait and to 2e-7 on the straight one, whose
+surge is still relaxing.
 
 What swim reports (over the final period, samples at the step starts). The swimming frame
 turns at the mean heading rate ``Omega = (theta(T) - theta(0)) / T`` about the heading's

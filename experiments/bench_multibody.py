@@ -22,6 +22,16 @@ Measures, in float64 on whatever device JAX picks, every rate the best of a few 
   (0.02 - 0.0825 X + 0.1625 X^2) L, one wave per body, through ``chain.chain_harmonics``) at
   1, 1.5 and 2 Hz: stride length, Strouhal number, slip and the rest of ``SwimResult``.
 
+* ``convergence``: the periodic steady state over a random sweep (``convergence``): on
+  ``carangiform4`` and on the README's ``fish4.toml`` (``tests/fixtures/robots/fish4.toml``),
+  ``gaits`` random gaits each (--quick: 60, three harmonics only) that the servos can play
+  (wavelength 0.5 to 4 L, m 0.5 to 2, 1 to 5 harmonics, the robot's envelope scaled by 0.1 to
+  1.5, kept when the peak joint angle and rate stay within the servos' limits), played as
+  ``multibody.gait_harmonics`` plays them, each with its mirror image (m -> 1/m: the same
+  wave mirrored half a period later). ``fraction_converged`` (target 1) counts the gaits
+  ``swim`` reports ``ok``; ``mirror_speed_rel`` the largest ``|U(1/m) - U(m)| / |U(m)|`` and
+  ``mirror_turn`` the largest ``|Omega(1/m) + Omega(m)|`` (rad/s) over the converged pairs.
+
 The gait family for the timings: joint k at x_k from the nose swings with amplitude
 ``a (0.25 + 0.75 (x_k / L)^2)``, phase ``-2 pi x_k / lambda`` and a third harmonic of 5 %
 (three harmonics in all), ``a``, ``lambda``, ``f`` and the growth drawn uniformly per gait.
@@ -44,7 +54,9 @@ from pathlib import Path
 
 import numpy as np
 
-TARGETS = {"sweep_1e4_s": ("<", 60.0), "grad_over_forward": ("<=", 5.0)}
+TARGETS = {"sweep_1e4_s": ("<", 60.0), "grad_over_forward": ("<=", 5.0), "fraction_converged": (">=", 1.0)}
+ROBOTS = ("carangiform4", "fish4")
+FISH4 = Path(__file__).resolve().parents[1] / "tests" / "fixtures" / "robots" / "fish4.toml"
 LENGTHS = (0.12, 0.06, 0.06, 0.06, 0.06)
 
 
@@ -163,6 +175,109 @@ def bench_fish() -> dict:
     return out
 
 
+def _robot(name: str):
+    from diffgait import robots
+
+    return robots.load(FISH4) if name == "fish4" else robots.get_preset(name)
+
+
+def _harmonics_fn(preset, H: int):
+    """Compiled ``(wavelength m, m, envelope scale) batches -> JointHarmonics`` of the robot's
+    servos (``multibody.gait_harmonics``, the paper form) for H harmonics."""
+    import jax
+
+    from diffgait import multibody, sweep
+
+    def one(lam, m, scale):
+        p = preset.gait_params(wavelength=lam, m=m, harmonics=H, envelope=sweep.scale_envelope(preset.envelope, scale))
+        return multibody.gait_harmonics(preset, p)
+
+    return jax.jit(jax.vmap(one))
+
+
+def _playable(preset, h, f) -> np.ndarray:
+    """Per gait: the peak joint angle and rate (64 samples a period) within the servos' limits."""
+    amp, phase = np.asarray(h.amplitude), np.asarray(h.phase)
+    j = np.arange(1, amp.shape[-1] + 1)
+    arg = 2 * np.pi * j * (np.arange(64) / 64)[None, :, None, None] + phase[:, None]
+    q = np.asarray(h.mean)[:, None, :] + np.sum(amp[:, None] * np.sin(arg), axis=-1)
+    qd = np.sum(amp[:, None] * 2 * np.pi * f * j * np.cos(arg), axis=-1)
+    limits = np.asarray(preset.chain.joint_limits)
+    return (np.abs(q) <= limits).all(axis=(1, 2)) & (np.abs(qd).max(axis=(1, 2)) <= preset.speed_limit)
+
+
+def convergence(gaits: int = 1000, harmonics=(1, 2, 3, 4, 5), seed: int = 0) -> dict:
+    """The periodic steady state over random sweeps on ``ROBOTS`` (module doc, ``convergence``):
+    per robot ``gaits``, ``converged``, ``fraction_converged``, ``by_harmonics``, the mirror
+    figures and the first unconverged gaits; overall ``fraction_converged`` and the worst
+    mirror figures. One compiled batched ``swim`` per harmonic count, shared by the robots."""
+    import dataclasses
+
+    import jax
+    import jax.numpy as jnp
+
+    from diffgait import multibody
+
+    def batch(body, h, f, lam):
+        return multibody.swim(body, h, f, wavelength=lam)
+
+    swim_batch = jax.jit(jax.vmap(batch, in_axes=(None, 0, None, 0)))
+    out, total, ok_total, worst_u, worst_w = {}, 0, 0, 0.0, 0.0
+    for name in ROBOTS:
+        preset = _robot(name)
+        body = dataclasses.replace(multibody.preset_body(preset), joint_names=None)
+        L, f = preset.body_length, float(preset.frequency)
+        rng = np.random.default_rng(seed)
+        cand = 4 * gaits
+        H = rng.choice(np.asarray(harmonics), cand)
+        rows = np.stack([rng.uniform(0.5, 4.0, cand) * L, rng.uniform(0.5, 2.0, cand), rng.uniform(0.1, 1.5, cand)], -1)
+        keep = np.zeros(cand, bool)
+        hs = {}
+        for k in harmonics:
+            idx = np.nonzero(H == k)[0]
+            fn = _harmonics_fn(preset, int(k))
+            h = fn(*(jnp.asarray(c) for c in rows[idx].T))
+            mirror = fn(jnp.asarray(rows[idx, 0]), jnp.asarray(1 / rows[idx, 1]), jnp.asarray(rows[idx, 2]))
+            keep[idx] = _playable(preset, h, f)
+            hs[int(k)] = (idx, h, mirror)
+        chosen = np.nonzero(keep)[0][:gaits]
+        ok = np.zeros(cand, bool)
+        ok_m = np.zeros(cand, bool)
+        du = np.zeros(cand)
+        dw = np.zeros(cand)
+        by_h = {}
+        for k, (idx, h, mirror) in hs.items():
+            sel = np.isin(idx, chosen)
+            if not sel.any():
+                continue
+            take = jax.tree_util.tree_map(lambda x: None if x is None else x[sel], h)
+            take_m = jax.tree_util.tree_map(lambda x: None if x is None else x[sel], mirror)
+            lam = jnp.asarray(rows[idx[sel], 0])
+            r = swim_batch(body, take, f, lam)
+            rm = swim_batch(body, take_m, f, lam)
+            i = idx[sel]
+            ok[i], ok_m[i] = np.asarray(r.ok), np.asarray(rm.ok)
+            u, um = np.asarray(r.speed), np.asarray(rm.speed)
+            du[i] = np.abs(um - u) / np.maximum(np.abs(u), 1e-300)
+            dw[i] = np.abs(np.asarray(rm.heading_rate) + np.asarray(r.heading_rate))
+            by_h[str(k)] = {"gaits": int(sel.sum()), "converged": int(np.asarray(r.ok).sum())}
+        both = ok[chosen] & ok_m[chosen]
+        n_ok = int(ok[chosen].sum())
+        bad = [dict(zip(("wavelength_mm", "m", "envelope_scale"), (1e3 * rows[i, 0], rows[i, 1], rows[i, 2])),
+                    harmonics=int(H[i])) for i in chosen[~ok[chosen]][:5]]
+        mu = float(du[chosen][both].max()) if both.any() else None
+        mw = float(dw[chosen][both].max()) if both.any() else None
+        out[name] = {"gaits": int(len(chosen)), "converged": n_ok, "fraction_converged": n_ok / max(len(chosen), 1),
+                     "mirror_converged": int(ok_m[chosen].sum()), "by_harmonics": by_h,
+                     "mirror_speed_rel": mu, "mirror_turn": mw, "unconverged": bad}
+        total += len(chosen)
+        ok_total += n_ok
+        worst_u = max(worst_u, mu or 0.0)
+        worst_w = max(worst_w, mw or 0.0)
+    return {"robots": out, "gaits": total, "fraction_converged": ok_total / max(total, 1),
+            "mirror_speed_rel": worst_u, "mirror_turn": worst_w, "harmonics": [int(k) for k in harmonics]}
+
+
 def run(quick: bool) -> dict:
     import jax
 
@@ -171,6 +286,10 @@ def run(quick: bool) -> dict:
     t0 = time.perf_counter()
     res = bench_swim(size["batch"], size["ref"], size["sweep"], size["reps"])
     res["fish"] = bench_fish()
+    t1 = time.perf_counter()
+    res["convergence"] = convergence(60, (3,)) if quick else convergence(1000)
+    res["convergence"]["seconds"] = time.perf_counter() - t1
+    res["fraction_converged"] = res["convergence"]["fraction_converged"]
     dev = jax.devices()[0]
     res.update({
         "quick": quick,
@@ -178,10 +297,14 @@ def run(quick: bool) -> dict:
         "machine": platform.platform(), "jax": jax.__version__,
         "steps_per_cycle": _defaults()[0], "newton": _defaults()[1], "cycles": _defaults()[2],
         "targets": {k: f"{op} {v:g}" for k, (op, v) in TARGETS.items()},
-        "targets_met": {k: (res[k] < v if op == "<" else res[k] <= v) for k, (op, v) in TARGETS.items()},
+        "targets_met": {k: _met(res[k], op, v) for k, (op, v) in TARGETS.items()},
         "total_s": time.perf_counter() - t0,
     })
     return res
+
+
+def _met(value, op: str, target: float) -> bool:
+    return bool({"<": value < target, "<=": value <= target, ">=": value >= target}[op])
 
 
 def _defaults():
@@ -201,6 +324,10 @@ def _table(res: dict) -> str:
              f"{res['fwd_over_forward']:.2f}, reverse {res['rev_over_forward']:.2f}; target <= 5)",
              f"  compile (batched)           {res['compile_s']:9.1f} s",
              "  fish body, carangiform wave:"]
+    conv = res["convergence"]
+    for name, r in conv["robots"].items():
+        lines.insert(-1, f"  steady state, {name:<12} {r['converged']}/{r['gaits']} random gaits converged; mirror pairs "
+                         f"agree to {r['mirror_speed_rel']:.1e} in speed, {r['mirror_turn']:.1e} rad/s in turn")
     for name, r in res["fish"].items():
         lines.append(f"    {name}: U {r['speed']:.3f} m/s, stride {r['stride_length']:.2f} L, St {r['strouhal']:.2f},"
                      f" slip {r['slip']:.2f}, P {r['power'] * 1e3:.2f} mW, CoT {r['cost_of_transport']:.4f},"
