@@ -120,7 +120,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from diffgait import gaits, nonharmonic, waves
+from diffgait import gaits, nonharmonic, robots, waves
 
 __all__ = [
     "OBJECTIVES",
@@ -201,8 +201,9 @@ def _check_nonnegative(name, value, unit):
         raise ValueError(f"{name} = {float(np.ravel(v)[0]):g}{(' ' + unit) if unit else ''} must be a finite number >= 0")
 
 
-MAX_SPEED = 20.0
-"""m/s: no swimming robot or fish comes near it (the fastest fish reach about 10 m/s)."""
+MAX_SPEED = robots.MAX_SPEED
+"""m/s: no swimming robot or fish comes near it (the fastest fish reach about 10 m/s); the robot
+loader's bound on a nominal speed too."""
 
 
 def check_speed(speed) -> None:
@@ -223,9 +224,7 @@ def check_hydro(preset) -> None:
     """``ValueError`` naming the first bad hydrodynamic field of a preset (module doc), by the same
     rule the robot loader applies (``robots.HYDRO_BOUNDS``): for a preset made in Python (e.g.
     ``dataclasses.replace``); one read from a robot file already passed it."""
-    from diffgait.robots import HYDRO_BOUNDS
-
-    for field, bound in HYDRO_BOUNDS.items():
+    for field, bound in robots.HYDRO_BOUNDS.items():
         name, value, unit = f"preset {preset.name!r} {field}", getattr(preset, field), _UNITS.get(field, "")
         if bound == "pos":
             waves.check_positive(name, value, unit)

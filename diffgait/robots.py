@@ -58,6 +58,14 @@ waveform and direction are the fin's (``diffgait.chain``, module doc).
 
 Positions x run from the nose (a chain) or the first ray toward the tail. Every error in a
 file is one ``ValueError`` line naming the file, the key, the value and what is allowed.
+What a file may hold (refused otherwise, before any work): a regular UTF-8 file of at most
+``MAX_FILE_BYTES`` (a byte-order mark is dropped); numbers finite and below 2^53; ray and link
+lengths, ray spacings, widths and heights from ``MIN_PART_MM`` to ``MAX_LENGTH_MM``; at most
+``MAX_POLY_TERMS`` polynomial coefficients; names and the description without control
+characters (refused at load, so no table, CSV header or terminal ever prints one); a wavelength
+the robot can represent (``check_wavelength``: the same check ``Preset.gait_params``, sweeps and
+schedules apply); drag coefficient, drag area and fin normal coefficient > 0 (``HYDRO_BOUNDS``,
+the rule ``hydro.check_hydro`` applies too).
 ``dump`` writes a robot back as a complete TOML file (every key, defaults filled in) that
 ``load`` reads to the identical robot: the template a user edits (``diffgait robot show``).
 
@@ -98,7 +106,7 @@ from diffgait import gaits, waves
 
 __all__ = ["Preset", "ChainSpec", "PRESETS", "get_preset", "preset_names", "load", "loads", "dump", "resolve",
            "preset_path", "KINDS", "load_robot", "dump_robot", "resolve_robot", "check_wavelength",
-           "shortest_wavelength", "MAX_FILE_BYTES", "MIN_PART_MM", "MAX_LENGTH_MM", "MAX_POLY_TERMS"]
+           "shortest_wavelength", "MAX_FILE_BYTES", "MIN_PART_MM", "MAX_LENGTH_MM", "MAX_POLY_TERMS", "HYDRO_BOUNDS"]
 
 KINDS = ("rays", "chain")
 _DEFAULT_MASS = 1.5
@@ -182,6 +190,12 @@ class Preset:
     mass: float = _DEFAULT_MASS  # kg, for the cost of transport
     nominal_speed: float = 0.0  # m/s, where "thrust" is evaluated by default (0: bollard thrust)
     reference_point: tuple[float, float, float] | None = None  # m, where moments are taken (None: ``reference``)
+    # The free-swimming serial body's coefficients (``multibody.Fluid``'s defaults unless calibrated):
+    multibody_normal_drag: float = 1.2  # C_n on the side area
+    multibody_tangential_drag: float = 0.01  # C_t on the wetted area
+    multibody_added_mass: float = 1.0  # C_a on the strip added mass
+    multibody_edge_flux: float = 1.0  # Lighthill's flux term where the flow leaves (1: the theory)
+    calibration: object | None = None  # ``trials.Calibration``: the fit behind [hydro] (``diffgait calibrate``)
     source: str = "built-in"  # where it was read from (a path or "built-in"; not part of its identity)
 
     def __eq__(self, other):
@@ -387,7 +401,8 @@ def _toml_float(text: str) -> str:
 # ----------------------------------------------------------------------------- the schema
 
 _TOP = {"name": "str", "kind": "str", "description": "str", "mass_kg": "num",
-        "rays": "table", "chain": "table", "wave": "table", "servo": "table", "ranges": "table", "hydro": "table"}
+        "rays": "table", "chain": "table", "wave": "table", "servo": "table", "ranges": "table", "hydro": "table",
+        "calibration": "table"}
 _RAYS = {"positions_mm": "nums", "lengths_mm": "nums", "names": "strs", "limits_deg": "nums"}
 _CHAIN = {"head_length_mm": "num", "link_lengths_mm": "nums", "widths_mm": "nums", "heights_mm": "nums",
           "active_length_mm": "num", "names": "strs", "limits_deg": "nums", "mass_kg": "num", "on_ray": "int",
@@ -396,7 +411,10 @@ _WAVE = {"envelope_mm": "nums", "envelope_poly_mm": "nums", "wavelength_mm": "nu
 _CHAIN_WAVE = {"envelope_mm": "nums", "envelope_poly_mm": "nums", "wavelength_mm": "num"}
 _SERVO = {"angle_limit_deg": "num", "speed_deg_s": "num", "torque_n_m": "num"}
 _RANGES = {"frequency_hz": "pair", "wavelength_mm": "pair"}
-# hydro key -> (Preset field, conversion to SI, bound: "pos" > 0, "nonneg" >= 0 or "speed" |v| <= hydro.MAX_SPEED)
+MAX_SPEED = 20.0
+"""m/s: no swimming robot or fish comes near it (the fastest fish reach about 10 m/s): the bound on
+a nominal speed here and on every speed in ``diffgait.hydro``."""
+# hydro key -> (Preset field, conversion to SI, bound: "pos" > 0, "nonneg" >= 0 or "speed" |v| <= MAX_SPEED)
 _HYDRO = {
     "water_density_kg_m3": ("water_density", _same, "pos"),
     "drag_coefficient": ("drag_coefficient", _same, "pos"),
@@ -405,11 +423,16 @@ _HYDRO = {
     "fin_normal_coefficient": ("fin_normal_coefficient", _same, "pos"),
     "fin_tangential_coefficient": ("fin_tangential_coefficient", _same, "nonneg"),
     "nominal_speed_m_s": ("nominal_speed", _same, "speed"),
+    # the free-swimming serial body's coefficients (``diffgait.multibody.Fluid``; a chain robot only)
+    "multibody_normal_drag": ("multibody_normal_drag", _same, "pos"),
+    "multibody_tangential_drag": ("multibody_tangential_drag", _same, "nonneg"),
+    "multibody_added_mass": ("multibody_added_mass", _same, "pos"),
+    "multibody_edge_flux": ("multibody_edge_flux", _same, "nonneg"),
 }
 HYDRO_BOUNDS = {field: bound for field, _, bound in _HYDRO.values()} | {"mass": "pos"}
 """The one rule for each hydrodynamic field of a ``Preset`` (and its mass): the loader and
 ``hydro.check_hydro`` both apply it. "pos": > 0 (a zero drag, area or normal coefficient leaves the
-self-propelled speed undefined or infinite), "nonneg": >= 0, "speed": a speed within ``hydro.MAX_SPEED``."""
+self-propelled speed undefined or infinite), "nonneg": >= 0, "speed": a speed within ``MAX_SPEED``."""
 _TYPES = {"str": "a string", "num": "a number", "int": "a whole number", "nums": "a list of numbers",
           "strs": "a list of strings", "pair": "a list of two numbers [low, high]", "table": "a table"}
 _UNIT_SUFFIXES = ("_mm", "_m", "_cm", "_deg", "_rad", "_hz", "_rad_s", "_deg_s", "_n_m", "_kg", "_g", "_mm2", "_m2",
@@ -677,9 +700,10 @@ def loads(text: str, where: str = "robot file", *, source: str | None = None) ->
         if key == "reference_point_mm":
             continue
         field, conv, bound = _HYDRO[key]
+        if key.startswith("multibody_") and kind != "chain":
+            raise ValueError(f"{where}: [hydro] {key} is a coefficient of a serial body's free-swimming model; "
+                             "this robot is kind = \"rays\"")
         if bound == "speed":
-            from diffgait.hydro import MAX_SPEED
-
             if abs(value) > MAX_SPEED:
                 raise ValueError(f"{where}: [hydro] {key} = {value:g} is beyond any swimming robot; give at most "
                                  f"{MAX_SPEED:g} m/s either way")
@@ -693,6 +717,14 @@ def loads(text: str, where: str = "robot file", *, source: str | None = None) ->
                     mass=float(mass) if mass is not None else _DEFAULT_MASS,
                     source=source if source is not None else where, **fields)
     check_wavelength(preset, wavelength, f"{where}: [wave] wavelength_mm =", unit="")
+    if "calibration" in doc:
+        from diffgait import trials
+
+        def hydro_value(key):
+            field, conv, _ = _HYDRO[key]
+            return {_same: _same, _mm: lambda v: v * 1e3, _mm2: lambda v: v * 1e6}[conv](getattr(preset, field))
+
+        preset = dataclasses.replace(preset, calibration=trials.read_calibration(where, doc["calibration"], hydro_value))
     if preset.wavelength_range is not None:
         check_wavelength(preset, preset.wavelength_range[0], f"{where}: [ranges] wavelength_mm low end", unit="")
     return preset
@@ -891,10 +923,16 @@ def dump(preset: Preset) -> str:
         out.append(f"wavelength_mm = {_list(preset.wavelength_range, *mm)}")
     out += ["", "[hydro]                           # surrogate coefficients (diffgait.hydro)"]
     for key, (field, conv, _) in _HYDRO.items():
+        if key.startswith("multibody_") and preset.kind != "serial":
+            continue
         inverse = {_same: _same, _mm: mm[0], _mm2: lambda v: v * 1e6}[conv]
         out.append(f"{key} = {_number(getattr(preset, field), inverse, conv)}")
     if preset.reference_point is not None:
         out.append(f"reference_point_mm = {_list(preset.reference_point, *mm)}   # moments about this point: x, y, z")
+    if preset.calibration is not None:
+        from diffgait import trials
+
+        out += trials.calibration_lines(preset.calibration, lambda v: _number(float(v), *same), _strs)
     return "\n".join(out) + "\n"
 
 

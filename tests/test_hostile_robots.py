@@ -179,6 +179,10 @@ def test_gait_values_are_checked_once_at_the_edge():
             kf.gait_params(**kw)
     with pytest.raises(ValueError, match=r"^nodal point 400 mm is off the body \(0 to 290 mm\)"):
         dg.get_preset("paper-serial").gait_params(nodal_point=0.4)
+    from diffgait import gaits
+    from diffgait.cli import _common
+
+    assert _common.MAX_HARMONICS == gaits.MAX_HARMONICS  # the CLI's copy (its parser imports no JAX)
 
 
 # ----------------------------------------------------------------------------- messages
