@@ -127,7 +127,7 @@ def run(args) -> int:
                   "lengths per second, far beyond what fish and robots reach: the surrogate is not to be trusted "
                   "there", file=sys.stderr)
     cols = [c for c in result.columns if c != "index"]
-    best = result.best(args.top)
+    best = [row for row in result.best(args.top) if math.isfinite(row["objective"])]  # no number is no rank
     if summary["flat"]:
         print(f"the objective does not vary beyond round-off over the sweep ({summary['low']:.6g} to "
               f"{summary['high']:.6g}{' ' + objective.unit if objective.unit else ''}): no ranking")
