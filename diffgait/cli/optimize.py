@@ -60,7 +60,6 @@ def check_options(objective: str, args) -> None:
     if objective not in hydro.OBJECTIVES + manoeuvre.MANOEUVRES + tuple(sweep.TABLE_OBJECTIVES) \
             and not objective.startswith("fit:"):
         return
-
     given = {k: getattr(args, k.replace("-", "_"), None) for k in manoeuvre.OPTION_USERS}
     unused = manoeuvre.unused_options(objective, **given)
     if unused:
