@@ -152,8 +152,7 @@ def _multibody(args, preset, params) -> int:
     warnings = [w for w in [_common.servo_speed_warning(preset, params, args.angle)] if w]
     harmonics = jax.jit(lambda p: multibody.gait_harmonics(preset, p, args.angle))(params)
     meta = _common.params_json(preset, params, args)
-    if args.speed is not None:
-        hydro.check_speed(args.speed)
+    if args.speed is not None:  # checked in run, before any work
         tw = multibody.towed(body, harmonics, params.frequency, args.speed)
         doc = {"model": "multibody", "towed_speed_m_s": args.speed, "thrust_N": _num(tw.thrust),
                "reactive_thrust_N": _num(tw.reactive_thrust), "resistive_thrust_N": _num(tw.resistive_thrust),
