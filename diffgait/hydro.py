@@ -131,6 +131,8 @@ __all__ = [
     "SPAN_NODES",
     "GRAVITY",
     "Performance",
+    "Coefficients",
+    "coefficients",
     "virtual_mass",
     "lighthill",
     "reactive_tip",
@@ -412,8 +414,8 @@ def fin_loads(theta, theta_t, theta_x, span, weights, speed, *, density, normal_
         one period, n_q nodes along the fin.
       span: local ray length r(x), m, shape ``(n_q,)``; weights: quadrature weights along x, m.
       speed: U, m/s along the heading (scalar).
-      density: kg/m^3. normal_coefficient: C_N. tangential_coefficient: C_T (a Python float,
-        static; 0 skips the term).
+      density: kg/m^3. normal_coefficient: C_N. tangential_coefficient: C_T (a concrete 0 skips
+        the term; either may be traced, as a calibration's Jacobian does).
       nodes: x of the quadrature nodes along the base line, m, ``(n_q,)``; with it the mean
         moments about ``reference`` (x, y, z in m, the fin's frame) are returned too.
 
@@ -440,7 +442,8 @@ def fin_loads(theta, theta_t, theta_x, span, weights, speed, *, density, normal_
         roll = fq * (i3 - (Y * sin + Z * cos) * j2)
         pitch = fq * (theta_x * cos * k4 - Z * theta_x * i3 - dx * sin * j2)
         yaw = -fq * (dx * cos * j2 + theta_x * sin * k4 - Y * theta_x * i3)
-    if float(tangential_coefficient) != 0.0:
+    c_t = nonharmonic._concrete(tangential_coefficient)  # a traced C_T (a fit's Jacobian) keeps the term
+    if c_t is None or float(c_t) != 0.0:
         node, wt = np.polynomial.legendre.leggauss(int(span_nodes))
         sig = jnp.asarray((node + 1) / 2, dtype=theta.dtype)
         ws = jnp.asarray(wt / 2, dtype=theta.dtype)
@@ -450,7 +453,7 @@ def fin_loads(theta, theta_t, theta_x, span, weights, speed, *, density, normal_
         tx = theta_x[..., None]
         tt = theta_t[..., None]
         vt = (s * s * tt * tx - u) / jnp.sqrt(1 + (s * tx) ** 2)
-        ft = 0.5 * density * float(tangential_coefficient) * jnp.abs(vt) * vt * ds
+        ft = 0.5 * density * (float(c_t) if c_t is not None else tangential_coefficient) * jnp.abs(vt) * vt * ds
         thrust = thrust + jnp.sum(ft, axis=-1)
         power = power + jnp.sum(ft * s * s * tt * tx, axis=-1)
         lateral = lateral - jnp.sum(ft * s * tx * jnp.cos(theta)[..., None], axis=-1)
@@ -557,14 +560,32 @@ def _chain_tip(preset, params, samples):
     return tip_velocity, link[:, 1] / link[:, 0]
 
 
+class Coefficients(NamedTuple):
+    """The fin model's water coefficients as values a Jacobian can trace (a calibration's fit):
+    ``fin_normal_coefficient`` C_N, ``fin_tangential_coefficient`` C_T, ``drag_area`` S (m^2),
+    ``drag_coefficient`` C_D. ``coefficients(preset)`` gives the robot's own."""
+
+    fin_normal_coefficient: jax.Array | float
+    fin_tangential_coefficient: jax.Array | float
+    drag_area: jax.Array | float
+    drag_coefficient: jax.Array | float
+
+
+def coefficients(preset) -> Coefficients:
+    """The robot's own ``Coefficients`` (Python floats: the results are those of the preset)."""
+    return Coefficients(preset.fin_normal_coefficient, preset.fin_tangential_coefficient, preset.drag_area,
+                        preset.drag_coefficient)
+
+
 def performance_fn(preset, params: gaits.GaitParams, *, model: str | None = None, angle: str = "paper",
                    membrane: str = "rays", time_samples: int = TIME_SAMPLES,
-                   subdivisions: int = SUBDIVISIONS) -> Callable:
+                   subdivisions: int = SUBDIVISIONS, coefficients: Coefficients | None = None) -> Callable:
     """``U -> Performance`` for a preset and gait: the kinematics are computed once, the
     hydrodynamics per speed (cheap), so a root finder can call it often.
 
     ``model``: ``"reactive"``, ``"fin"`` or None (``default_model``). The other options set the
-    fin's angle form, membrane and the resolution (module doc).
+    fin's angle form, membrane and the resolution (module doc). ``coefficients``: the fin's
+    C_N and C_T to use instead of the preset's (possibly traced; ``Coefficients``).
     """
     check_hydro(preset)
     model = _model(preset, model)
@@ -579,10 +600,12 @@ def performance_fn(preset, params: gaits.GaitParams, *, model: str | None = None
         nodes = _cell_nodes(preset.rays().positions, subdivisions)[1]  # subdivisions: checked just above
         reference = preset.reference
 
+        coef = _coefficients(preset, coefficients)
+
         def at(speed):
             return fin_loads(th, th_t, th_x, span, w, speed, density=rho,
-                             normal_coefficient=preset.fin_normal_coefficient,
-                             tangential_coefficient=preset.fin_tangential_coefficient, nodes=nodes,
+                             normal_coefficient=coef.fin_normal_coefficient,
+                             tangential_coefficient=coef.fin_tangential_coefficient, nodes=nodes,
                              reference=reference)
 
         return at
@@ -683,10 +706,16 @@ def self_propelled_speed(preset, params: gaits.GaitParams, *, model: str | None 
     return self_propelled_speed_of(performance_fn(preset, params, model=model, **options), preset)
 
 
-def self_propelled_speed_of(at: Callable, preset):
-    """The self-propelled speed (m/s) of a ``performance_fn`` result: thrust = body drag."""
-    c = 0.5 * preset.water_density * preset.drag_coefficient * preset.drag_area
+def self_propelled_speed_of(at: Callable, preset, coefficients: Coefficients | None = None):
+    """The self-propelled speed (m/s) of a ``performance_fn`` result: thrust = body drag (its C_D
+    and area from ``coefficients`` where given, possibly traced, else the preset's)."""
+    coef = _coefficients(preset, coefficients)
+    c = 0.5 * preset.water_density * coef.drag_coefficient * coef.drag_area
     return solve_self_propelled(lambda u: at(u).thrust, c)
+
+
+def _coefficients(preset, given):
+    return coefficients(preset) if given is None else given
 
 
 

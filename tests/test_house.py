@@ -124,6 +124,7 @@ DEFAULT_RUNS = {
     "robot": ["check", "knifefish8"],
     "schedule": ["plan.toml"],
     "simulate": ["--preset", "carangiform4", "--seconds", "12"],
+    "calibrate": ["--template", "--preset", "carangiform4"],
 }
 
 

@@ -29,12 +29,12 @@ if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # a plain pro
 
 import argparse  # noqa: E402
 
-from diffgait.cli import animate, evaluate, export, fit, gait, optimize, robot, schedule, simulate, sweep
+from diffgait.cli import animate, calibrate, evaluate, export, fit, gait, optimize, robot, schedule, simulate, sweep
 from diffgait.cli._common import UsageError  # noqa: E402
 
 __all__ = ["main", "build_parser", "UsageError", "COMMANDS"]
 
-COMMANDS = (gait, animate, export, evaluate, simulate, optimize, sweep, fit, schedule, robot)
+COMMANDS = (gait, animate, export, evaluate, simulate, optimize, sweep, fit, schedule, robot, calibrate)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -85,7 +85,7 @@ def _resume_hint(args, argv) -> str:
             return f"the last checkpoint is in {args.checkpoint}; continue with: {again}"
         if args.checkpoint:
             return (f"stopped before the first checkpoint, so nothing was saved in {args.checkpoint}; "
-                    "run the same command again to start over")
+                    "run the command again" + (" without --resume" if "--resume" in argv else "") + " to start over")
         return "nothing was saved (give --checkpoint DIR to make a run resumable)"
     if args.command == "sweep":
         return f"finished chunks are kept under {args.out}.parts; continue with: {again}"

@@ -50,6 +50,8 @@ def add_gait_options(p: argparse.ArgumentParser, *, robot: bool = True) -> None:
     g.add_argument("--nodal-point-mm", type=float, default=None, metavar="X",
                    help="counter-propagating waves from both ends meeting at X mm from the first ray (hover, "
                         "reversal; Sefati et al. 2013); with --backward they run outward from X")
+    g.add_argument("--envelope-scale", type=float, default=None, metavar="S",
+                   help="multiply the robot file's envelope by S (0 < S <= 10; a trials file's envelope_scale)")
     g.add_argument("--angle", choices=("paper", "exact"), default="paper",
                    help="ray angle: paper = A_i W(phase) (eq 2, 4, 11), exact = arcsin(f(x_i, t) / r_i)")
 
@@ -78,12 +80,25 @@ def gait_setup(args):
     if m is not None and harmonics is None:
         harmonics = 3
     nodal = getattr(args, "nodal_point_mm", None)
-    params = preset.gait_params(
+    envelope = _scaled_envelope(preset, getattr(args, "envelope_scale", None))
+    params = preset.gait_params(envelope=envelope,
         frequency=args.frequency,
         wavelength=None if args.wavelength is None else args.wavelength / 1000.0,
         m=m, harmonics=harmonics, backward=args.backward,
         nodal_point=None if nodal is None else nodal / 1000.0, labels=_LABELS)
     return preset, params
+
+
+def _scaled_envelope(preset, scale):
+    """The robot's envelope times ``--envelope-scale`` (None: the robot's own)."""
+    if scale is None:
+        return None
+    if not (math.isfinite(scale) and 0 < scale <= 10):
+        raise UsageError(f"--envelope-scale {scale:g} must be > 0 and at most 10 (a multiplier of the robot file's "
+                         "envelope)")
+    from diffgait.sweep import scale_envelope
+
+    return scale_envelope(preset.envelope, scale)
 
 
 def servo_speed_warning(preset, params, angle: str):

@@ -46,7 +46,7 @@ def run(args) -> int:
     """Run ``diffgait evaluate``; user errors are ``ValueError`` (one line, exit 2 in ``cli.main``)."""
     import jax
 
-    from diffgait import hydro
+    from diffgait import calibrate, hydro
 
     if args.speed is not None:
         hydro.check_speed(args.speed)
@@ -100,6 +100,9 @@ def run(args) -> int:
                        ("yaw_moment_N_m", perf.yaw_moment)):
         doc[key] = None if value is None else _num(value)
     doc["reference_point_mm"] = [1e3 * v for v in preset.reference] if perf.yaw_moment is not None else None
+    intervals = calibrate.evaluate_intervals(preset, params, model, angle, self_propelled, speed)
+    for key, (lo, hi) in intervals.items():  # a calibrated robot: 95 % prediction intervals (the delta method)
+        doc[key + "_interval"] = [lo, hi]
     doc["model"] = model
     doc["note"] = "; ".join(notes) or None
     doc["warnings"] = warnings
@@ -121,11 +124,25 @@ def run(args) -> int:
                  ("yaw moment", f"{float(perf.yaw_moment):.6g} N m (about +z)")]
     if self_propelled:
         rows.append(("cost of transport", "inf" if not math.isfinite(float(cot)) else f"{float(cot):.4g}"))
+    rows = _with_intervals(rows, intervals, {"speed": "speed_m_s", "thrust": "thrust_N", "power": "power_W",
+                                             "efficiency": "efficiency"})
     width = max(len(k) for k, _ in rows)
     lines = [f"{k:<{width}}  {v}" for k, v in rows]
     lines += [f"note: {n}" for n in notes]
     sys.stdout.write("\n".join(lines) + "\n")
     return 0
+
+
+def _with_intervals(rows, intervals, keys):
+    """The table's rows with a calibrated robot's 95 % prediction interval beside each figure it has."""
+    out = []
+    for name, text in rows:
+        key = keys.get(name)
+        if key in intervals:
+            lo, hi = intervals[key]
+            text = f"{text}   [{lo:.4g}, {hi:.4g}] 95 % prediction interval (calibrated)"
+        out.append((name, text))
+    return out
 
 
 def _why_not_multibody(preset):
@@ -146,14 +163,15 @@ def _multibody(args, preset, params) -> int:
     import jax
     import numpy as np
 
-    from diffgait import hydro, multibody
+    from diffgait import calibrate, hydro, multibody
 
     body = multibody.preset_body(preset)
+    fluid = calibrate.preset_fluid(preset)  # the robot file's coefficients (calibrated, or the model's own)
     warnings = [w for w in [_common.servo_speed_warning(preset, params, args.angle)] if w]
     harmonics = jax.jit(lambda p: multibody.gait_harmonics(preset, p, args.angle))(params)
     meta = _common.params_json(preset, params, args)
     if args.speed is not None:  # checked in run, before any work
-        tw = multibody.towed(body, harmonics, params.frequency, args.speed)
+        tw = multibody.towed(body, harmonics, params.frequency, args.speed, fluid=fluid)
         doc = {"model": "multibody", "towed_speed_m_s": args.speed, "thrust_N": _num(tw.thrust),
                "reactive_thrust_N": _num(tw.reactive_thrust), "resistive_thrust_N": _num(tw.resistive_thrust),
                "lateral_N": _num(tw.lateral_force), "yaw_moment_N_m": _num(tw.yaw_moment), "power_W": _num(tw.power),
@@ -164,7 +182,7 @@ def _multibody(args, preset, params) -> int:
                 ("lateral force", f"{doc['lateral_N']:.6g} N (+y)"), ("yaw moment", f"{doc['yaw_moment_N_m']:.6g} N m"),
                 ("power", f"{doc['power_W']:.6g} W")]
     else:
-        res = multibody.swim(body, harmonics, params.frequency, wavelength=params.wavelength)
+        res = multibody.swim(body, harmonics, params.frequency, wavelength=params.wavelength, fluid=fluid)
         if not bool(res.ok):
             warnings.append("the periodic steady state was not reached to the solver's tolerance for this gait "
                             "(a gait with almost no thrust); its numbers are approximate")
@@ -188,6 +206,9 @@ def _multibody(args, preset, params) -> int:
                "cost_of_transport": _num(res.cost_of_transport),
                "stride_length_body_lengths": _num(res.stride_length), "strouhal": _num(res.strouhal),
                "slip": _num(res.slip), "converged": bool(res.ok), "warnings": warnings, "params": meta}
+        intervals = calibrate.swim_intervals(preset, params, args.angle)
+        for key, (lo, hi) in intervals.items():  # a calibrated robot: 95 % prediction intervals (the delta method)
+            doc[key + "_interval"] = [lo, hi]
         rows = [("model", "multibody (free swimming, recoil)"),
                 ("speed", f"{doc['speed_m_s']:.6g} m/s ({doc['stride_length_body_lengths']:.3g} body lengths per beat)"),
                 ("heading rate", f"{doc['heading_rate_rad_s']:.4g} rad/s (+: counter-clockwise)"),
@@ -197,6 +218,8 @@ def _multibody(args, preset, params) -> int:
                 ("power", f"{doc['power_w']:.6g} W"), ("efficiency", f"{doc['efficiency']:.4f}"),
                 ("cost of transport", f"{doc['cost_of_transport']:.4g}"),
                 ("Strouhal", f"{doc['strouhal']:.3g}"), ("slip", f"{doc['slip']:.3g}")]
+        rows = _with_intervals(rows, intervals, {"speed": "speed_m_s", "heading rate": "heading_rate_rad_s",
+                                                 "power": "power_w"})
     for w in warnings:
         print(f"diffgait: warning: {w}", file=sys.stderr)
     if args.json:

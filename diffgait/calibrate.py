@@ -1,0 +1,573 @@
+"""Calibration: fit a model's water coefficients to the user's tank trials (``diffgait.trials``).
+
+Two sound models disagree several times over on speed; which is right for a given robot is
+known after a dozen trials, not from first principles. ``fit`` takes them.
+
+Parameters, by model (the robot file's ``[hydro]`` keys; ``DEFAULTS``): the fin model
+(``diffgait.hydro``) ``fin_normal_coefficient`` C_N, ``fin_tangential_coefficient`` C_T and
+``drag_area_mm2`` S; the free-swimming serial body (``diffgait.multibody``)
+``multibody_normal_drag``, ``multibody_tangential_drag``, ``multibody_added_mass`` and
+``multibody_edge_flux``. Each is fitted as its natural log, which keeps it > 0 (a coefficient
+at 0 in the robot file starts from ``START_IF_ZERO``).
+
+Residuals, one per measured value: ``(log |predicted| - log |measured|) / sd`` for speed
+(self-propelled), tethered thrust (at rest) and mechanical power (at the self-propelled speed),
+``(predicted - measured) / sd`` for the heading rate (rad/s). ``sd``: the trial's ``*_sd``
+column (as a relative error for the logs), else one scatter per quantity estimated from the
+residuals (``sigma_k^2 = RSS_k / (n_k - p n_k / n)``, two passes). Electrical power is reported,
+not fitted (the models predict the power on the water; the drive's losses are unknown).
+
+The fit: Levenberg-Marquardt on the JAX Jacobian of the residuals (one compiled function,
+vmapped over the trials that share a gait's static form), ``ITERATIONS`` steps at most.
+Intervals (Laplace): the covariance of the log coefficients is the inverse Gauss-Newton
+Hessian ``(J^T J)^-1`` of the scaled residuals (so scaled by the estimated residual variance),
+the 95 % interval ``exp(log c +- q sd)`` with ``q`` Student's t quantile on ``n - p`` degrees
+of freedom where a scatter was estimated (the normal's 1.96 where every value had its sd).
+Leave-one-out: each trial left out in turn, refitted by one Gauss-Newton step from the fit (the
+linearised refit, exact for a model linear in the log coefficients), and predicted.
+
+Identifiability is checked, never papered over: fewer informative trials (with a measured
+value the parameters move) than parameters, or a flat direction (a parameter whose 95 %
+interval spans more than ``FLAT_FACTOR`` times, or a Jacobian of numerical rank below p), is a
+``ValueError`` naming the parameters.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from diffgait import hydro, trials as trials_mod
+
+__all__ = ["MODELS", "DEFAULTS", "FIELDS", "START_IF_ZERO", "ITERATIONS", "FLAT_FACTOR", "Fit", "model_of",
+           "parameters", "gait_of", "check_trials", "fit", "calibrated", "preset_fluid", "fin_coefficients",
+           "t_quantile", "figure_intervals", "PREDICTS", "evaluate_intervals", "swim_intervals"]
+
+MODELS = ("fin", "multibody")
+DEFAULTS = trials_mod.FITTABLE
+"""The parameters each model fits unless ``--params`` says otherwise: all it has."""
+FIELDS = {"fin_normal_coefficient": ("fin_normal_coefficient", 1.0), "fin_tangential_coefficient":
+          ("fin_tangential_coefficient", 1.0), "drag_area_mm2": ("drag_area", 1e6),
+          "multibody_normal_drag": ("multibody_normal_drag", 1.0), "multibody_tangential_drag":
+          ("multibody_tangential_drag", 1.0), "multibody_added_mass": ("multibody_added_mass", 1.0),
+          "multibody_edge_flux": ("multibody_edge_flux", 1.0)}
+"""``[hydro]`` key -> (``Preset`` field, the key's unit per SI unit)."""
+START_IF_ZERO = {"fin_tangential_coefficient": 0.01, "multibody_tangential_drag": 0.01, "multibody_edge_flux": 0.5}
+"""Where a fit starts a coefficient that the robot file sets to 0 (its log must be finite)."""
+ITERATIONS = 40
+FLAT_FACTOR = 100.0
+"""A parameter whose 95 % interval spans more than this factor (high / low) is not identified."""
+Z95 = 1.959963984540054
+_T975 = (12.7062047, 4.30265273, 3.18244631, 2.77644511, 2.57058184, 2.44691185, 2.36462425, 2.30600414,
+         2.26215716, 2.22813885)
+
+
+def t_quantile(dof: int) -> float:
+    """Student's t 97.5 % quantile on ``dof`` degrees of freedom (a table to 10, then the
+    Cornish-Fisher series in 1/dof, within 1e-5)."""
+    if dof < 1:
+        raise ValueError(f"dof = {dof} must be >= 1")
+    if dof <= len(_T975):
+        return _T975[dof - 1]
+    z, v = Z95, float(dof)
+    return (z + (z**3 + z) / (4 * v) + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * v**2)
+            + (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / (384 * v**3)
+            + (79 * z**9 + 776 * z**7 + 1482 * z**5 - 1920 * z**3 - 945 * z) / (92160 * v**4))
+
+
+def model_of(preset) -> str:
+    """The model a robot is calibrated on: ``fin`` for rays, ``multibody`` for a free serial body;
+    ``ValueError`` for a robot on the reactive model only."""
+    model = hydro.default_model(preset)
+    if model not in MODELS:
+        raise ValueError(f"robot {preset.name!r} is on the reactive model, which calibrate does not fit: give its "
+                         "[chain] head_length_mm, widths_mm and heights_mm for the free-swimming model")
+    return model
+
+
+def parameters(model: str, names=None) -> tuple[str, ...]:
+    """The ``[hydro]`` keys to fit: ``names`` (a list or ``a,b`` text) checked, else ``DEFAULTS``."""
+    if names is None:
+        return DEFAULTS[model]
+    if isinstance(names, str):
+        names = [n.strip() for n in names.split(",")]
+    names = tuple(names)
+    if not names or any(not n for n in names):
+        raise ValueError(f"--params {','.join(names)}: give the coefficients as a,b,c; the {model} model has "
+                         f"{', '.join(DEFAULTS[model])}")
+    for n in names:
+        if n not in DEFAULTS[model]:
+            other = [m for m in MODELS if n in DEFAULTS[m]]
+            why = f" (a {other[0]} model coefficient; this robot is on the {model} model)" if other else ""
+            raise ValueError(f"--params: {n!r} is not a coefficient of the {model} model{why}; known: "
+                             f"{', '.join(DEFAULTS[model])}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"--params {','.join(names)} names a coefficient twice")
+    return names
+
+
+def _values(preset, model) -> dict:
+    """Every fittable field of the model, SI, from the robot."""
+    return {FIELDS[k][0]: float(getattr(preset, FIELDS[k][0])) for k in DEFAULTS[model]}
+
+
+def fin_coefficients(preset, values: dict | None = None) -> hydro.Coefficients:
+    """The fin model's coefficients: the robot's, with ``values`` (field -> possibly traced) over them."""
+    v = {**_values(preset, "fin"), **(values or {})}
+    return hydro.Coefficients(v["fin_normal_coefficient"], v["fin_tangential_coefficient"], v["drag_area"],
+                              preset.drag_coefficient)
+
+
+def preset_fluid(preset, values: dict | None = None):
+    """The free-swimming body's ``multibody.Fluid``: the robot file's ``multibody_*`` coefficients
+    (the model's defaults unless calibrated), with ``values`` (field -> possibly traced) over them."""
+    from diffgait import multibody
+
+    v = {**_values(preset, "multibody"), **(values or {})}
+    return multibody.Fluid(normal_drag=v["multibody_normal_drag"],
+                           tangential_drag=v["multibody_tangential_drag"], added_mass=v["multibody_added_mass"],
+                           edge_flux=v["multibody_edge_flux"])
+
+
+def gait_of(preset, trial):
+    """The ``GaitParams`` of one trial (its envelope scaled), checked as a command's gait is."""
+    from diffgait import chain, gaits
+    from diffgait.sweep import scale_envelope
+
+    lab = {"frequency": ("frequency_hz =", 1.0, ""), "wavelength": ("wavelength_mm =", 1e3, ""),
+           "nodal_point": ("nodal_point_mm", 1e3, ""), "harmonics": ("harmonics =", 1, ""), "m": ("m =", 1, "")}
+    env = preset.envelope if trial.envelope_scale == 1.0 else scale_envelope(preset.envelope, trial.envelope_scale)
+    params = preset.gait_params(frequency=trial.frequency, wavelength=trial.wavelength, m=trial.m,
+                                harmonics=trial.harmonics, backward=trial.backward, envelope=env,
+                                nodal_point=trial.nodal_point, labels=lab)
+    if preset.ray_positions:
+        gaits.check_reach(preset.rays(), params, "paper")
+    if preset.chain is not None:
+        chain.check_fits(chain.preset_chain(preset), chain.chain_params(preset, params))
+    return params
+
+
+@functools.lru_cache(maxsize=8)
+def _peak_rate(preset, angle):
+    from diffgait import chain
+
+    def peak(p):
+        t = jnp.arange(128) / (128 * p.frequency)
+        rate = jax.jvp(lambda u: chain.preset_angles(u, preset, p, angle), (t,), (jnp.ones_like(t),))[1]
+        return jnp.max(jnp.abs(rate))
+
+    return jax.jit(peak)
+
+
+def check_trials(preset, data: trials_mod.Trials, model: str, angle: str = "paper") -> list:
+    """Each trial's ``GaitParams``; ``ValueError`` naming the row for a gait the robot cannot
+    play (out of reach, beyond the servos' speed) or a quantity the model does not predict."""
+    quantities = data.quantities
+    if model == "fin" and "heading_rate" in quantities:
+        row = next(t for t in data.trials if t.value("heading_rate") is not None)
+        raise ValueError(f"{data.source} row {row.label} (line {row.row}), column heading_rate_rad_s: the fin model "
+                         "predicts no heading rate; leave the column out for a fin robot")
+    out = []
+    for t in data.trials:
+        at = f"{data.source} line {t.row} ({t.label})"
+        try:
+            params = gait_of(preset, t)
+        except ValueError as e:
+            raise ValueError(f"{at}: {e}") from None
+        peak = float(_peak_rate(preset, angle)(params))
+        if peak > preset.speed_limit:
+            raise ValueError(f"{at}: the gait's peak joint speed, {math.degrees(peak):.4g} deg/s, is beyond the servos' "
+                             f"{math.degrees(preset.speed_limit):.4g} deg/s: no servo plays it, so the trial did not "
+                             "swim the gait the model would be fitted to")
+        out.append(params)
+    return out
+
+
+PREDICTS = {"fin": ("speed", "thrust", "power"), "multibody": ("speed", "heading_rate", "thrust", "power")}
+"""What each model predicts of a trial (the fin model's heading rate is not modelled)."""
+
+
+@functools.lru_cache(maxsize=8)
+def _predictor(preset, model: str, quantities: tuple, angle: str):
+    """``(theta (P,), fixed (P,), fitted (P,), gait) -> (predictions (Q,), Jacobian (Q, P))``, vmapped
+    over gaits and compiled once per gait form, whatever is fitted: coefficient i is
+    ``exp(theta_i)`` where ``fitted_i``, else ``fixed_i`` (SI, the order of ``DEFAULTS[model]``).
+    Predictions: log |speed|, heading rate, log |thrust|, log power, as ``quantities``."""
+    fields = [FIELDS[n][0] for n in DEFAULTS[model]]
+
+    def values(theta, fixed, fitted):
+        c = jnp.where(fitted, jnp.exp(jnp.where(fitted, theta, 0.0)), fixed)
+        return {f: c[i] for i, f in enumerate(fields)}
+
+    if model == "fin":
+        def predict(theta, fixed, fitted, p):
+            coef = fin_coefficients(preset, values(theta, fixed, fitted))
+            at = hydro.performance_fn(preset, p, model="fin", angle=angle, coefficients=coef)
+            u = hydro.self_propelled_speed_of(at, preset, coef)
+            out = {"speed": jnp.log(jnp.abs(u)), "power": jnp.log(at(u).power),
+                   "thrust": jnp.log(jnp.abs(at(jnp.zeros((), u.dtype)).thrust))}
+            return jnp.stack([out[q] for q in quantities])
+    else:
+        from diffgait import multibody
+
+        body = multibody.preset_body(preset)
+
+        def predict(theta, fixed, fitted, p):
+            fluid = preset_fluid(preset, values(theta, fixed, fitted))
+            h = multibody.gait_harmonics(preset, p, angle)
+            out = {}
+            if {"speed", "heading_rate", "power"} & set(quantities):
+                res = multibody.swim(body, h, p.frequency, fluid=fluid)
+                out.update(speed=jnp.log(jnp.abs(res.speed)), heading_rate=res.heading_rate, power=jnp.log(res.power))
+            if "thrust" in quantities:
+                out["thrust"] = jnp.log(jnp.abs(multibody.towed(body, h, p.frequency, 0.0, fluid=fluid).thrust))
+            return jnp.stack([out[q] for q in quantities])
+
+    def both(theta, fixed, fitted, p):
+        jac, value = jax.jacfwd(lambda th: (predict(th, fixed, fitted, p),) * 2, has_aux=True)(theta)
+        return value, jac
+
+    return jax.jit(jax.vmap(both, in_axes=(None, None, None, 0)))
+
+
+def _evaluator(preset, model, names, quantities, angle, gait_list):
+    """``theta (p,) -> (pred (n, Q), jac (n, Q, p))`` over the trials for the fitted ``names``,
+    grouped by gait form; the other coefficients held at the robot's values."""
+    computed = PREDICTS[model] if model == "fin" else quantities
+    fn = _predictor(preset, model, computed, angle)
+    every = DEFAULTS[model]
+    idx_p = np.array([every.index(n) for n in names])
+    idx_q = np.array([computed.index(q) for q in quantities])
+    fixed = jnp.asarray([float(getattr(preset, FIELDS[n][0])) for n in every])
+    fitted = jnp.asarray([n in names for n in every])
+    groups = {}
+    for i, g in enumerate(gait_list):
+        groups.setdefault(jax.tree_util.tree_structure(g), []).append(i)
+    stacked = [(idx, jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]),
+                                            *[gait_list[i] for i in idx])) for idx in groups.values()]
+    n, q, p = len(gait_list), len(quantities), len(names)
+
+    def evaluate(theta):
+        full = np.zeros(len(every))
+        full[idx_p] = theta
+        pred, jac = np.full((n, q), np.nan), np.full((n, q, p), np.nan)
+        for idx, g in stacked:
+            v, j = fn(jnp.asarray(full, dtype=float), fixed, fitted, g)
+            pred[idx], jac[idx] = np.asarray(v)[:, idx_q], np.asarray(j)[:, idx_q][:, :, idx_p]
+        return pred, jac
+
+    return evaluate
+
+
+@functools.lru_cache(maxsize=4)
+def _prepared(preset, model, names, quantities, angle, source, gaits_only):
+    """The checked gaits' evaluator, kept for refits of the same trials' gaits (new measurements)."""
+    rows = trials_mod.Trials(gaits_only, source, "")
+    return _evaluator(preset, model, names, quantities, angle, check_trials(preset, rows, model, angle))
+
+
+@dataclasses.dataclass(frozen=True)
+class Fit:
+    """A calibration: ``names`` (``[hydro]`` keys), ``values`` and ``low`` / ``high`` (their 95 %
+    intervals) in those keys' units, ``log_covariance`` (p, p), ``correlation`` (p, p), the
+    measured and ``predicted`` values (n, Q) of ``quantities`` (m/s, rad/s, N, W; NaN where not
+    measured), ``fitted`` (n, Q) which of them the fit used, ``loo`` (n, Q) each value predicted
+    with its trial left out, ``residual_sd`` quantity -> the scatter (log units; rad/s for the
+    heading rate), ``estimated`` whether a scatter was estimated, ``dof``, ``quantile`` (the
+    interval's), ``iterations``, ``cost`` (half the sum of squared scaled residuals)."""
+
+    model: str
+    names: tuple[str, ...]
+    values: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+    log_covariance: np.ndarray
+    correlation: np.ndarray
+    quantities: tuple[str, ...]
+    measured: np.ndarray
+    predicted: np.ndarray
+    fitted: np.ndarray
+    loo: np.ndarray
+    residual_sd: dict
+    estimated: bool
+    dof: int
+    quantile: float
+    iterations: int
+    cost: float
+
+    def loo_error(self, quantity: str):
+        """(median, worst) leave-one-out error of a quantity: % for speed, thrust, power (of the
+        measured value), rad/s for the heading rate; ``None`` where the quantity was not fitted."""
+        k = self.quantities.index(quantity)
+        ok = self.fitted[:, k]
+        if not ok.any():
+            return None
+        m, p = self.measured[ok, k], self.loo[ok, k]
+        err = np.abs(p - m) if quantity == "heading_rate" else 100 * np.abs(p / m - 1)
+        return float(np.median(err)), float(np.max(err))
+
+
+def _lm(evaluate, theta, y, w, iterations):
+    """Levenberg-Marquardt on ``r = (pred - y) w``; returns (theta, pred, jac, cost, steps)."""
+    def cost_of(pred):
+        r = np.where(w > 0, (pred - y) * w, 0.0)
+        return 0.5 * float(np.sum(r * r)) if np.all(np.isfinite(r)) else math.inf
+
+    pred, jac = evaluate(theta)
+    cost, lam, steps = cost_of(pred), 1e-3, 0
+    for steps in range(1, iterations + 1):
+        r = np.where(w > 0, (pred - y) * w, 0.0).ravel()
+        J = np.where((w > 0)[..., None], jac * w[..., None], 0.0).reshape(r.size, -1)
+        g, H = J.T @ r, J.T @ J
+        if not np.all(np.isfinite(H)):
+            break
+        gn = np.linalg.lstsq(H, -g, rcond=None)[0]
+        if np.max(np.abs(gn)) < 1e-7:  # at the optimum: a Gauss-Newton step of under 1e-7 in the logs
+            break
+        accepted = False
+        for _ in range(12):
+            step = np.linalg.solve(H + lam * np.diag(np.diag(H) + 1e-12), -g)
+            step = np.clip(step, -2.0, 2.0)  # at most a factor e^2 per step
+            p2, j2 = evaluate(theta + step)
+            c2 = cost_of(p2)
+            if c2 < cost:
+                theta, pred, jac, accepted = theta + step, p2, j2, True
+                small = cost - c2 < 1e-10 * max(cost, 1e-30) or np.max(np.abs(step)) < 1e-7
+                cost, lam = c2, max(lam / 10, 1e-12)
+                break
+            lam *= 10
+        if not accepted or small:
+            break
+    return theta, pred, jac, cost, steps
+
+
+def _transformed(data, quantities):
+    """Measured (n, Q) in fit units (log |v|; heading rate as is), the given sd in those units
+    (NaN where none), the raw values, and which values the fit uses."""
+    n, q = len(data.trials), len(quantities)
+    y, sd, raw, use = np.zeros((n, q)), np.full((n, q), np.nan), np.full((n, q), np.nan), np.zeros((n, q), bool)
+    for i, t in enumerate(data.trials):
+        for k, name in enumerate(quantities):
+            v = t.value(name)
+            if v is None:
+                continue
+            raw[i, k] = v
+            use[i, k] = not (name == "power" and t.power_kind == "electrical")
+            y[i, k] = v if name == "heading_rate" else math.log(abs(v))
+            s = t.sd_of(name)
+            if s is not None:
+                sd[i, k] = s if name == "heading_rate" else s / abs(v)
+    return y, sd, raw, use
+
+
+def _to_raw(pred, quantities, data):
+    out = np.array(pred, dtype=float)
+    for k, name in enumerate(quantities):
+        if name != "heading_rate":
+            sign = np.array([-1.0 if (t.backward and name in ("speed", "thrust")) else 1.0 for t in data.trials])
+            out[:, k] = sign * np.exp(pred[:, k])
+    return out
+
+
+def fit(preset, data: trials_mod.Trials, *, names=None, angle: str = "paper", iterations: int = ITERATIONS,
+        leave_one_out: bool = True) -> Fit:
+    """Fit the robot's model coefficients ``names`` (default ``DEFAULTS``) to the trials (module doc)."""
+    model = model_of(preset)
+    names = parameters(model, names)
+    quantities = data.quantities
+    if model == "fin" and "heading_rate" in quantities:
+        check_trials(preset, data, model, angle)  # names the row
+    if len(data.trials) < len(names):
+        raise ValueError(f"{len(data.trials)} trials for {len(names)} parameters ({', '.join(names)}): the parameters "
+                         f"are not identifiable; give --params with at most {len(data.trials)} of them, or more trials")
+    evaluate = _prepared(preset, model, names, quantities, angle, data.source,
+                         tuple(dataclasses.replace(t, measured=(), sd=()) for t in data.trials))
+    y, sd, raw, use = _transformed(data, quantities)
+    if not use.any():
+        raise ValueError(f"{data.source}: nothing to fit: every measured value is an electrical power (the models "
+                         "predict the mechanical power on the water)")
+    p = len(names)
+    start = []
+    for n in names:
+        field, unit = FIELDS[n]
+        v = float(getattr(preset, field))
+        start.append(math.log(v if v > 0 else START_IF_ZERO[n] / unit))
+    theta0 = np.asarray(start)
+    pred0, jac0 = evaluate(theta0)
+    bad = np.argwhere(use & ~np.isfinite(pred0))
+    if bad.size:
+        i, k = bad[0]
+        t = data.trials[i]
+        raise ValueError(f"{data.source} line {t.row} ({t.label}): the {model} model predicts no {quantities[k]} for "
+                         "this gait (it does not swim); leave the cell empty or change the gait")
+    informative = [i for i in range(len(data.trials))
+                   if np.any(use[i] & (np.max(np.abs(jac0[i]), axis=-1) > 1e-9))]
+    if len(informative) < p:
+        raise ValueError(f"{len(informative)} informative trial(s) for {p} parameters ({', '.join(names)}): the "
+                         f"parameters are not identifiable; give --params with at most {len(informative)} of them, "
+                         "or more trials")
+    estimated = bool(np.any(use & ~np.isfinite(sd)))
+    dof = int(use.sum()) - p
+    if estimated and dof < 1:
+        raise ValueError(f"{int(use.sum())} measured value(s) for {p} parameters ({', '.join(names)}): the scatter "
+                         "cannot be estimated; give more trials, fewer --params, or *_sd columns")
+    sigma = {q: 0.1 for q in quantities}  # first pass: 10 % (0.1 rad/s) where no sd is given
+    theta = theta0
+    kinds = [k for k in range(len(quantities)) if np.any(use[:, k] & ~np.isfinite(sd[:, k]))]
+    passes = 2 if len(kinds) > 1 or (kinds and np.isfinite(sd[use]).any()) else 1  # the estimated scales weigh in
+    for _ in range(passes):
+        w = np.zeros_like(y)
+        for k, q in enumerate(quantities):
+            w[:, k] = np.where(use[:, k], 1.0 / np.where(np.isfinite(sd[:, k]), sd[:, k], sigma[q]), 0.0)
+        theta, pred, jac, cost, steps = _lm(evaluate, theta, y, w, iterations)
+        if estimated:
+            for k, q in enumerate(quantities):
+                free = use[:, k] & ~np.isfinite(sd[:, k])
+                nk = int(free.sum())
+                if nk:
+                    rss = float(np.sum((pred[free, k] - y[free, k]) ** 2))
+                    sigma[q] = math.sqrt(max(rss / max(nk - p * nk / int(use.sum()), 1e-9), 1e-30))
+    J = np.where(use[..., None], jac * w[..., None], 0.0).reshape(-1, p)
+    scale = np.sqrt(np.sum(J * J, axis=0))
+    s = np.linalg.svd(J / np.where(scale > 0, scale, 1.0), compute_uv=False)
+    if np.any(scale == 0) or s[-1] < 1e-8 * s[0]:
+        _, _, vt = np.linalg.svd(J / np.where(scale > 0, scale, 1.0))
+        flat = [names[i] for i in np.argsort(-np.abs(vt[-1]))[:2] if abs(vt[-1][i]) > 0.2]
+        raise ValueError(f"the trials do not tell {' and '.join(flat)} apart (a flat direction of the fit); fit fewer "
+                         "--params, or add trials that vary the gait more (or measure thrust or power too)")
+    cov = np.linalg.inv(J.T @ J)
+    quantile = t_quantile(dof) if estimated else Z95
+    sd_log = np.sqrt(np.diag(cov))
+    wide = [names[i] for i in range(p) if 2 * quantile * sd_log[i] > math.log(FLAT_FACTOR)]
+    if wide:
+        raise ValueError(f"the trials do not determine {', '.join(wide)}: the 95 % interval spans more than a factor "
+                         f"{FLAT_FACTOR:g} (a flat direction); fit fewer --params, or add trials that vary the gait more")
+    units = np.array([FIELDS[n][1] for n in names])
+    values = np.exp(theta) * units
+    corr = cov / np.outer(sd_log, sd_log)
+    residual_sd = {}  # the scatter of one trial about the fit, for a prediction interval
+    for k, q in enumerate(quantities):
+        nk = int(use[:, k].sum())
+        if nk:
+            r = pred[use[:, k], k] - y[use[:, k], k]
+            residual_sd[q] = math.sqrt(float(np.sum(r * r)) / max(nk - p * nk / int(use.sum()), 1e-9))
+    loo = np.full_like(pred, np.nan)
+    if leave_one_out:  # one Gauss-Newton step from the fit without the trial (exact for a linear model)
+        r_all = np.where(use, (pred - y) * w, 0.0)
+        Jt = np.where(use[..., None], jac * w[..., None], 0.0)
+        H = J.T @ J
+        for i in range(len(data.trials)):
+            Ji, ri = Jt[i], r_all[i]
+            Hi = H - Ji.T @ Ji
+            if np.linalg.matrix_rank(Hi) < p:
+                continue
+            step = np.linalg.solve(Hi, Ji.T @ ri)  # the gradient of the others' cost is -Ji^T ri at the fit
+            loo[i] = pred[i] + jac[i] @ step
+    return Fit(model=model, names=names, values=values, low=np.exp(theta - quantile * sd_log) * units,
+               high=np.exp(theta + quantile * sd_log) * units, log_covariance=cov, correlation=corr,
+               quantities=quantities, measured=raw, predicted=_to_raw(pred, quantities, data), fitted=use,
+               loo=np.where(np.isfinite(loo), _to_raw(np.nan_to_num(loo), quantities, data), np.nan),
+               residual_sd=residual_sd, estimated=estimated, dof=dof, quantile=quantile, iterations=steps,
+               cost=float(cost))
+
+
+def calibrated(preset, result: Fit, data: trials_mod.Trials, source: str | None = None):
+    """The robot with the fitted coefficients in its ``[hydro]`` and the ``[calibration]`` record."""
+    changes = {FIELDS[n][0]: float(v) / FIELDS[n][1] for n, v in zip(result.names, result.values)}
+    out = dataclasses.replace(preset, **changes)
+    # the values as the robot file writes them (in the key's unit), so they read back equal
+    values = tuple(float(getattr(out, FIELDS[n][0])) * FIELDS[n][1] for n in result.names)
+    cal = trials_mod.Calibration(
+        model=result.model, parameters=result.names, values=values,
+        log_covariance=tuple(float(v) for v in result.log_covariance.ravel()), trials=len(data.trials), dof=result.dof,
+        residual_sd=tuple((q, float(v)) for q, v in result.residual_sd.items()),
+        source=source if source is not None else data.source, source_sha256=data.sha256)
+    return dataclasses.replace(out, calibration=cal)
+
+
+def figure_intervals(preset, figures, kinds: dict) -> dict:
+    """95 % prediction intervals of a calibrated robot's figures, by the delta method through JAX.
+
+    ``figures``: ``values (field -> traced coefficient) -> {name: figure}``; ``kinds``: name ->
+    the trials' quantity it predicts (its residual scatter is added: a prediction interval for a
+    new trial) or None (the coefficients' uncertainty alone). Positive figures get their interval
+    in log space (``exp(log v +- q sd)``), others ``v +- q sd``. Returns name -> (low, high); {}
+    for a robot with no calibration.
+    """
+    cal = preset.calibration
+    if cal is None:
+        return {}
+    fields = [FIELDS[n][0] for n in cal.parameters]
+    theta = jnp.log(jnp.asarray([float(getattr(preset, f)) for f in fields]))
+
+    def f(th):
+        return figures({fl: jnp.exp(th[i]) for i, fl in enumerate(fields)})
+
+    value, jac = jax.jit(lambda th: (f(th), jax.jacfwd(f)(th)))(theta)
+    cov = cal.covariance()
+    q = t_quantile(cal.dof) if cal.dof >= 1 else Z95
+    residual = dict(cal.residual_sd)
+    out = {}
+    for name, v in value.items():
+        v, g = float(v), np.asarray(jac[name], dtype=float)
+        if not (math.isfinite(v) and np.all(np.isfinite(g))):
+            continue
+        kind = kinds.get(name)
+        logged = v != 0 and kind != "heading_rate"
+        g = g / v if logged else g
+        var = float(g @ cov @ g) + (residual.get(kind, 0.0) ** 2 if kind else 0.0)
+        sd = math.sqrt(max(var, 0.0))
+        if logged:
+            lo, hi = sorted((v * math.exp(-q * sd), v * math.exp(q * sd)))
+        else:
+            lo, hi = v - q * sd, v + q * sd
+        out[name] = (lo, hi)
+    return out
+
+
+def evaluate_intervals(preset, params, model: str, angle: str, self_propelled: bool, speed) -> dict:
+    """``evaluate``'s 95 % prediction intervals on a robot calibrated on the fin model: thrust_N,
+    power_W, efficiency and (self-propelled) speed_m_s -> (low, high); {} otherwise. A figure
+    the trials measured (the self-propelled speed and power, the thrust at rest) gets the trials'
+    scatter added; the others carry the coefficients' uncertainty alone."""
+    cal = preset.calibration
+    if cal is None or cal.model != model or model != "fin":
+        return {}
+
+    def figures(values):
+        coef = fin_coefficients(preset, values)
+        at = hydro.performance_fn(preset, params, model="fin", angle=angle, coefficients=coef)
+        u = hydro.self_propelled_speed_of(at, preset, coef) if self_propelled else jnp.asarray(float(speed))
+        perf = at(u)
+        out = {"thrust_N": perf.thrust, "power_W": perf.power, "efficiency": perf.efficiency}
+        if self_propelled:
+            out["speed_m_s"] = perf.speed
+        return out
+
+    kinds = {"speed_m_s": "speed", "power_W": "power" if self_propelled else None,
+             "thrust_N": "thrust" if not self_propelled and float(speed) == 0.0 else None}
+    return figure_intervals(preset, figures, kinds)
+
+
+def swim_intervals(preset, params, angle: str) -> dict:
+    """``evaluate --model multibody``'s 95 % prediction intervals on a robot calibrated on that
+    model: speed_m_s, heading_rate_rad_s, power_w -> (low, high); {} otherwise."""
+    from diffgait import multibody
+
+    cal = preset.calibration
+    if cal is None or cal.model != "multibody":
+        return {}
+    body = multibody.preset_body(preset)
+    h = multibody.gait_harmonics(preset, params, angle)
+
+    def figures(values):
+        res = multibody.swim(body, h, params.frequency, fluid=preset_fluid(preset, values))
+        return {"speed_m_s": res.speed, "heading_rate_rad_s": res.heading_rate, "power_w": res.power}
+
+    return figure_intervals(preset, figures, {"speed_m_s": "speed", "heading_rate_rad_s": "heading_rate",
+                                              "power_w": "power"})
