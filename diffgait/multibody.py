@@ -162,7 +162,10 @@ below ``TOLERANCE f L`` (1e-9 f L) or ``newton`` (default 16) steps are spent, t
 The largest correction (m/s, or rad/s times L), after the plain period and each Newton step:
 a straight gait 2e-2, 8e-4, 3e-6, 8e-11 (three steps); a turning one (0.1 rad of mean bend)
 4e-2, 5e-3, 1e-4, 4e-8, 5e-15 (four). Cost: 1 + 4 (k + 1) + 1 periods of RK4 for k steps, 18
-to 22 for most gaits; a batch under vmap runs until its slowest gait has converged.
+to 22 for most gaits. A batch under vmap runs until its slowest gait has converged: on the
+benchmark's random batches of 256 gaits, which hold a few hard ones (below), that costs about
+three times the same gaits solved one at a time (215 against 660 evaluations per second on two
+busy CPU cores), and a sweep of 10^4 gaits 40 s.
 
 Newton alone fails where the surge is nearly undamped. Quadratic drag has no slope at U = 0, so
 for a gait that makes almost no thrust the surge residual is nearly flat, and it can dip to a
@@ -222,9 +225,9 @@ frequency, lengths, widths, heights, mass, the fluid coefficients) and vmaps; ``
 ``steps_per_cycle`` and ``newton`` are static. Forward mode carries each tangent through the
 tables, one linearised period and the reported period; reverse mode costs a fixed multiple
 of the forward pass whatever the number of inputs. Measured (``experiments/bench_multibody.py``,
-a batch of 256 gaits on two CPU cores), the four-parameter Jacobian of the speed costs 2.3
-forward evaluations in forward mode and 2.0 in reverse mode (2.7 and 2.8 on a batch of 64),
-and the two agree to 1e-13. Forward mode grows with the number of tangents and reverse mode
+a batch of 256 gaits on two CPU cores), the four-parameter Jacobian of the speed costs 1.8
+forward evaluations in forward mode and 1.6 in reverse mode (1.2 and 1.4 on a batch of 64),
+and the two agree to 1e-14. Forward mode grows with the number of tangents and reverse mode
 does not: either for a handful of parameters (the gait's frequency, wavelength, envelope and
 m through ``chain.chain_harmonics``, as the tests check with ``check_grads``), reverse mode
 for a gradient over all the harmonics and the geometry at once.

@@ -44,13 +44,19 @@ def wave_harmonics(lam, m, a):
     return chain.JointHarmonics(np.zeros(len(X)), amp, phase, None, None)
 
 
+def joint_angles(h, t, rate=False):
+    """(len(t), J): the joint angles (rad) of harmonics h (zero mean) at times t (s), or with
+    ``rate`` their rates (rad/s)."""
+    w = 2 * math.pi * F * np.arange(1, H + 1)
+    arg = w * np.asarray(t)[:, None, None] + h.phase
+    return np.sum(h.amplitude * (w * np.cos(arg) if rate else np.sin(arg)), axis=-1)
+
+
 def playable(h) -> bool:
     """Whether fish4's servos play it: peak angle and rate within their limits (64 samples)."""
-    t = np.arange(64)[:, None, None] / 64
-    j = np.arange(1, H + 1)
-    arg = 2 * math.pi * j * t + h.phase
-    q = np.sum(h.amplitude * np.sin(arg), axis=-1)
-    qd = np.sum(h.amplitude * 2 * math.pi * F * j * np.cos(arg), axis=-1)
+    t = np.arange(64) / (64 * F)
+    q = joint_angles(h, t)
+    qd = joint_angles(h, t, rate=True)
     return np.abs(q).max() <= FISH4.angle_limit and np.abs(qd).max() <= FISH4.speed_limit
 
 
@@ -92,14 +98,9 @@ def test_the_mirror_gait_is_the_wave_mirrored_half_a_period_later():
     period later, to round-off."""
     t = np.linspace(0, 1, 50)
     for lam, m, a in GRID[:4]:
-        q = [chain_angles(wave_harmonics(lam, mm, a), tt) for mm, tt in ((m, t + 0.5), (1 / m, t))]
+        q = [joint_angles(wave_harmonics(lam, mm, a), tt) for mm, tt in ((m, t + 0.5), (1 / m, t))]
         np.testing.assert_allclose(q[1], -q[0], atol=1e-12)
         assert np.abs(q[0]).max() > 0.05  # the joints do move
-
-
-def chain_angles(h, t):
-    j = np.arange(1, H + 1)
-    return np.sum(h.amplitude * np.sin(2 * math.pi * F * j * np.asarray(t)[:, None, None] + h.phase), axis=-1)
 
 
 def test_mirror_pairs_swim_alike_and_turn_opposite_on_a_grid(grid):
