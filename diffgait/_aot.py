@@ -98,4 +98,6 @@ def call(name: str, fn, args: tuple, *, static: str):
                 pass  # a read-only cache: this process still uses the program it traced
             _loaded[key] = (exported, blob["out_tree"])
     exported, out_tree = _loaded[key]
+    # committed to one device, as its own outputs are: a loop that feeds them back compiles once
+    leaves = jax.device_put(leaves, jax.local_devices()[0])
     return jax.tree_util.tree_unflatten(out_tree, exported.call(*leaves))

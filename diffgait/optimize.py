@@ -66,7 +66,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from diffgait import _budget, _interrupt, _io, gaits, losses, nonharmonic, waves
+from diffgait import _aot, _budget, _interrupt, _io, gaits, losses, nonharmonic, waves
 
 GatedGaitParams = gaits.GatedGaitParams  # defined beside the gait it extends
 
@@ -458,13 +458,19 @@ def init(problem: Problem, optimizer: optax.GradientTransformation, start: RawPa
         raise ValueError(f"init scale {init_scale:g} must be a finite number >= 0")
     if int(seed) != seed or not -2**63 <= int(seed) < 2**63:
         raise ValueError(f"seed = {seed} must be a whole number in [-2^63, 2^63)")
-    key, sub = jax.random.split(jax.random.PRNGKey(int(seed)))
+    return _init(start, jnp.asarray(float(init_scale)), jax.random.PRNGKey(int(seed)), optimizer=optimizer,
+                 starts=int(starts))
+
+
+@functools.partial(jax.jit, static_argnames=("optimizer", "starts"))  # one program, not an eager op per leaf
+def _init(start: RawParams, init_scale, seed_key, *, optimizer, starts: int) -> OptState:
+    key, sub = jax.random.split(seed_key)
     leaves, treedef = jax.tree_util.tree_flatten(start)
     keys = jax.random.split(sub, len(leaves))
     batched = []
     for k, leaf in zip(keys, leaves):
         leaf = jnp.asarray(leaf)
-        noise = init_scale * jax.random.normal(k, (starts,) + leaf.shape, dtype=leaf.dtype)
+        noise = init_scale.astype(leaf.dtype) * jax.random.normal(k, (starts,) + leaf.shape, dtype=leaf.dtype)
         noise = noise.at[0].set(0.0)
         batched.append(leaf[None] + noise)
     raw = jax.tree_util.tree_unflatten(treedef, batched)
@@ -542,7 +548,8 @@ def _take(tree, i):
 def optimise(problem: Problem, start: RawParams, *, steps: int = 200, starts: int = 4, seed: int = 0,
              optimizer: str | optax.GradientTransformation = "adam", learning_rate: float = 0.05,
              init_scale: float = 0.5, chunk: int = 50, checkpoint=None, resume: bool = False,
-             fingerprint: dict | None = None, progress: bool = False, stop_after: int | None = None) -> Result:
+             fingerprint: dict | None = None, progress: bool = False, stop_after: int | None = None,
+             cache_key: str | None = None) -> Result:
     """Minimise ``loss_terms(problem, .)["loss"]`` from ``starts`` starts for ``steps`` steps.
 
     Args:
@@ -555,6 +562,9 @@ def optimise(problem: Problem, start: RawParams, *, steps: int = 200, starts: in
       fingerprint: JSON-able settings stored with the checkpoint and compared on resume.
       progress: show a progress bar on stderr when it is a terminal.
       stop_after: stop once this many steps are done (as if killed after that checkpoint).
+      cache_key: text that fixes ``problem`` (its settings and robot), so the loop's program is
+        kept on disk and a later process skips its trace (``diffgait._aot``); ``None``: not kept.
+        Only with a named optimizer.
     """
     steps, chunk = int(steps), int(chunk)
     if steps < 0:
@@ -566,6 +576,7 @@ def optimise(problem: Problem, start: RawParams, *, steps: int = 200, starts: in
         optimizer = make_optimizer(optimizer, float(learning_rate))
     else:
         opt_label = {"optimizer": "custom"}
+        cache_key = None  # nothing names a custom transformation
     state = init(problem, optimizer, start, starts=starts, seed=seed, init_scale=init_scale)
     meta = {"format": _CHECKPOINT_FORMAT, "version": _CHECKPOINT_VERSION, "starts": int(starts), "seed": int(seed),
             "chunk": chunk, "init_scale": float(init_scale), **opt_label,
@@ -586,7 +597,13 @@ def optimise(problem: Problem, start: RawParams, *, steps: int = 200, starts: in
     estimate = _budget.Estimate("optimise") if progress else None
     try:
         while done < steps and (stop_after is None or done < stop_after):
-            state, record = run_chunk(state, steps, problem=problem, optimizer=optimizer, chunk=chunk)
+            if cache_key is None:
+                state, record = run_chunk(state, steps, problem=problem, optimizer=optimizer, chunk=chunk)
+            else:  # the loop's program traced once per machine (diffgait._aot)
+                state, record = _aot.call("optimise_chunk", functools.partial(run_chunk, problem=problem,
+                                                                              optimizer=optimizer, chunk=chunk),
+                                          (state, jnp.asarray(steps, jnp.int32)),
+                                          static=f"{cache_key}|{json.dumps(opt_label, sort_keys=True)}|{chunk}")
             new = int(state.step)
             history = {k: np.concatenate([history[k], np.asarray(record[k], dtype=float)[: new - done]]) for k in names}
             if bar is not None:
