@@ -157,7 +157,7 @@ def _peak_rate(preset, angle):
     from diffgait import chain
 
     def peak(p):
-        t = jnp.arange(128) / (128 * p.frequency)
+        t = jnp.arange(128, dtype=p.frequency.dtype) / (128 * p.frequency)
         rate = jax.jvp(lambda u: chain.preset_angles(u, preset, p, angle), (t,), (jnp.ones_like(t),))[1]
         return jnp.max(jnp.abs(rate))
 
@@ -327,7 +327,7 @@ def _lm(evaluate, theta, y, w, iterations):
         if not np.all(np.isfinite(H)):
             break
         gn = np.linalg.lstsq(H, -g, rcond=None)[0]
-        if np.max(np.abs(gn)) < 1e-7:  # at the optimum: a Gauss-Newton step of under 1e-7 in the logs
+        if np.max(np.abs(gn)) < 1e-10:  # at the optimum: a Gauss-Newton step of under 1e-10 in the logs
             break
         accepted = False
         for _ in range(12):
@@ -337,7 +337,7 @@ def _lm(evaluate, theta, y, w, iterations):
             c2 = cost_of(p2)
             if c2 < cost:
                 theta, pred, jac, accepted = theta + step, p2, j2, True
-                small = cost - c2 < 1e-10 * max(cost, 1e-30) or np.max(np.abs(step)) < 1e-7
+                small = cost - c2 < 1e-14 * max(cost, 1e-30) or np.max(np.abs(step)) < 1e-10
                 cost, lam = c2, max(lam / 10, 1e-12)
                 break
             lam *= 10
@@ -522,6 +522,8 @@ def figure_intervals(preset, figures, kinds: dict) -> dict:
         g = g / v if logged else g
         var = float(g @ cov @ g) + (residual.get(kind, 0.0) ** 2 if kind else 0.0)
         sd = math.sqrt(max(var, 0.0))
+        if sd == 0.0:  # a figure the coefficients do not move (an efficiency at rest): no interval to give
+            continue
         if logged:
             lo, hi = sorted((v * math.exp(-q * sd), v * math.exp(q * sd)))
         else:

@@ -57,12 +57,12 @@ def run(args) -> int:
         raise _common.UsageError("give --trials FILE.csv (the tank trials; --template prints one to fill in)")
     if args.out is None:
         raise _common.UsageError("give --out FILE.toml, the calibrated robot file to write")
-    _common.check_writable(args.out, "--out")
-    if Path(args.out).suffix.lower() != ".toml":
-        raise _common.UsageError(f"--out {args.out}: a robot file ends in .toml")
     same = [Path(p).resolve() for p in (args.trials, args.robot) if p]
     if Path(args.out).resolve() in same:
         raise _common.UsageError(f"--out {args.out} is an input of this command; write the calibrated robot elsewhere")
+    _common.check_writable(args.out, "--out")
+    if Path(args.out).suffix.lower() != ".toml":
+        raise _common.UsageError(f"--out {args.out}: a robot file ends in .toml")
     if args.figure is not None:
         from diffgait.plot._base import check_figure_path
 

@@ -1,0 +1,167 @@
+"""diffgait.calibrate and ``diffgait calibrate``: recovery, interval coverage, the calibrated robot file.
+
+Synthetic trials are made by diffgait itself at known coefficients (plus noise where said), on
+knifefish8's fin model: one compiled residual function (``calibrate._predictor``) serves every
+fit here, since the fin model always computes speed, thrust and power of a gait.
+"""
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from diffgait import calibrate, hydro, robots, trials
+from diffgait.cli import main
+
+KF = robots.get_preset("knifefish8")
+NAMES = ("fin_normal_coefficient", "drag_area_mm2")
+TRUTH = np.array([2.1, 6000.0])  # C_N, S in mm^2 (the robot file says 1.5 and 4000)
+GAITS = [(0.6, 280, 1.0), (0.8, 250, 1.0), (1.0, 280, 0.8), (1.2, 320, 1.0), (1.5, 280, 0.6), (0.9, 200, 1.1)]
+
+
+def _rows(quantities, gaits=GAITS):
+    return [trials.Trial(row=i + 2, label=f"t{i}", frequency=f, wavelength=wl / 1e3, envelope_scale=s,
+                         measured=tuple((q, 1.0) for q in quantities),
+                         power_kind="mechanical" if "power" in quantities else None)
+            for i, (f, wl, s) in enumerate(gaits)]
+
+
+def _truth_log_predictions(quantities, gaits=GAITS):
+    rows = _rows(quantities, gaits)
+    ev = calibrate._evaluator(KF, "fin", NAMES, tuple(quantities), "paper",
+                              calibrate.check_trials(KF, trials.Trials(tuple(rows), "synthetic", ""), "fin"))
+    return rows, ev(np.log(TRUTH / np.array([1.0, 1e6])))[0]
+
+
+def _data(rows, logs, quantities, rng=None, noise=0.0):
+    y = logs + (noise * rng.normal(size=logs.shape) if noise else 0.0)
+    out = [dataclasses.replace(r, measured=tuple((q, float(np.exp(y[i, k]))) for k, q in enumerate(quantities)))
+           for i, r in enumerate(rows)]
+    return trials.Trials(tuple(out), "synthetic", "0" * 64)
+
+
+def test_t_quantile_is_students():
+    from scipy import stats
+
+    for dof in (1, 2, 5, 10, 11, 14, 30, 200):
+        assert calibrate.t_quantile(dof) == pytest.approx(stats.t.ppf(0.975, dof), abs=2e-5)
+
+
+def test_recovers_known_coefficients_and_the_synthetic_trials_are_the_models():
+    q = ("speed", "thrust")
+    rows, logs = _truth_log_predictions(q)
+    # the compiled predictor is the fin model of a robot with the true coefficients
+    true_robot = dataclasses.replace(KF, fin_normal_coefficient=TRUTH[0], drag_area=TRUTH[1] / 1e6)
+    g = calibrate.gait_of(KF, rows[1])
+    assert math.exp(logs[1, 0]) == pytest.approx(float(hydro.self_propelled_speed(true_robot, g)), rel=1e-9)
+    assert math.exp(logs[1, 1]) == pytest.approx(float(hydro.performance(true_robot, g, 0.0).thrust), rel=1e-9)
+    fit = calibrate.fit(KF, _data(rows, logs, q), names=NAMES)
+    np.testing.assert_allclose(fit.values, TRUTH, rtol=1e-6)
+    assert fit.dof == 2 * len(GAITS) - 2 and fit.estimated
+    assert np.all(fit.high / fit.low < 1 + 1e-5)  # no scatter: the intervals close in on the truth
+    assert fit.loo_error("speed")[1] < 1e-4  # noise-free: every trial is predicted from the others
+
+
+def test_intervals_cover_the_truth_about_95_percent_of_seeds():
+    q = ("speed", "thrust")
+    rows, logs = _truth_log_predictions(q)
+    rng = np.random.default_rng(2026)
+    inside = inside_half = total = 0
+    for _ in range(16):
+        fit = calibrate.fit(KF, _data(rows, logs, q, rng, noise=0.05), names=NAMES, leave_one_out=False)
+        half_low = np.sqrt(fit.values * fit.low)  # half the interval's width in log space
+        half_high = np.sqrt(fit.values * fit.high)
+        inside += int(np.sum((fit.low <= TRUTH) & (TRUTH <= fit.high)))
+        inside_half += int(np.sum((half_low <= TRUTH) & (TRUTH <= half_high)))
+        total += len(TRUTH)
+    assert inside / total >= 0.8  # 95 % nominal (0.95, 0.97 over 100 seeds); 0.8 is 3.5 standard errors below
+    assert inside_half / total <= 0.88  # and not too wide: half the width covers about 68 %
+
+
+def test_a_flat_direction_is_named_not_fitted():
+    # speed alone: with C_T = 0 the self-propelled speed depends on C_N / S only
+    q = ("speed",)
+    rows, logs = _truth_log_predictions(("speed", "thrust"))
+    data = _data(_rows(q), logs[:, :1], q)
+    with pytest.raises(ValueError, match=r"do not tell (fin_normal_coefficient and drag_area_mm2|drag_area_mm2 and "
+                                         r"fin_normal_coefficient) apart"):
+        calibrate.fit(KF, data, names=NAMES)
+
+
+def test_more_parameters_than_trials_is_refused_before_any_work():
+    data = _data(_rows(("speed",), GAITS[:2]), np.log(np.full((2, 1), 0.1)), ("speed",))
+    with pytest.raises(ValueError, match=r"2 trials for 3 parameters .*at most 2 of them"):
+        calibrate.fit(KF, data)
+
+
+def test_params_are_checked_against_the_model():
+    assert calibrate.parameters("fin", "drag_area_mm2") == ("drag_area_mm2",)
+    with pytest.raises(ValueError, match=r"'multibody_added_mass' is not a coefficient of the fin model \(a multibody"):
+        calibrate.parameters("fin", "multibody_added_mass")
+    with pytest.raises(ValueError, match="twice"):
+        calibrate.parameters("fin", "drag_area_mm2,drag_area_mm2")
+
+
+def _write_trials(path, rows, logs, quantities):
+    cols = {"speed": "speed_m_s", "thrust": "thrust_n", "power": "power_w"}
+    lines = ["trial,frequency_hz,wavelength_mm,envelope_scale," + ",".join(cols[q] for q in quantities)]
+    for i, r in enumerate(rows):
+        lines.append(f"{r.label},{r.frequency!r},{r.wavelength * 1e3!r},{r.envelope_scale!r},"
+                     + ",".join(repr(float(np.exp(logs[i, k]))) for k in range(len(quantities))))
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_cli_writes_a_calibrated_robot_that_round_trips_and_changes_evaluate(tmp_path, capsys):
+    q = ("speed", "thrust")
+    rows, logs = _truth_log_predictions(q)
+    rng = np.random.default_rng(7)
+    noisy = logs + 0.02 * rng.normal(size=logs.shape)
+    csv = tmp_path / "trials.csv"
+    _write_trials(csv, rows, noisy, q)
+    out = tmp_path / "kf_calibrated.toml"
+    assert main(["calibrate", "--preset", "knifefish8", "--trials", str(csv), "--params", ",".join(NAMES),
+                 "--out", str(out), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    fitted = {p["name"]: p for p in doc["parameters"]}
+    for name, truth in zip(NAMES, TRUTH):
+        assert fitted[name]["low"] < fitted[name]["value"] < fitted[name]["high"]
+        assert fitted[name]["value"] == pytest.approx(truth, rel=0.1)
+    assert set(doc["leave_one_out_error"]) == {"speed_m_s", "thrust_n"} and len(doc["rows"]) == len(GAITS)
+    text = out.read_text()
+    robot = robots.loads(text, "calibrated")
+    assert robots.dump(robot) == text  # a fixed point
+    assert robot.calibration.parameters == NAMES and robot.calibration.trials == len(GAITS)
+    assert robot.fin_normal_coefficient == pytest.approx(fitted["fin_normal_coefficient"]["value"], rel=1e-12)
+    assert robot.drag_area * 1e6 == pytest.approx(fitted["drag_area_mm2"]["value"], rel=1e-12)
+    # evaluate uses the fitted coefficients: the thrust at rest scales with C_N (C_T = 0)
+    assert main(["evaluate", "--robot", str(out), "--speed", "0", "--json"]) == 0
+    ev = json.loads(capsys.readouterr().out)
+    before = float(hydro.performance(KF, KF.gait_params(), 0.0).thrust)
+    assert ev["thrust_N"] == pytest.approx(before * robot.fin_normal_coefficient / KF.fin_normal_coefficient, rel=1e-9)
+    lo, hi = ev["thrust_N_interval"]
+    assert lo < ev["thrust_N"] < hi and hi / lo < 1.5
+
+
+def test_a_failed_calibration_writes_nothing(tmp_path, capsys):
+    csv = tmp_path / "trials.csv"
+    csv.write_text("frequency_hz,wavelength_mm,heading_rate_rad_s\n1,280,0.1\n1.2,280,0.2\n")
+    out = tmp_path / "out.toml"
+    assert main(["calibrate", "--preset", "knifefish8", "--trials", str(csv), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "line 2" in err and "heading_rate_rad_s" in err and "fin model" in err
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_recovers_a_multibody_coefficient(tmp_path):
+    pre = robots.get_preset("carangiform4")
+    rows = [trials.Trial(row=i + 2, label=f"t{i}", frequency=f, wavelength=wl / 1e3, measured=(("speed", 1.0),))
+            for i, (f, wl) in enumerate([(0.8, 400), (1.0, 320), (1.3, 480)])]
+    names = ("multibody_added_mass",)
+    ev = calibrate._evaluator(pre, "multibody", names, ("speed",), "paper",
+                              calibrate.check_trials(pre, trials.Trials(tuple(rows), "s", ""), "multibody"))
+    logs = ev(np.log([1.4]))[0]
+    fit = calibrate.fit(pre, _data(rows, logs, ("speed",)), names=names)
+    assert fit.values[0] == pytest.approx(1.4, rel=1e-5)
