@@ -1085,7 +1085,7 @@ def _newton(g, main, dt, nu0, scale, newton: int, chords: int):
     carry = (jnp.zeros((), jnp.int32), x0, R0, J0, -inf, inf, jnp.zeros((), dtype), inf)
     _, x, R, J, _, _, _, d_prev = jax.lax.while_loop(going, iterate, carry)
     ji = _inv3(J)
-    sizes = (d_prev, _size(ji @ R, L))
+    sizes = (_size(ji @ R, L), d_prev)  # (the next correction, the last one taken), as the chord steps keep them
 
     def chord(carry, _):
         x, (_, d) = carry
