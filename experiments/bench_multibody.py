@@ -4,11 +4,13 @@
 
 Measures, in float64 on whatever device JAX picks, every rate the best of a few repeats:
 
-* ``evals_per_s``: steady-swimming evaluations (``swim``, its defaults: 3 Newton steps, one
-  reported period, 24 RK4 steps per period) per second under ``jax.jit(jax.vmap(swim))`` on a
-  batch of ``batch`` gaits, against ``reference_evals_per_s``, the same evaluation jitted for
-  one gait and called in a Python loop in the same process; ``batched_over_reference`` is
-  their ratio. ``compile_s``: the batched program's first call.
+* ``evals_per_s``: steady-swimming evaluations (``swim``, its defaults: Newton steps until
+  converged, at most 16, one reported period, 24 RK4 steps per period) per second under
+  ``jax.jit(jax.vmap(swim))`` on a batch of ``batch`` gaits, against
+  ``reference_evals_per_s``, the same evaluation jitted for one gait and called in a Python
+  loop in the same process; ``batched_over_reference`` is their ratio (below 1 where a batch
+  holds a gait that needs many steps: the batch runs until its slowest gait has converged,
+  a lone gait stops at its own count). ``compile_s``: the batched program's first call.
 * ``sweep_1e4_s``: a sweep of 10^4 gaits (``--quick``: 1024) run as consecutive calls of the
   compiled batched program, compile excluded (target < 60 s on two cores).
 * ``fwd_over_forward``: the Jacobian of the speed with respect to the gait family's four
