@@ -90,7 +90,7 @@ def table(doc) -> str:
                 m = "-" if p["m"] is None else f"{p['m']:.3f}"
                 n = "-" if p["harmonics"] is None else str(p["harmonics"])
                 extra = (f"{m:>6s} {n:>3s} {p['frequency_hz']:6.3f} {p['wavelength_mm']:7.1f} "
-                         f"{max(p['ray_amplitudes_deg']):8.2f} {100 * r['relative_improvement']:+7.1f}%")
+                         f"{max(p['ray_amplitudes_deg']):8.2f} {_percent(r['relative_improvement'])}")
             lines.append(f"{name:13s} {LABELS[kind]:16s} {c['speed']:10.4f} {c['thrust']:10.4f} "
                          f"{c['efficiency']:10.4f} {extra}")
     return "\n".join(lines)
@@ -127,3 +127,8 @@ def figure(path: Path, doc, gaits, title: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _percent(relative) -> str:
+    """The relative improvement as a percentage, or a dash where the baseline is about zero."""
+    return f"{'-':>8s}" if relative is None else f"{100 * relative:+7.1f}%"

@@ -46,6 +46,13 @@ rate is the best of several repeats (``reps``; the machine may be shared with ot
   The references in the same run: ``python -c pass`` (``python_s``), the interpreter's own
   start, and ``python_loop_1e7_s``, a 10^7-step Python loop (about 0.6 s on a current x86
   core): the machine's speed, to compare runs on different machines by.
+* ``command_phases_s``: where the seconds of ``fit`` and the main job go, warm cache, in a
+  fresh process: ``import_jax_s``, ``import_diffgait_and_parser_s``, then JAX's own timing
+  events: ``tracing_s`` (Python tracing to a jaxpr), ``lowering_s`` (jaxpr to MLIR),
+  ``compile_or_cache_load_s`` (XLA, or the persistent cache's load), and ``run_and_python_s``,
+  the rest: running the compiled code and the Python around it (neither command draws a
+  figure). The interpreter's start is ``python_s``. The fit and the optimiser's loop are traced
+  once per machine (``diffgait._aot``), so their warm runs show little tracing.
 
 ``--quick`` shrinks every size (for tests); the numbers are then not the published ones.
 Writes ``DIR/bench.json`` and ``DIR/bench.png``; prints a table, or one JSON line with --json.
@@ -356,6 +363,59 @@ def _wall(argv, env, cwd) -> float:
     return dt
 
 
+_CHILD_PHASES = r"""
+import json, sys, time
+t0 = time.perf_counter()
+import jax
+t_jax = time.perf_counter()
+from jax import monitoring
+from jax._src import dispatch
+KIND = {dispatch.JAXPR_TRACE_EVENT: "tracing_s", dispatch.JAXPR_TO_MLIR_MODULE_EVENT: "lowering_s",
+        dispatch.BACKEND_COMPILE_EVENT: "compile_or_cache_load_s"}
+spans = {k: [] for k in KIND.values()}
+def listen(event, duration, **kw):
+    if event in KIND:
+        end = time.perf_counter()
+        spans[KIND[event]].append((end - duration, end))
+monitoring.register_event_duration_secs_listener(listen)
+from diffgait import cli
+cli.build_parser()
+t_cli = time.perf_counter()
+import contextlib, io
+with contextlib.redirect_stdout(io.StringIO()):
+    status = cli.main(sys.argv[1:])
+t_end = time.perf_counter()
+def union(iv):  # nested traces (a jit inside a jit) counted once
+    total, last = 0.0, -1e300
+    for a, b in sorted(iv):
+        a = max(a, last)
+        if b > a:
+            total, last = total + b - a, b
+    return total
+out = {"import_jax_s": t_jax - t0, "import_diffgait_and_parser_s": t_cli - t_jax,
+       **{k: union(v) for k, v in spans.items()}}
+jit = union([iv for v in spans.values() for iv in v])
+out["run_and_python_s"] = (t_end - t_cli) - jit
+out["total_in_process_s"] = t_end - t0
+out["status"] = status
+print(json.dumps(out))
+"""
+
+
+def bench_phases(names=("fit", "main_job")) -> dict:
+    """Where a command's seconds go, warm cache, in a fresh process (module doc): the imports,
+    JAX's tracing, lowering and compile-or-cache-load (from JAX's own timing events, overlaps
+    counted once), and the rest (running the compiled code and the Python around it)."""
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        env = {"DIFFGAIT_CACHE_DIR": str(Path(tmp) / "cache")}
+        for name in names:
+            _child(_CHILD_PHASES, *COMMANDS[name], env=env)  # fills the caches
+            runs = [_child(_CHILD_PHASES, *COMMANDS[name], env=env) for _ in range(2)]
+            out[name] = min(runs, key=lambda r: r["total_in_process_s"])
+    return out
+
+
 def bench_commands(names=None) -> dict:
     """Each command's wall time in a fresh process, cold and warm cache (module doc)."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -448,6 +508,7 @@ def run(quick: bool) -> dict:
                         "met": bool(v >= target if op == ">=" else v <= target if op == "<=" else v < target)}
     t1 = time.perf_counter()
     res.update(bench_commands(["gait", "evaluate"] if quick else None))
+    res["command_phases_s"] = bench_phases(("fit",) if quick else ("fit", "main_job"))
     sections["commands"] = time.perf_counter() - t1
     if not quick:  # the free-swimming serial body (experiments/bench_multibody.py; its --quick alone for a check)
         sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -537,6 +598,9 @@ def _table(res: dict) -> str:
     rows.append(("import_s (python -c pass)", f"{res['import_s']:.3g} ({res['python_s']:.3g})"))
     for name, c in res["command_s"].items():
         rows.append((f"{name} warm / cold, s", f"{c['warm']:.3g} / {c['cold']:.3g}"))
+    for name, ph in res.get("command_phases_s", {}).items():
+        rows.append((f"{name} phases, s", ", ".join(f"{k.removesuffix('_s')} {v:.2f}" for k, v in ph.items()
+                                                  if k not in ("status", "total_in_process_s"))))
     lines = [f"{k:32s} {v}" for k, v in rows]
     lines.append("targets: " + ", ".join(f"{k} {c['target']}: {'met' if c['met'] else 'MISSED'}"
                                          for k, c in res["targets"].items()))
