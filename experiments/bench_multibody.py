@@ -328,8 +328,9 @@ def _table(res: dict) -> str:
              "  fish body, carangiform wave:"]
     conv = res["convergence"]
     for name, r in conv["robots"].items():
-        lines.insert(-1, f"  steady state, {name:<12} {r['converged']}/{r['gaits']} random gaits converged; mirror pairs "
-                         f"agree to {r['mirror_speed_rel']:.1e} in speed, {r['mirror_turn']:.1e} rad/s in turn")
+        lines.insert(-1, f"  steady state, {name:<12} {r['converged']}/{r['gaits']} random gaits converged; "
+                         f"mirror pairs agree to {r['mirror_speed_rel']:.1e} in speed, {r['mirror_turn']:.1e} rad/s "
+                         "in turn")
     for name, r in res["fish"].items():
         lines.append(f"    {name}: U {r['speed']:.3f} m/s, stride {r['stride_length']:.2f} L, St {r['strouhal']:.2f},"
                      f" slip {r['slip']:.2f}, P {r['power'] * 1e3:.2f} mW, CoT {r['cost_of_transport']:.4f},"
