@@ -305,6 +305,10 @@ def run(quick: bool) -> dict:
     return res
 
 
+def _e(x) -> str:
+    return "n/a" if x is None else f"{x:.1e}"
+
+
 def _met(value, op: str, target: float) -> bool:
     return bool({"<": value < target, "<=": value <= target, ">=": value >= target}[op])
 
@@ -329,7 +333,7 @@ def _table(res: dict) -> str:
     conv = res["convergence"]
     for name, r in conv["robots"].items():
         lines.insert(-1, f"  steady state, {name:<12} {r['converged']}/{r['gaits']} random gaits converged; "
-                         f"mirror pairs agree to {r['mirror_speed_rel']:.1e} in speed, {r['mirror_turn']:.1e} rad/s "
+                         f"mirror pairs agree to {_e(r['mirror_speed_rel'])} in speed, {_e(r['mirror_turn'])} rad/s "
                          "in turn")
     for name, r in res["fish"].items():
         lines.append(f"    {name}: U {r['speed']:.3f} m/s, stride {r['stride_length']:.2f} L, St {r['strouhal']:.2f},"
