@@ -521,6 +521,10 @@ def run(quick: bool) -> dict:
         checks["multibody_sweep_1e4_s"] = {"value": mb["sweep_1e4_s"], "target": "< 60", "met": bool(mb["sweep_1e4_s"] < 60)}
         checks["multibody_grad_over_forward"] = {"value": mb["grad_over_forward"], "target": "<= 5",
                                                  "met": bool(mb["grad_over_forward"] <= 5)}
+        # the steady state of every gait of a random 1000-gait sweep per robot (carangiform4, fish4)
+        res["multibody_fraction_converged"] = mb["fraction_converged"]
+        checks["multibody_fraction_converged"] = {"value": mb["fraction_converged"], "target": ">= 1",
+                                                  "met": bool(mb["fraction_converged"] >= 1)}
     for name, c in res["command_s"].items():
         if c["target_warm"] is not None:
             checks[f"command_{name}_warm_s"] = {"value": c["warm"], "target": f"< {c['target_warm']:g}",
