@@ -96,6 +96,18 @@ def test_more_parameters_than_trials_is_refused_before_any_work():
         calibrate.fit(KF, data)
 
 
+def test_traced_fin_coefficients_give_the_robots_own_figures():
+    import jax
+
+    robot = dataclasses.replace(KF, fin_tangential_coefficient=0.05)
+    g = robot.gait_params()
+    static = hydro.performance_fn(robot, g)(0.1)
+    traced = jax.jit(lambda c: hydro.performance_fn(robot, g, coefficients=c)(0.1))(hydro.coefficients(robot))
+    for a, b in ((static.thrust, traced.thrust), (static.power, traced.power), (static.pitch_moment, traced.pitch_moment)):
+        assert float(b) == pytest.approx(float(a), rel=1e-12)
+    assert float(static.thrust) != pytest.approx(float(hydro.performance_fn(KF, g)(0.1).thrust), rel=1e-3)  # C_T counts
+
+
 def test_params_are_checked_against_the_model():
     assert calibrate.parameters("fin", "drag_area_mm2") == ("drag_area_mm2",)
     with pytest.raises(ValueError, match=r"'multibody_added_mass' is not a coefficient of the fin model \(a multibody"):
