@@ -420,11 +420,14 @@ def fit(preset, data: trials_mod.Trials, *, names=None, angle: str = "paper", it
     theta = theta0
     kinds = [k for k in range(len(quantities)) if np.any(use[:, k] & ~np.isfinite(sd[:, k]))]
     passes = 2 if len(kinds) > 1 or (kinds and np.isfinite(sd[use]).any()) else 1  # the estimated scales weigh in
-    for _ in range(passes):
+    def weights():
         w = np.zeros_like(y)
         for k, q in enumerate(quantities):
             w[:, k] = np.where(use[:, k], 1.0 / np.where(np.isfinite(sd[:, k]), sd[:, k], sigma[q]), 0.0)
-        theta, pred, jac, cost, steps = _lm(evaluate, theta, y, w, iterations)
+        return w
+
+    for _ in range(passes):
+        theta, pred, jac, cost, steps = _lm(evaluate, theta, y, weights(), iterations)
         if estimated:
             for k, q in enumerate(quantities):
                 free = use[:, k] & ~np.isfinite(sd[:, k])
@@ -432,6 +435,9 @@ def fit(preset, data: trials_mod.Trials, *, names=None, angle: str = "paper", it
                 if nk:
                     rss = float(np.sum((pred[free, k] - y[free, k]) ** 2))
                     sigma[q] = math.sqrt(max(rss / max(nk - p * nk / int(use.sum()), 1e-9), 1e-30))
+    w = weights()  # the final scatter's: the covariance is scaled by the estimated residual variance
+    r_w = np.where(use, (pred - y) * w, 0.0)
+    cost = 0.5 * float(np.sum(r_w * r_w))
     J = np.where(use[..., None], jac * w[..., None], 0.0).reshape(-1, p)
     scale = np.sqrt(np.sum(J * J, axis=0))
     s = np.linalg.svd(J / np.where(scale > 0, scale, 1.0), compute_uv=False)
@@ -522,8 +528,8 @@ def figure_intervals(preset, figures, kinds: dict) -> dict:
         g = g / v if logged else g
         var = float(g @ cov @ g) + (residual.get(kind, 0.0) ** 2 if kind else 0.0)
         sd = math.sqrt(max(var, 0.0))
-        if sd == 0.0:  # a figure the coefficients do not move (an efficiency at rest): no interval to give
-            continue
+        if sd == 0.0 or (not logged and abs(v) < 1e-9 and q * sd < 1e-9):  # a figure the coefficients do not
+            continue  # move (an efficiency at rest, the round-off heading rate of a symmetric gait): no interval
         if logged:
             lo, hi = sorted((v * math.exp(-q * sd), v * math.exp(q * sd)))
         else:

@@ -80,6 +80,24 @@ def test_intervals_cover_the_truth_about_95_percent_of_seeds():
     assert inside_half / total <= 0.88  # and not too wide: half the width covers about 68 %
 
 
+def test_the_interval_scales_with_the_residual_scatter_of_one_quantity():
+    # one measured quantity, no sd column: the scatter estimated from the residuals sets the width
+    rows, logs = _truth_log_predictions(("speed", "thrust"))
+    noise = 0.04 * np.random.default_rng(5).normal(size=(len(GAITS), 1))
+    widths = []
+    for k in (1.0, 2.0):
+        data = _data(_rows(("speed",)), logs[:, :1] + k * noise, ("speed",))
+        fit = calibrate.fit(KF, data, names=("drag_area_mm2",), leave_one_out=False)
+        assert fit.residual_sd["speed"] == pytest.approx(k * fit_sd(noise), rel=0.05)
+        widths.append(math.log(fit.high[0] / fit.low[0]))
+    assert widths[1] / widths[0] == pytest.approx(2.0, rel=0.05)
+
+
+def fit_sd(noise):
+    r = noise - noise.mean()  # about the best drag area, the log-speed residuals are nearly the noise less its mean
+    return float(np.sqrt(np.sum(r * r) / (r.size - 1)))
+
+
 def test_a_flat_direction_is_named_not_fitted():
     # speed alone: with C_T = 0 the self-propelled speed depends on C_N / S only
     q = ("speed",)
