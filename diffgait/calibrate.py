@@ -23,6 +23,9 @@ Intervals (Laplace): the covariance of the log coefficients is the inverse Gauss
 Hessian ``(J^T J)^-1`` of the scaled residuals (so scaled by the estimated residual variance),
 the 95 % interval ``exp(log c +- q sd)`` with ``q`` Student's t quantile on ``n - p`` degrees
 of freedom where a scatter was estimated (the normal's 1.96 where every value had its sd).
+Where a Laplace interval is poor (half-width above ``POOR`` in log space, where the model's
+curvature across it matters) a parametric bootstrap replaces it: ``BOOTSTRAP`` refits to the
+fitted predictions plus Gaussian noise of the trials' scatter, their 2.5 and 97.5 percentiles.
 Leave-one-out: each trial left out in turn, refitted by one Gauss-Newton step from the fit (the
 linearised refit, exact for a model linear in the log coefficients), and predicted.
 
@@ -60,6 +63,11 @@ FIELDS = {"fin_normal_coefficient": ("fin_normal_coefficient", 1.0), "fin_tangen
 START_IF_ZERO = {"fin_tangential_coefficient": 0.01, "multibody_tangential_drag": 0.01, "multibody_edge_flux": 0.5}
 """Where a fit starts a coefficient that the robot file sets to 0 (its log must be finite)."""
 ITERATIONS = 40
+BOOTSTRAP = 40
+"""Refits of the parametric bootstrap where the Laplace interval is poor."""
+POOR = 0.25
+"""The Laplace interval is poor beyond this half-width in log space (about +-28 %): the model's
+curvature across it then matters, and a bootstrap's percentiles replace it."""
 FLAT_FACTOR = 100.0
 """A parameter whose 95 % interval spans more than this factor (high / low) is not identified."""
 Z95 = 1.959963984540054
@@ -274,7 +282,7 @@ def _prepared(preset, model, names, quantities, angle, source, gaits_only):
 @dataclasses.dataclass(frozen=True)
 class Fit:
     """A calibration: ``names`` (``[hydro]`` keys), ``values`` and ``low`` / ``high`` (their 95 %
-    intervals) in those keys' units, ``log_covariance`` (p, p), ``correlation`` (p, p), the
+    intervals) in those keys' units, ``method`` each interval's ("laplace" or "bootstrap"), ``log_covariance`` (p, p), ``correlation`` (p, p), the
     measured and ``predicted`` values (n, Q) of ``quantities`` (m/s, rad/s, N, W; NaN where not
     measured), ``fitted`` (n, Q) which of them the fit used, ``loo`` (n, Q) each value predicted
     with its trial left out, ``residual_sd`` quantity -> the scatter (log units; rad/s for the
@@ -286,6 +294,7 @@ class Fit:
     values: np.ndarray
     low: np.ndarray
     high: np.ndarray
+    method: tuple[str, ...]
     log_covariance: np.ndarray
     correlation: np.ndarray
     quantities: tuple[str, ...]
@@ -327,7 +336,8 @@ def _lm(evaluate, theta, y, w, iterations):
         if not np.all(np.isfinite(H)):
             break
         gn = np.linalg.lstsq(H, -g, rcond=None)[0]
-        if np.max(np.abs(gn)) < 1e-10:  # at the optimum: a Gauss-Newton step of under 1e-10 in the logs
+        gain = -float(g @ gn) - 0.5 * float(gn @ H @ gn)  # the cost a Gauss-Newton step would save
+        if np.max(np.abs(gn)) < 1e-10 or gain <= 1e-12 * cost:  # at the optimum (to round-off)
             break
         accepted = False
         for _ in range(12):
@@ -375,8 +385,11 @@ def _to_raw(pred, quantities, data):
 
 
 def fit(preset, data: trials_mod.Trials, *, names=None, angle: str = "paper", iterations: int = ITERATIONS,
-        leave_one_out: bool = True) -> Fit:
-    """Fit the robot's model coefficients ``names`` (default ``DEFAULTS``) to the trials (module doc)."""
+        leave_one_out: bool = True, bootstrap: int = BOOTSTRAP, poor: float = POOR) -> Fit:
+    """Fit the robot's model coefficients ``names`` (default ``DEFAULTS``) to the trials (module doc).
+
+    ``bootstrap``: refits of the parametric bootstrap, run where the Laplace interval is poor
+    (its half-width in log space above ``poor``); 0 keeps the Laplace intervals everywhere."""
     model = model_of(preset)
     names = parameters(model, names)
     quantities = data.quantities
@@ -462,6 +475,21 @@ def fit(preset, data: trials_mod.Trials, *, names=None, angle: str = "paper", it
         if nk:
             r = pred[use[:, k], k] - y[use[:, k], k]
             residual_sd[q] = math.sqrt(float(np.sum(r * r)) / max(nk - p * nk / int(use.sum()), 1e-9))
+    low, high = np.exp(theta - quantile * sd_log) * units, np.exp(theta + quantile * sd_log) * units
+    method = ["laplace"] * p
+    if bootstrap and np.any(quantile * sd_log > poor):  # the model's curvature matters across the interval
+        rng = np.random.default_rng(0)  # reproducible: the same trials give the same intervals
+        spread = np.where(use, 1.0 / np.where(w > 0, w, 1.0), 0.0)
+        draws = []
+        for _ in range(int(bootstrap)):
+            # noise at the trials' scatter, widened by t / z where that was estimated (as the Laplace quantile is)
+            y_b = pred + spread * rng.standard_normal(pred.shape) * (quantile / Z95 if estimated else 1.0)
+            th_b, *_ = _lm(evaluate, theta, y_b, w, 10)
+            draws.append(th_b)
+        lo_b, hi_b = np.percentile(np.asarray(draws), [2.5, 97.5], axis=0)
+        for i in range(p):
+            if quantile * sd_log[i] > poor:
+                low[i], high[i], method[i] = math.exp(lo_b[i]) * units[i], math.exp(hi_b[i]) * units[i], "bootstrap"
     loo = np.full_like(pred, np.nan)
     if leave_one_out:  # one Gauss-Newton step from the fit without the trial (exact for a linear model)
         r_all = np.where(use, (pred - y) * w, 0.0)
@@ -474,8 +502,7 @@ def fit(preset, data: trials_mod.Trials, *, names=None, angle: str = "paper", it
                 continue
             step = np.linalg.solve(Hi, Ji.T @ ri)  # the gradient of the others' cost is -Ji^T ri at the fit
             loo[i] = pred[i] + jac[i] @ step
-    return Fit(model=model, names=names, values=values, low=np.exp(theta - quantile * sd_log) * units,
-               high=np.exp(theta + quantile * sd_log) * units, log_covariance=cov, correlation=corr,
+    return Fit(model=model, names=names, values=values, low=low, high=high, method=tuple(method), log_covariance=cov, correlation=corr,
                quantities=quantities, measured=raw, predicted=_to_raw(pred, quantities, data), fitted=use,
                loo=np.where(np.isfinite(loo), _to_raw(np.nan_to_num(loo), quantities, data), np.nan),
                residual_sd=residual_sd, estimated=estimated, dof=dof, quantile=quantile, iterations=steps,

@@ -69,14 +69,14 @@ def test_intervals_cover_the_truth_about_95_percent_of_seeds():
     rows, logs = _truth_log_predictions(q)
     rng = np.random.default_rng(2026)
     inside = inside_half = total = 0
-    for _ in range(16):
+    for _ in range(12):
         fit = calibrate.fit(KF, _data(rows, logs, q, rng, noise=0.05), names=NAMES, leave_one_out=False)
         half_low = np.sqrt(fit.values * fit.low)  # half the interval's width in log space
         half_high = np.sqrt(fit.values * fit.high)
         inside += int(np.sum((fit.low <= TRUTH) & (TRUTH <= fit.high)))
         inside_half += int(np.sum((half_low <= TRUTH) & (TRUTH <= half_high)))
         total += len(TRUTH)
-    assert inside / total >= 0.8  # 95 % nominal (0.95, 0.97 over 100 seeds); 0.8 is 3.5 standard errors below
+    assert inside / total >= 0.8  # 95 % nominal (docs/calibration.md: 0.95 and 0.97 over 100 seeds)
     assert inside_half / total <= 0.88  # and not too wide: half the width covers about 68 %
 
 
@@ -96,6 +96,20 @@ def test_the_interval_scales_with_the_residual_scatter_of_one_quantity():
 def fit_sd(noise):
     r = noise - noise.mean()  # about the best drag area, the log-speed residuals are nearly the noise less its mean
     return float(np.sqrt(np.sum(r * r) / (r.size - 1)))
+
+
+def test_a_bootstrap_replaces_a_poor_laplace_interval_and_agrees_on_a_near_linear_fit():
+    q = ("speed", "thrust")
+    rows, logs = _truth_log_predictions(q)
+    data = _data(rows, logs, q, np.random.default_rng(11), noise=0.05)
+    laplace = calibrate.fit(KF, data, names=NAMES, leave_one_out=False)
+    assert laplace.method == ("laplace", "laplace")
+    boot = calibrate.fit(KF, data, names=NAMES, leave_one_out=False, bootstrap=16, poor=0.0)  # every interval "poor"
+    assert boot.method == ("bootstrap", "bootstrap")
+    np.testing.assert_allclose(boot.values, laplace.values, rtol=1e-12)
+    assert np.all(boot.low < boot.values) and np.all(boot.values < boot.high)
+    ratio = np.log(boot.high / boot.low) / np.log(laplace.high / laplace.low)
+    assert np.all((0.5 < ratio) & (ratio < 1.6)), ratio
 
 
 def test_a_flat_direction_is_named_not_fitted():

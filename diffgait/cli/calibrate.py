@@ -104,7 +104,8 @@ def _report(preset, result, data, args) -> dict:
     for i, name in enumerate(result.names):
         field, unit = calibrate.FIELDS[name]
         params.append({"name": name, "value": float(result.values[i]), "low": float(result.low[i]),
-                       "high": float(result.high[i]), "robot_file_value": float(getattr(preset, field)) * unit})
+                       "high": float(result.high[i]), "interval_method": result.method[i],
+                       "robot_file_value": float(getattr(preset, field)) * unit})
     rows = []
     for i, t in enumerate(data.trials):
         row = {"trial": t.label, "line": t.row}
@@ -121,8 +122,9 @@ def _report(preset, result, data, args) -> dict:
             loo[_KEY[q]] = {"median": e[0], "worst": e[1], "unit": "rad/s" if q == "heading_rate" else "percent"}
     return {"robot": preset.name, "model": result.model, "trials_file": str(args.trials), "trials": len(data.trials),
             "parameters": params, "correlation": result.correlation.tolist(),
-            "interval": "95 % Laplace (inverse Gauss-Newton Hessian" + (", residual variance, Student t"
-                                                                          if result.estimated else ", the trials' sd") + ")",
+            "interval": "95 %: Laplace (inverse Gauss-Newton Hessian" + (", residual variance, Student t"
+                                                                           if result.estimated else ", the trials' sd")
+                        + "); a parametric bootstrap where that is poor (interval_method)",
             "dof": result.dof, "residual_sd": result.residual_sd, "leave_one_out_error": loo, "rows": rows,
             "iterations": result.iterations, "out": str(args.out)}
 
@@ -131,7 +133,8 @@ def _table(doc) -> str:
     lines = [f"calibrated {doc['robot']} ({doc['model']} model) on {doc['trials']} trials from {doc['trials_file']}",
              f"{'coefficient':<28} {'fitted':>11}  {'95 % interval':<25} {'was':>11}"]
     for p in doc["parameters"]:
-        lines.append(f"{p['name']:<28} {p['value']:>11.5g}  [{p['low']:.4g}, {p['high']:.4g}]".ljust(67)
+        how = " bootstrap" if p["interval_method"] == "bootstrap" else ""
+        lines.append(f"{p['name']:<28} {p['value']:>11.5g}  [{p['low']:.4g}, {p['high']:.4g}]{how}".ljust(67)
                      + f" {p['robot_file_value']:>11.5g}")
     if len(doc["parameters"]) > 1:
         names = [p["name"] for p in doc["parameters"]]
