@@ -460,6 +460,7 @@ def fit(preset, data: trials_mod.Trials, *, names=None, angle: str = "paper", it
         raise ValueError(f"the trials do not tell {' and '.join(flat)} apart (a flat direction of the fit); fit fewer "
                          "--params, or add trials that vary the gait more (or measure thrust or power too)")
     cov = np.linalg.inv(J.T @ J)
+    cov = 0.5 * (cov + cov.T)  # symmetric to the last digit (the file's table is checked for it)
     quantile = t_quantile(dof) if estimated else Z95
     sd_log = np.sqrt(np.diag(cov))
     wide = [names[i] for i in range(p) if 2 * quantile * sd_log[i] > math.log(FLAT_FACTOR)]
