@@ -132,15 +132,28 @@ def test_every_command_has_a_default_run_in_this_test():
     assert set(DEFAULT_RUNS) == {m.__name__.rsplit(".", 1)[1] for m in cli.COMMANDS}
 
 
+def test_every_command_s_help_from_outside_the_repository(tmp_path):
+    """``python -m diffgait --version``, then every command's ``--help`` in one process, run
+    from a folder with nothing of the repository in it."""
+    r = subprocess.run([sys.executable, "-m", "diffgait", "--version"], cwd=tmp_path, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0 and r.stdout.startswith("diffgait "), r.stderr
+    code = ("import sys\nfrom diffgait.cli import main\nfor c in sys.argv[1:]:\n    try:\n        main([c, '--help'])\n"
+            "    except SystemExit as e:\n        assert e.code == 0, (c, e.code)\n")
+    r = subprocess.run([sys.executable, "-c", code, *sorted(DEFAULT_RUNS)], cwd=tmp_path, capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    for command in DEFAULT_RUNS:
+        assert "usage: diffgait " + command in r.stdout, command
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("command", sorted(DEFAULT_RUNS))
-def test_help_and_a_default_run_from_outside_the_repository(command, tmp_path):
+def test_a_default_run_from_outside_the_repository(command, tmp_path):
     env = dict(os.environ)  # the run's shared compilation cache (conftest)
-    run = lambda *a: subprocess.run([sys.executable, "-m", "diffgait", *a], cwd=tmp_path, env=env,  # noqa: E731
-                                    capture_output=True, text=True, timeout=600)
     (tmp_path / "plan.toml").write_text('robot = "manta"\n[[segment]]\nduration_s = 4\n[[segment]]\nduration_s = 3\n'
                                         'backward = true\n')
-    r = run(command, "--help")
-    assert r.returncode == 0 and "usage: diffgait " + command in r.stdout
-    r = run(command, *DEFAULT_RUNS[command])
+    r = subprocess.run([sys.executable, "-m", "diffgait", command, *DEFAULT_RUNS[command]], cwd=tmp_path, env=env,
+                       capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     assert "Traceback" not in r.stderr

@@ -109,6 +109,7 @@ def test_nodal_point_gradient_and_bad_values(capsys):
     assert "counter-propagating waves" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_turn_optimum_uses_m_and_beats_the_best_m_one_gait():
     job = optimize_job.run_job(optimize_job.JobConfig(objective="turn", steps=80, starts=2, harmonics=3))
     doc = job["json"]

@@ -50,7 +50,7 @@ def test_gait_animation_frames_size_and_first_frame_is_the_still(robot, tmp_path
 
 def test_fit_and_comparison_animations(tmp_path):
     mid = bodyframe.preprocess(datasets.load("lamprey"))
-    res = fit.fit_midlines(mid, adam_steps=50, lbfgs_steps=20)
+    res = fit.fit_midlines(mid)  # the default fit: the program the fit tests trace (diffgait._aot keeps it)
     gif = tmp_path / "fit.gif"
     plot.animate_fit(res, gif, max_frames=15)
     n, size, _, _ = _frames(gif)
