@@ -342,7 +342,7 @@ def _check_wave(wavelength, floor: float, why: str, name: str, what: str, factor
         effect = ("would play an aliased, longer wave" if joints == "rays" else
                   "cannot follow it (a link longer than half a wave cuts across its crests)")
         raise ValueError(f"{what} {low * factor:g}{unit} is shorter than {why} ({floor * 1e3:g} mm): the {joints} of "
-                         f"{name} {effect}; give at least {floor * factor:g}{unit}")
+                         f"{name} {effect}; give at least {floor * factor:g}{unit or (' mm' if factor == 1e3 else '')}")
 
 
 def check_wavelength(preset, wavelength, what: str = "wavelength =", *, factor: float = 1e3, unit: str = " mm") -> None:
