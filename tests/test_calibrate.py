@@ -140,6 +140,14 @@ def test_traced_fin_coefficients_give_the_robots_own_figures():
     assert float(static.thrust) != pytest.approx(float(hydro.performance_fn(KF, g)(0.1).thrust), rel=1e-3)  # C_T counts
 
 
+def test_trials_the_parameters_do_not_move_are_not_informative():
+    # the thrust at rest does not see the body's drag area
+    rows, logs = _truth_log_predictions(("speed", "thrust"))
+    data = _data(_rows(("thrust",)), logs[:, 1:], ("thrust",))
+    with pytest.raises(ValueError, match=r"0 informative trial\(s\) for 1 parameters \(drag_area_mm2\)"):
+        calibrate.fit(KF, data, names=("drag_area_mm2",))
+
+
 def test_params_are_checked_against_the_model():
     assert calibrate.parameters("fin", "drag_area_mm2") == ("drag_area_mm2",)
     with pytest.raises(ValueError, match=r"'multibody_added_mass' is not a coefficient of the fin model \(a multibody"):
