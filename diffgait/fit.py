@@ -44,6 +44,7 @@ cycle-to-cycle variation of the real motion.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import NamedTuple
 
@@ -225,6 +226,7 @@ class _Raw(NamedTuple):
     offset: jax.Array
 
 
+@functools.partial(jax.jit, static_argnames=("harmonics", "backward"))
 def _natural(raw: _Raw, scale, harmonics, backward) -> WaveParams:
     amp, f0, T = scale
     return WaveParams(envelope=amp * raw.envelope, wavenumber=raw.wavenumber, frequency=f0 + raw.dfreq / T,
@@ -232,6 +234,7 @@ def _natural(raw: _Raw, scale, harmonics, backward) -> WaveParams:
                       harmonics=harmonics, backward=backward)
 
 
+@jax.jit
 def _raw(p: WaveParams, scale) -> _Raw:
     amp, f0, T = scale
     return _Raw(envelope=p.envelope / amp, wavenumber=p.wavenumber, dfreq=(p.frequency - f0) * T,
@@ -416,7 +419,7 @@ def fit_midlines(mid: _pre.Midlines, *, harmonics: int = 3, envelope_degree: int
                                    static=repr(statics))
     final = np.asarray(final)
     best = int(np.nanargmin(np.where(np.isfinite(final), final, np.inf)))
-    zb = jax.tree_util.tree_map(lambda a: a[best], z)
+    zb = jax.tree_util.tree_map(lambda a: jnp.asarray(np.asarray(a)[best]), z)
     p = _natural(zb, scale, p0.harmonics, p0.backward)
     stats = _statistics(p, mid)
     stats["loss_per_start"] = final

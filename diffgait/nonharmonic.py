@@ -50,6 +50,7 @@ which depends on m only (not on T). At ``m = 1`` (``c3 = 0``, ``c2 = -4``) this 
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
@@ -201,6 +202,7 @@ def harmonic_coefficients(m, n_harmonics: int):
     return _harmonic_coefficients(m, n_harmonics)
 
 
+@functools.partial(jax.jit, static_argnames=("n_harmonics",))  # one program, not an eager op per line
 def _harmonic_coefficients(m, n_harmonics: int):
     """``harmonic_coefficients`` of an m and a count already checked (a validated gait)."""
     n_harmonics = int(n_harmonics)
