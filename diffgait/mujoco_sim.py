@@ -119,6 +119,7 @@ __all__ = [
     "servo_gains",
     "joint_targets",
     "simulate",
+    "run_trials",
 ]
 
 FLUIDCOEF = (0.5, 0.02, 1.5, 1.0, 1.0)
@@ -702,6 +703,32 @@ def simulate(body, harmonics, frequency, *, seconds: float | None = None, min_cy
                                         "com_m": com, "segment_com_m": xipos[:k + 1], "target_rad": target[:k + 1],
                                         "actuator_force": force[:k + 1]})
     return result
+
+
+def run_trials(body, runs, *, seconds: float | None = None, progress=None, **options) -> tuple[MujocoResult, ...]:
+    """Swim ``body`` once per run, as ``simulate`` does: a rehearsal of a plan of tank trials.
+
+    ``runs``: a sequence of ``(harmonics, frequency)`` (``chain.JointHarmonics``, Hz), one per
+    trial. Every run's size is checked (``check_size``) before the first starts, so a plan with
+    one run too long for the machine runs none. Each run starts from rest, ramps in over one
+    period, settles and measures over its last ``average_cycles`` periods, stopping once settled
+    or at ``seconds`` (default ``simulate``'s). ``progress(i, result)`` is called after run ``i``.
+    ``**options``: ``simulate``'s other keywords (``strict``, ``timestep``, ``torque_limit``, ...).
+    Returns one ``MujocoResult`` per run, in order.
+    """
+    runs = list(runs)
+    if not runs:
+        raise ValueError("no runs to simulate: give at least one (harmonics, frequency)")
+    n_joints = _geometry(body)[0].size - 1
+    for harmonics, frequency in runs:
+        check_size(frequency, seconds, n_joints, options.get("timestep"), options.get("servo_hz", SERVO_HZ))
+    out = []
+    for i, (harmonics, frequency) in enumerate(runs):
+        result = simulate(body, harmonics, frequency, seconds=seconds, **options)
+        out.append(result)
+        if progress is not None:
+            progress(i, result)
+    return tuple(out)
 
 
 def _segment_velocities(qpos, qvel, lengths):

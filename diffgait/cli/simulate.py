@@ -1,4 +1,8 @@
-"""``diffgait simulate``: a serial robot swimming in an independent engine (MuJoCo), playing a gait."""
+"""``diffgait simulate``: a serial robot swimming in an independent engine (MuJoCo), playing a gait.
+
+With ``--trials plan.csv --out trials.csv`` it rehearses a plan of tank trials: each row's gait
+swum in MuJoCo, the measured columns (speed, heading rate, mechanical power) written into a
+trials file that ``diffgait calibrate --trials`` reads (``diffgait.design``)."""
 
 from __future__ import annotations
 
@@ -28,6 +32,11 @@ def register(sub) -> None:
     p.add_argument("--strict", action="store_true",
                    help="a servo that cannot track the table, or a run that does not settle, is an error")
     p.add_argument("--json", action="store_true", help="print JSON instead of the table")
+    p.add_argument("--trials", default=None, metavar="PLAN.csv",
+                   help="rehearse a plan: swim each row's gait (a trials file's gait columns; 'diffgait suggest' "
+                        "writes one) and write the measured columns to --out (MuJoCo only)")
+    p.add_argument("--out", default=None, metavar="TRIALS.csv",
+                   help="with --trials: the trials file to write (speed_m_s, heading_rate_rad_s, power_w filled in)")
     add_animate_option(p, "the robot swimming (multibody engine: its path and recoil)")
     p.set_defaults(run=run)
 
@@ -37,6 +46,8 @@ def run(args) -> int:
 
     from diffgait import multibody
 
+    if args.trials is not None or args.out is not None:
+        return _rehearse(args)
     _common.check_writable(args.mjcf, "--mjcf")
     if args.animate:
         from diffgait import plot
@@ -99,4 +110,72 @@ def run(args) -> int:
                   + ("" if doc["converged"] else " (not settled)"))]
     width = max(len(k) for k, _ in rows)
     sys.stdout.write("".join(f"{k:<{width}}  {v}\n" for k, v in rows))
+    return 0
+
+
+_GAIT_OPTIONS = (("--m", "m"), ("--harmonics", "harmonics"), ("--frequency", "frequency"),
+                 ("--wavelength", "wavelength"), ("--nodal-point-mm", "nodal_point_mm"),
+                 ("--envelope-scale", "envelope_scale"))
+
+
+def _rehearse(args) -> int:
+    """``simulate --trials PLAN --out TRIALS``: every row of the plan swum in MuJoCo."""
+    from pathlib import Path
+
+    if args.trials is None:
+        raise _common.UsageError("--out writes a rehearsed plan's trials file: give --trials PLAN.csv too")
+    if args.out is None:
+        raise _common.UsageError("give --out TRIALS.csv, the trials file the rehearsal writes")
+    if args.engine != "mujoco":
+        raise _common.UsageError("--trials rehearses a plan in MuJoCo (the robot's stand-in): give --engine mujoco")
+    given = [o for o, k in _GAIT_OPTIONS if getattr(args, k) is not None] + (["--backward"] if args.backward else [])
+    given += [o for o, v in (("--mjcf", args.mjcf), ("--animate", args.animate)) if v]
+    if given:
+        raise _common.UsageError(f"--trials takes each gait from the plan's rows; it takes no {', '.join(given)}")
+    if Path(args.out).resolve() == Path(args.trials).resolve():
+        raise _common.UsageError(f"--out {args.out} is the plan itself; write the trials elsewhere")
+    _common.check_writable(args.out, "--out")
+    from diffgait import calibrate, design, mujoco_sim, multibody
+
+    plan = design.read_plan(args.trials)
+    preset = _common.robot_of(args)
+    body = multibody.preset_body(preset)  # a fin robot cannot swim in MuJoCo: one line
+    mujoco_sim.check_available()
+    gaits = calibrate.check_trials(preset, plan.trials, "multibody", args.angle)
+    runs = [(multibody.gait_harmonics(preset, g, args.angle), float(g.frequency)) for g in gaits]
+    if plan.replaced:
+        print(f"diffgait: warning: {plan.replaced} row(s) of {args.trials} had measured values; the rehearsal's "
+              "replace them", file=sys.stderr)
+    labels = [t.label for t in plan.trials.trials]
+
+    def progress(i, r):
+        print(f"diffgait: {labels[i]} ({i + 1}/{len(runs)}): {r.speed:.4g} m/s, {r.heading_rate:.3g} rad/s, "
+              f"{r.power:.3g} W, {r.seconds:.3g} s simulated" + ("" if r.converged else " (not settled)"),
+              file=sys.stderr)
+        for w in r.warnings:
+            print(f"diffgait: warning: {labels[i]}: {w}", file=sys.stderr)
+
+    results = mujoco_sim.run_trials(body, runs, seconds=args.seconds, strict=args.strict,
+                                    torque_limit=preset.torque_limit, progress=progress)
+    text, warnings = design.measured_csv(plan, [(r.speed, r.heading_rate, r.power) for r in results],
+                                         f"--out {args.out}")
+    for w in warnings:
+        print(f"diffgait: warning: {w}", file=sys.stderr)
+    from diffgait._io import atomic_write_text
+
+    atomic_write_text(args.out, text)
+    rows = [{"trial": lab, "speed_m_s": r.speed, "heading_rate_rad_s": r.heading_rate, "power_w": r.power,
+             "power_kind": "mechanical", "converged": bool(r.converged), "seconds": r.seconds,
+             "warnings": list(r.warnings)} for lab, r in zip(labels, results)]
+    if args.json:
+        doc = {"engine": "mujoco", "robot": preset.name, "plan": str(args.trials), "out": str(args.out),
+               "rows": rows, "warnings": warnings}
+        sys.stdout.write(json.dumps(_common.finite_json(doc), allow_nan=False) + "\n")
+        return 0
+    width = max(len(r["trial"]) for r in rows)
+    lines = [f"{'trial':<{width}}  {'speed m/s':>10}  {'heading rad/s':>13}  {'power W':>9}  simulated"]
+    lines += [f"{r['trial']:<{width}}  {r['speed_m_s']:>10.4g}  {r['heading_rate_rad_s']:>13.3g}  {r['power_w']:>9.3g}  "
+              f"{r['seconds']:.3g} s" + ("" if r["converged"] else " (not settled)") for r in rows]
+    lines.append(f"wrote {args.out} ({len(rows)} trials, MuJoCo as the robot): diffgait calibrate --trials {args.out}")
+    sys.stdout.write("\n".join(lines) + "\n")
     return 0
