@@ -63,6 +63,9 @@ FIELDS = {"fin_normal_coefficient": ("fin_normal_coefficient", 1.0), "fin_tangen
 START_IF_ZERO = {"fin_tangential_coefficient": 0.01, "multibody_tangential_drag": 0.01, "multibody_edge_flux": 0.5}
 """Where a fit starts a coefficient that the robot file sets to 0 (its log must be finite)."""
 ITERATIONS = 40
+BYTES_PER_TRIAL = {"fin": 8e6, "multibody": 2e6}
+"""Memory the compiled model and its Jacobian take per trial (measured: 6.4 MB for knifefish8's
+fin, 0.5 MB for carangiform4's free body on speed alone, a towed thrust about doubling it)."""
 BOOTSTRAP = 40
 """Refits of the parametric bootstrap where the Laplace interval is poor."""
 POOR = 0.25
@@ -398,6 +401,10 @@ def fit(preset, data: trials_mod.Trials, *, names=None, angle: str = "paper", it
     if len(data.trials) < len(names):
         raise ValueError(f"{len(data.trials)} trials for {len(names)} parameters ({', '.join(names)}): the parameters "
                          f"are not identifiable; give --params with at most {len(data.trials)} of them, or more trials")
+    from diffgait import _budget
+
+    _budget.check_memory("calibrate: the model and its Jacobian over every trial at once", len(data.trials),
+                         BYTES_PER_TRIAL[model], "trials")
     evaluate = _prepared(preset, model, names, quantities, angle, data.source,
                          tuple(dataclasses.replace(t, measured=(), sd=()) for t in data.trials))
     y, sd, raw, use = _transformed(data, quantities)

@@ -148,6 +148,15 @@ def test_trials_the_parameters_do_not_move_are_not_informative():
         calibrate.fit(KF, data, names=("drag_area_mm2",))
 
 
+def test_more_trials_than_the_memory_holds_are_refused_saying_what_fits(monkeypatch):
+    from diffgait import _budget
+
+    monkeypatch.setattr(_budget, "available_memory", lambda: 100_000_000)  # 100 MB free: 6 trials fit
+    data = _data(_rows(("speed",), GAITS * 3), np.log(np.full((18, 1), 0.1)), ("speed",))
+    with pytest.raises(ValueError, match=r"18 trials need about 144 MB.*at most about 6 trials fit"):
+        calibrate.fit(KF, data, names=("drag_area_mm2",))
+
+
 def test_params_are_checked_against_the_model():
     assert calibrate.parameters("fin", "drag_area_mm2") == ("drag_area_mm2",)
     with pytest.raises(ValueError, match=r"'multibody_added_mass' is not a coefficient of the fin model \(a multibody"):
