@@ -737,7 +737,8 @@ def cost_of_transport(perf: Performance, mass):
     return jnp.where(u > 0, perf.power / (mass * GRAVITY * jnp.where(u > 0, u, 1.0)), jnp.inf)
 
 
-def objective(name: str, preset, params: gaits.GaitParams, *, model: str | None = None, speed=None):
+def objective(name: str, preset, params: gaits.GaitParams, *, model: str | None = None, speed=None,
+              coefficients: Coefficients | None = None):
     """A scalar figure of merit for an optimiser or a sweep; larger is better.
 
     Args:
@@ -749,6 +750,8 @@ def objective(name: str, preset, params: gaits.GaitParams, *, model: str | None 
       params: a ``gaits.GaitParams``; its leaves may be traced (jit, vmap, grad).
       model: ``"reactive"``, ``"fin"``, ``"multibody"`` (a serial body swimming free,
         ``diffgait.multibody.gait_objective``) or None (``default_model``).
+      coefficients: the fin model's water coefficients instead of the robot's (possibly traced,
+        ``Coefficients``; the reactive model takes its drag from them).
 
     Fixed resolution (``TIME_SAMPLES``, ``SUBDIVISIONS``), no Python loop under jit.
     """
@@ -758,12 +761,12 @@ def objective(name: str, preset, params: gaits.GaitParams, *, model: str | None 
         from diffgait import multibody
 
         return multibody.gait_objective(name, preset, params, speed=speed)
-    at = performance_fn(preset, params, model=model)
+    at = performance_fn(preset, params, model=model, coefficients=coefficients)
     if name == "thrust":
         u = preset.nominal_speed if speed is None else speed
         check_speed(u)
         return at(u).thrust
-    u = self_propelled_speed_of(at, preset)
+    u = self_propelled_speed_of(at, preset, coefficients)
     if name == "speed":
         return u
     if name == "cost_of_transport":  # minus P / (M g U): larger is better, U floored at 1 mm/s

@@ -1500,19 +1500,23 @@ def swim_gait(preset, params, angle: str = "paper", **options) -> SwimResult:
     return swim(preset_body(preset), gait_harmonics(preset, params, angle), params.frequency, **options)
 
 
-def gait_objective(name: str, preset, params, *, speed=None, angle: str = "paper", unconverged=None):
+def gait_objective(name: str, preset, params, *, speed=None, angle: str = "paper", unconverged=None,
+                   fluid: Fluid | None = None):
     """A figure of merit of a serial robot's gait in the free-swimming model (larger is better):
     ``speed`` (m/s, steady free swimming), ``efficiency`` (Froude), ``cost_of_transport``
     (minus P / (m g U), U floored at 1 mm/s) or ``thrust`` (N, towed at ``speed``, default the
     robot's nominal speed, no recoil). Traceable in the gait's leaves. ``unconverged``: what a
     swimming figure is where the periodic steady state was not reached (``SwimResult.ok``
-    False; a sweep passes NaN so that the point gives no number); None keeps the figure."""
+    False; a sweep passes NaN so that the point gives no number); None keeps the figure.
+    ``fluid``: the coefficients (default ``Fluid()``; its leaves may be traced)."""
+    fluid = Fluid() if fluid is None else fluid
     if name not in OBJECTIVES:
         raise ValueError(f"unknown objective {name!r} for the multibody model; known: {', '.join(OBJECTIVES)}")
     if name == "thrust":
         u = preset.nominal_speed if speed is None else speed
-        return towed(preset_body(preset), gait_harmonics(preset, params, angle), params.frequency, u).thrust
-    res = swim_gait(preset, params, angle)
+        return towed(preset_body(preset), gait_harmonics(preset, params, angle), params.frequency, u,
+                     fluid=fluid).thrust
+    res = swim_gait(preset, params, angle, fluid=fluid)
     if name == "speed":
         value = res.speed
     elif name == "efficiency":

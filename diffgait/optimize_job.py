@@ -19,6 +19,7 @@ defaults are ``JobConfig``'s fields; lengths in mm, frequencies in Hz, power in 
     speed_m_s = 0.0              power_budget_w = 0.5
     penalty_weight = 100.0       constraint_tolerance = 0.01   samples = 64
     fit_target = "fish.json"     fit_weight = 1.0
+    robust = false               robust_samples = 16   # see below
 
 ``fit_target`` is a joint-angle table written by ``diffgait gait`` (JSON with ``time_s`` and
 ``angles_deg``, or its CSV); the fit term ``fit_weight * sum (theta - target)^2 / sum target^2``
@@ -26,6 +27,16 @@ keeps the gait near it. Unknown keys and wrong types are one-line errors. ``wave
 to ``"gated"`` (a soft count of up to ``harmonics`` terms) on parallel rays and to
 ``"nonharmonic"`` (exactly ``harmonics`` terms) on a preset with a serial chain; ``harmonics``
 to 5 for the gated count and 3 (the paper's three components) for a fixed one.
+
+``robust = true`` (``--robust``) optimises the mean of the objective over ``robust_samples``
+(``--samples``, 2 to 256) sets of water coefficients drawn with the job's seed: from the
+calibration's posterior (Gaussian in the log coefficients, ``[calibration]``) where the robot is
+calibrated on the model in use, else log-uniform within ``ROBUST_FACTOR`` (2) either way of each
+coefficient the calibration would fit (robot files carry no coefficient ranges; a coefficient at 0
+stays 0). The samples are vmapped inside the loss; the report's ``robust`` section gives, for the
+robust optimum and for the ordinary run's optimum (run too), the mean, the 10th percentile and
+the standard deviation over the same draws (``robust_report``). Fin and free-swimming models
+only (the reactive model has no coefficient a calibration fits); not for a manoeuvre.
 
 The objective enters the loss divided by the baseline's magnitude, so one learning rate suits
 every objective and preset; the harmonic cost is in the same units (a fraction of the
@@ -53,7 +64,8 @@ import numpy as np
 
 from diffgait import _io, gaits, losses, manoeuvre, nonharmonic, optimize, robots, waves
 
-__all__ = ["JobConfig", "load_config", "build_problem", "run_job", "write_outputs", "summary_table", "objective_label",
+__all__ = ["JobConfig", "load_config", "build_problem", "run_job", "RobustDraws", "robust_draws", "robust_objective",
+           "ROBUST_FACTOR", "write_outputs", "summary_table", "objective_label",
            "checkpoint_exists", "finite_json", "OBJECTIVE_UNITS", "MINIMISED"]
 
 OBJECTIVE_UNITS = {"speed": "m/s", "thrust": "N", "efficiency": "", "cost_of_transport": "",
@@ -64,11 +76,16 @@ ROUND_OFF = 1e-9
 MINIMISED = ("cost_of_transport", "force", "hover")
 """Objectives reported as the loss they minimise (the optimiser maximises minus it)."""
 LIMITS = {"steps": (0, 10_000_000), "starts": (1, 256), "checkpoint_every": (1, 100_000), "harmonics": (1, 64),
-          "samples": (8, 4096)}
+          "samples": (8, 4096), "robust_samples": (2, 256)}
 """Bounds on the job's counts: beyond them a run exhausts memory or takes days on a workstation."""
 LIMIT_WHY = {"steps": " (longer runs: resume a --checkpoint in pieces)",
              "starts": " (each start holds its own copy of the problem in memory)",
-             "samples": " (instants per period of the constraint check)"}
+             "samples": " (instants per period of the constraint check)",
+             "robust_samples": " (coefficient sets of a robust job: each is one more objective per step)"}
+ROBUST_FACTOR = 2.0
+"""An uncalibrated robot's robust draws: log-uniform within this factor either way of each coefficient."""
+ROBUST_PERCENTILE = 10.0
+"""The robust report's low tail: this percentile of the objective over the draws."""
 
 
 _MANOEUVRE_KEYS = {"speed": "speed_m_s", "turn": "turn", "required_thrust": "required_thrust_n",
@@ -118,6 +135,8 @@ class JobConfig:
     nodal_point: bool | None = None
     nodal_point_mm: float | None = None
     compare_m1: bool = True
+    robust: bool = False
+    robust_samples: int = 16
 
     def __post_init__(self):
         from diffgait import hydro
@@ -131,6 +150,9 @@ class JobConfig:
             raise ValueError(f"unknown objective {self.objective!r}; known objectives: {', '.join(known)}")
         if self.objective in manoeuvre.MANOEUVRES:
             self.manoeuvre()  # validates the targets
+            if self.robust:
+                raise ValueError(f"robust = true averages {', '.join(hydro.OBJECTIVES)} over the water coefficients; "
+                                 f"a manoeuvre ({self.objective}) is not one of them: drop robust or the manoeuvre")
         if self.nodal_point_mm is not None and not math.isfinite(self.nodal_point_mm):
             raise ValueError(f"nodal_point_mm = {self.nodal_point_mm} must be a finite number (mm from the first ray)")
         if self.m_fixed is not None:
@@ -338,7 +360,16 @@ def _build_problem(config: JobConfig):
     if man is not None and free and man.name != "turn":
         raise ValueError(f"the {man.name} manoeuvre aims the mean force of a fin; robot {preset.name!r} swims free "
                          "(its steady mean force is zero): turn it instead")
-    if man is None:
+    if man is None and config.robust:
+        draws = robust_draws(preset, model or hydro.default_model(preset), config.robust_samples, config.seed)
+        _check_robust_size(preset, draws, config.starts)
+        per_draw = robust_objective(config, preset, draws)
+
+        def objective(p):  # the mean over the draws (vmapped in per_draw)
+            return jnp.mean(per_draw(p))
+
+        objective.robust = (draws, per_draw)
+    elif man is None:
         @jax.jit  # traced inside the loop anyway; jitted, the eager evaluations are fast too
         def objective(p):
             return hydro.objective(name, preset, p, model=model, speed=speed)
@@ -399,6 +430,141 @@ def _build_problem(config: JobConfig):
         harmonic_cost=config.harmonic_cost, angle=config.angle, samples=config.samples, power_fn=power_fn,
         joint_angles=_joint_angles(preset, config.angle), torque_fn=torque_fn)
     return preset, problem, baseline, base_value
+
+
+# ----------------------------------------------------------------------------- robust
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class RobustDraws:
+    """The water coefficients a robust job averages over.
+
+    ``keys``: the ``[hydro]`` keys drawn; ``fields``: their ``Preset`` fields; ``center``: the
+    robot file's values (SI); ``values``: (K, p) the draws (SI); ``source``: ``"calibration"``
+    (the posterior) or ``"default"`` (log-uniform within ``ROBUST_FACTOR``); ``note``: where the
+    spread came from, in words.
+    """
+
+    model: str
+    keys: tuple[str, ...]
+    fields: tuple[str, ...]
+    center: tuple[float, ...]
+    values: np.ndarray
+    source: str
+    note: str
+
+
+def robust_draws(preset, model: str, samples: int, seed: int) -> RobustDraws:
+    """``samples`` sets of the model's water coefficients for a robust job (module doc), drawn
+    with ``seed``: the calibration's posterior ``exp(log c + L z)`` (``L L^T`` the log covariance,
+    z standard normal) where the robot is calibrated on ``model``, else ``c 2^u`` with u uniform on
+    [-1, 1] (``ROBUST_FACTOR``). ``ValueError`` for the reactive model (nothing to draw)."""
+    from diffgait import calibrate
+
+    if model not in calibrate.MODELS:
+        raise ValueError(f"--robust draws the water coefficients of the {' or '.join(calibrate.MODELS)} model; robot "
+                         f"{preset.name!r} runs the {model} model, which has none a calibration fits: give --model fin"
+                         if preset.kind == "parallel" else
+                         f"--robust draws the water coefficients of the {' or '.join(calibrate.MODELS)} model; robot "
+                         f"{preset.name!r} runs the {model} model, which has none a calibration fits")
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed) & 0xFFFFFFFFFFFFFFFF, 0x0B0057]))
+    cal = preset.calibration
+    if cal is not None and cal.model == model:
+        keys = tuple(cal.parameters)
+        fields = tuple(calibrate.FIELDS[k][0] for k in keys)
+        center = np.array([float(getattr(preset, f)) for f in fields])
+        w, v = np.linalg.eigh(0.5 * (cal.covariance() + cal.covariance().T))
+        root = v * np.sqrt(np.clip(w, 0.0, None))  # root @ root.T = the covariance
+        z = rng.standard_normal((samples, len(keys)))
+        values = center * np.exp(z @ root.T)
+        held = [k for k in calibrate.DEFAULTS[model] if k not in keys]
+        note = (f"the calibration's posterior (Gaussian in the log coefficients; {cal.trials} trials in "
+                f"{cal.source})" + (f"; {', '.join(held)} held at the robot file's values (not fitted)" if held else ""))
+        source = "calibration"
+    else:
+        keys = tuple(calibrate.DEFAULTS[model])
+        fields = tuple(calibrate.FIELDS[k][0] for k in keys)
+        center = np.array([float(getattr(preset, f)) for f in fields])
+        u = rng.uniform(-1.0, 1.0, (samples, len(keys)))
+        values = center * ROBUST_FACTOR ** u
+        why = ("not calibrated" if cal is None else f"calibrated on the {cal.model} model, not the {model} model "
+               "this job runs")
+        zero = [k for k, c in zip(keys, center) if c == 0]
+        note = (f"the default spread (the robot is {why}; robot files give no coefficient ranges): log-uniform "
+                f"within a factor {ROBUST_FACTOR:g} either way of each [hydro] value of {', '.join(keys)}"
+                + (f"; {', '.join(zero)} is 0 in the robot file and stays 0" if zero else ""))
+        source = "default"
+    return RobustDraws(model, keys, fields, tuple(float(c) for c in center), values, source, note)
+
+
+def _check_robust_size(preset, draws: RobustDraws, starts: int) -> None:
+    """Refuse draws x starts whose evaluations (and their gradients) would not fit in memory."""
+    from diffgait import _budget, hydro
+
+    if draws.model == "fin":
+        cells = max(len(preset.ray_positions) - 1, 1) * hydro.SUBDIVISIONS
+        each = 8.0 * hydro.TIME_SAMPLES * cells * 32  # the loads' arrays, forward and backward
+    else:
+        from diffgait import chain
+
+        each = 8.0 * 256 * (len(chain.preset_joint_names(preset)) + 2) * 256  # the periodic solve's steps
+    _budget.check_memory(f"--samples {len(draws.values)} x --starts {starts}", len(draws.values) * starts, each,
+                         "coefficient sets x starts")
+
+
+def robust_objective(config: JobConfig, preset, draws: RobustDraws):
+    """``p -> (K,)``: the job's objective at gait ``p`` with each drawn set of coefficients
+    (vmapped over the draws; jitted). At a row equal to ``draws.center`` it is the robot's own."""
+    from diffgait import calibrate, hydro, multibody
+
+    rows = jnp.asarray(draws.values)
+    name, speed = config.objective, config.speed_m_s
+
+    def one(p, row):
+        values = {f: row[i] for i, f in enumerate(draws.fields)}
+        if draws.model == "fin":
+            return hydro.objective(name, preset, p, model="fin", speed=speed,
+                                   coefficients=calibrate.fin_coefficients(preset, values))
+        return multibody.gait_objective(name, preset, p, speed=speed, fluid=calibrate.preset_fluid(preset, values))
+
+    @jax.jit
+    def per_draw(p):
+        return jax.vmap(lambda row: one(p, row))(rows)
+
+    return per_draw
+
+
+def robust_summary(values) -> dict:
+    """Mean, ``ROBUST_PERCENTILE``th percentile (the low tail of a maximised objective) and
+    standard deviation of the objective over the draws; ``values`` (K,)."""
+    v = np.asarray(values, dtype=float)
+    return {"mean": float(np.mean(v)), "p10": float(np.percentile(v, ROBUST_PERCENTILE)),
+            "sd": float(np.std(v)), "min": float(np.min(v)), "max": float(np.max(v)),
+            "finite": bool(np.all(np.isfinite(v)))}
+
+
+def robust_report(config: JobConfig, problem, final, nominal_final) -> dict:
+    """The JSON ``robust`` section: the draws' source and the robust and nominal optima's
+    statistics over the same draws (common random numbers)."""
+    draws, per_draw = problem.objective.robust
+    return {
+        "samples": int(len(draws.values)),
+        "seed": config.seed,
+        "model": draws.model,
+        "spread_source": draws.source,
+        "spread": draws.note,
+        "coefficients": {k: {"robot_file": c * _key_unit(k), "draws": (draws.values[:, i] * _key_unit(k)).tolist()}
+                         for i, (k, c) in enumerate(zip(draws.keys, draws.center))},
+        "robust_optimum": robust_summary(per_draw(final)),
+        "nominal_optimum": robust_summary(per_draw(nominal_final)),
+        "percentile": ROBUST_PERCENTILE,
+    }
+
+
+def _key_unit(key: str) -> float:
+    from diffgait import calibrate
+
+    return calibrate.FIELDS[key][1]
 
 
 # ----------------------------------------------------------------------------- report
@@ -508,8 +674,10 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
 
     preset, problem, baseline, base_value = build_problem(config)
     start = problem.space.from_gait(baseline)
+    # a robust job's settings are in it (its loop is another program); an ordinary job's as before
     fingerprint = {"diffgait_version": diffgait.__version__, "preset": preset.name, "robot": preset.fingerprint,
-                   "config": {k: v for k, v in dataclasses.asdict(config).items() if k != "steps"}}
+                   "config": {k: v for k, v in dataclasses.asdict(config).items()
+                              if k != "steps" and (config.robust or not k.startswith("robust"))}}
     result = optimize.optimise(problem, start, steps=config.steps, starts=config.starts, seed=config.seed,
                                optimizer=config.optimizer, learning_rate=config.learning_rate,
                                init_scale=config.init_scale, chunk=config.checkpoint_every, checkpoint=checkpoint,
@@ -562,6 +730,12 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
         "config": {**{k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(config).items()},
                    "waveform": resolved_waveform(config), "harmonics": resolved_harmonics(config)},
     }
+    if config.robust:
+        # the ordinary run's optimum, evaluated over the same draws
+        nominal = run_job(dataclasses.replace(config, robust=False), progress=progress)
+        doc["robust"] = robust_report(config, problem, final, nominal["final"])
+        doc["robust"]["nominal_run"] = {"objective": nominal["json"]["optimised"]["objective"],
+                                        "params": nominal["json"]["optimised"]["params"]}
     man = config.manoeuvre()
     if man is not None:
         model = config.model
@@ -608,6 +782,8 @@ def objective_label(config: JobConfig, preset, free: bool) -> str:
     else:
         text = (f"minimise the force miss |F - F*|^2 / |F*|^2 plus {man.power_weight:g} x the power over the "
                 "baseline's (dimensionless)")
+    if config.robust:
+        text += f", averaged over {config.robust_samples} drawn sets of water coefficients"
     return text
 
 
@@ -648,6 +824,15 @@ def summary_table(doc: dict) -> str:
             cmp = "at least" if r["required"] else "above"
             lines.append(f"  {r['what']} {r['value']:.4g} {r['unit']} ({cmp} {r['required']:.4g} {r['unit']} asked): "
                          f"{'met' if r['met'] else 'NOT met'}")
+    if "robust" in doc:
+        r = doc["robust"]
+        lines.append(f"robust over {r['samples']} coefficient sets, seed {r['seed']}: {r['spread']}")
+        lo = "worst 10 %"
+        lines.append(f"{'':16s} {'mean':>11s} {lo:>11s} {'spread sd':>11s}")
+        for name, key in (("robust optimum", "robust_optimum"), ("nominal optimum", "nominal_optimum")):
+            st = r[key]
+            # a minimised objective is shown as its loss: its worst tail is the high one
+            lines.append(f"{name:16s} {sign * st['mean']:11.5g} {sign * st['p10']:11.5g} {st['sd']:11.5g}")
     if "from_m" in doc:
         fm = doc["from_m"]
         share = (f" ({fm['share_note']})" if fm["share"] is None

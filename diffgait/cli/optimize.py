@@ -35,6 +35,13 @@ def register(sub) -> None:
     p.add_argument("--steps", type=int, default=None, metavar="N", help="optimiser steps (default 200)")
     p.add_argument("--starts", type=int, default=None, metavar="K", help="parallel seeded starts (default 4)")
     p.add_argument("--seed", type=int, default=None, metavar="S", help="PRNG seed of the starts (default 0)")
+    r = p.add_argument_group("robust (the mean over drawn water coefficients)")
+    r.add_argument("--robust", action="store_true", default=None,
+                   help="optimise the mean of the objective over coefficient sets drawn from the calibration's "
+                        "posterior (uncalibrated: within a factor 2 of the robot file's); reports the mean, the 10th "
+                        "percentile and the spread beside the ordinary optimum's")
+    r.add_argument("--samples", type=int, default=None, metavar="K",
+                   help="--robust: coefficient sets drawn with --seed (default 16, 2 to 256)")
     p.add_argument("--config", default=None, metavar="FILE.toml", help="job settings (README: config file format)")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="write result.json, gait.csv (degrees), loss.png and gait.png here")
@@ -78,12 +85,22 @@ def config_of(args):
     if args.preset is not None or args.robot is not None:  # a robot on the command line replaces the file's
         config = dataclasses.replace(config, preset=args.preset, robot=args.robot)
     check_options(args.objective or config.objective, args)
+    robust = args.robust or config.robust
+    if args.samples is not None:
+        low, high = optimize_job.LIMITS["robust_samples"]
+        if not robust:
+            raise _common.UsageError(f"--samples {args.samples} needs --robust (it is the number of coefficient sets "
+                                     "a robust job draws)")
+        if not low <= args.samples <= high:
+            raise _common.UsageError(f"--samples {args.samples} must be a whole number from {low} to {high} "
+                                     "(coefficient sets drawn for --robust; each is one more objective per step)")
     if args.nodal_point_mm is not None and not math.isfinite(args.nodal_point_mm):
         raise _common.UsageError(f"--nodal-point-mm {args.nodal_point_mm} must be a finite number")
     return config.replace(objective=args.objective, steps=args.steps, starts=args.starts, seed=args.seed,
                           turn=args.turn, speed_m_s=args.speed, required_thrust_n=args.required_thrust,
                           target_thrust_n=args.target_thrust, target_lateral_n=args.target_lateral,
-                          target_vertical_n=args.target_vertical, nodal_point_mm=args.nodal_point_mm)
+                          target_vertical_n=args.target_vertical, nodal_point_mm=args.nodal_point_mm,
+                          robust=args.robust, robust_samples=args.samples)
 
 
 def run(args) -> int:
