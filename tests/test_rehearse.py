@@ -1,0 +1,89 @@
+"""Rehearsing a plan of tank trials with MuJoCo as the robot (``simulate --trials PLAN --out TRIALS``)."""
+
+import pytest
+
+from diffgait import design, trials
+from diffgait.cli import main
+
+
+
+PLAN = ("# two gaits at 2 Hz (short runs)\n"
+        "trial,frequency_hz,wavelength_mm,envelope_scale,speed_m_s,power_kind\n"
+        "a,2.0,400,1,,\n"
+        "b,2.0,600,0.8,,\n")
+
+
+def test_a_rehearsal_writes_a_trials_file_calibrate_reads(tmp_path, capsys):
+    plan = tmp_path / "plan.csv"
+    plan.write_text(PLAN)
+    out = tmp_path / "trials.csv"
+    assert main(["simulate", "--preset", "carangiform4", "--trials", str(plan), "--out", str(out),
+                 "--seconds", "3", "--json"]) == 0
+    import json
+
+    doc = json.loads(capsys.readouterr().out)
+    data = trials.read(out)  # what calibrate --trials reads
+    assert [t.label for t in data.trials] == ["a", "b"]
+    assert [t.wavelength for t in data.trials] == [0.4, 0.6]
+    assert [t.envelope_scale for t in data.trials] == [1.0, 0.8]
+    assert data.quantities == ("speed", "heading_rate", "power")
+    for t, row in zip(data.trials, doc["rows"]):
+        assert t.power_kind == "mechanical"
+        assert t.value("speed") == pytest.approx(row["speed_m_s"], rel=1e-5) and t.value("speed") > 0
+        assert t.value("power") == pytest.approx(row["power_w"], rel=1e-5)
+        assert row["seconds"] <= 3.0 + 1e-9
+    assert data.trials[0].value("speed") != data.trials[1].value("speed")  # each row its own gait
+
+
+def test_a_fin_robot_is_refused_in_one_line(tmp_path, capsys):
+    plan = tmp_path / "plan.csv"
+    plan.write_text(PLAN)
+    assert main(["simulate", "--preset", "knifefish8", "--trials", str(plan), "--out", str(tmp_path / "t.csv")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not a serial body" in err
+    assert not (tmp_path / "t.csv").exists()
+
+
+@pytest.mark.parametrize("extra, says", [(["--frequency", "1"], "--frequency"), (["--engine", "multibody"], "mujoco"),
+                                         ([], "--out")])
+def test_a_plan_with_a_gait_option_or_no_out_is_refused(tmp_path, capsys, extra, says):
+    plan = tmp_path / "plan.csv"
+    plan.write_text(PLAN)
+    argv = ["simulate", "--preset", "carangiform4", "--trials", str(plan)] + extra
+    argv += [] if says == "--out" else ["--out", str(tmp_path / "t.csv")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and says in err
+
+
+def test_a_plan_is_checked_as_a_trials_file_s_gait_columns():
+    with pytest.raises(ValueError, match=r"plan row 2 \(line 4\), column wavelength_mm: 'abc' is not a number"):
+        design.parse_plan("# c\ntrial,frequency_hz,wavelength_mm\na,1,400\nb,1,abc\n")
+    with pytest.raises(ValueError, match="1 trial row"):
+        design.parse_plan("frequency_hz,wavelength_mm\n1,400\n")
+    with pytest.raises(ValueError, match=r"row 2 \(line 3\): 2 cell\(s\) for the header's 3 columns"):
+        design.parse_plan("frequency_hz,wavelength_mm,m\n1,400,1\n1,400\n")
+    p = design.parse_plan("frequency_hz,wavelength_mm,speed_m_s\n1,400,0.1\n1.5,400,\n")
+    assert p.replaced == 1 and p.header == ("frequency_hz", "wavelength_mm")
+    assert all(t.measured == () for t in p.trials.trials)
+
+
+def test_a_speed_against_the_gait_s_way_is_left_empty():
+    plan = design.parse_plan("trial,frequency_hz,wavelength_mm,backward\nf,1,400,false\nb,1,400,true\n")
+    text, warnings = design.measured_csv(plan, [(0.05, 0.0, 0.01), (0.02, 0.001, -0.003)])
+    data = trials.parse(text)
+    assert data.trials[0].value("speed") == 0.05 and data.trials[1].value("speed") is None
+    assert data.trials[1].value("power") is None and data.trials[1].value("heading_rate") == 0.001
+    assert len(warnings) == 2 and "backward gait swam 0.02 m/s" in warnings[0]
+
+
+def test_every_run_s_size_is_checked_before_the_first_runs():
+    from diffgait import chain, mujoco_sim, multibody, robots
+
+    preset = robots.PRESETS["carangiform4"]
+    body = multibody.preset_body(preset)
+    h = multibody.gait_harmonics(preset, preset.gait_params(), "paper")
+    ran = []
+    with pytest.raises(ValueError, match="Hz needs at least"):
+        mujoco_sim.run_trials(body, [(h, 2.0), (h, 1e-7)], seconds=None, progress=lambda i, r: ran.append(i))
+    assert ran == [] and isinstance(h, chain.JointHarmonics)
