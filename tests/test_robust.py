@@ -1,0 +1,173 @@
+"""``optimize --robust``: the draws (posterior or default spread), the robust objective as the
+mean of the robot's own objective over them, the report's robust and nominal optima, and the
+refusals (bad --samples, a manoeuvre, the reactive model)."""
+
+import dataclasses
+import json
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import diffgait as dg
+from diffgait import calibrate, hydro, optimize, optimize_job, trials
+from diffgait.cli import main
+
+KF = dg.get_preset("knifefish8")
+K = 4
+# few steps, one start: the loop's programs are small; the robust and the ordinary run share them
+CONFIG = optimize_job.JobConfig(preset="knifefish8", robust=True, robust_samples=K, steps=10, starts=1,
+                                checkpoint_every=10)
+
+
+def _run(capsys, *argv):
+    code = main(list(argv))
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+def _one_line(code, err, message):
+    assert code == 2 and err.startswith("diffgait: error: ") and err.count("\n") == 1, err
+    assert message in err, err
+
+
+def _calibrated(preset, cov):
+    """``preset`` with a [calibration] record over the fin's three coefficients (log covariance ``cov``)."""
+    keys = calibrate.DEFAULTS["fin"]
+    robot = dataclasses.replace(preset, fin_tangential_coefficient=0.05)
+    values = tuple(float(getattr(robot, calibrate.FIELDS[k][0])) * calibrate.FIELDS[k][1] for k in keys)
+    cal = trials.Calibration(model="fin", parameters=keys, values=values,
+                             log_covariance=tuple(np.asarray(cov, dtype=float).ravel()), trials=12, dof=9,
+                             residual_sd=(("speed", 0.05),), source="tank.csv", source_sha256="0" * 64)
+    return dataclasses.replace(robot, calibration=cal)
+
+
+# ---- the draws ------------------------------------------------------------------------------
+
+
+def test_a_calibrated_robot_draws_from_the_posterior_gaussian_in_the_log_coefficients():
+    cov = np.array([[0.04, 0.01, -0.005], [0.01, 0.09, 0.0], [-0.005, 0.0, 0.0225]])
+    robot = _calibrated(KF, cov)
+    d = optimize_job.robust_draws(robot, "fin", 256, seed=3)
+    assert d.source == "calibration" and "posterior" in d.note and "tank.csv" in d.note
+    assert d.keys == calibrate.DEFAULTS["fin"] and d.values.shape == (256, 3)
+    logs = np.log(d.values / np.asarray(d.center))
+    # the sample mean within 4 standard errors of 0; the sample covariance within 25 % of the posterior's
+    assert np.all(np.abs(logs.mean(axis=0)) < 4 * np.sqrt(np.diag(cov) / 256))
+    assert np.allclose(np.cov(logs.T), cov, atol=0.25 * np.max(cov))
+    same = optimize_job.robust_draws(robot, "fin", 256, seed=3)
+    other = optimize_job.robust_draws(robot, "fin", 256, seed=4)
+    assert np.array_equal(same.values, d.values) and not np.allclose(other.values, d.values)
+
+
+def test_an_uncalibrated_robot_draws_within_a_factor_2_and_says_so():
+    d = optimize_job.robust_draws(KF, "fin", 64, seed=0)
+    assert d.source == "default"
+    assert "not calibrated" in d.note and f"factor {optimize_job.ROBUST_FACTOR:g}" in d.note
+    assert "fin_tangential_coefficient is 0" in d.note  # the robot file's 0 stays 0, said
+    ratio = d.values / np.where(np.asarray(d.center) == 0, 1.0, d.center)
+    live = np.asarray(d.center) > 0
+    assert np.all(ratio[:, live] >= 0.5) and np.all(ratio[:, live] <= 2.0)
+    assert np.all(d.values[:, ~live] == 0)
+    assert np.min(ratio[:, live]) < 0.6 and np.max(ratio[:, live]) > 1.7  # spread over the range, not one value
+    # a robot calibrated on another model falls back to the default spread, saying why
+    other = dataclasses.replace(_calibrated(KF, np.eye(3) * 0.01), calibration=dataclasses.replace(
+        _calibrated(KF, np.eye(3) * 0.01).calibration, model="multibody"))
+    assert "calibrated on the multibody model" in optimize_job.robust_draws(other, "fin", 4, 0).note
+
+
+def test_the_reactive_model_and_a_manoeuvre_are_refused_for_robust():
+    with pytest.raises(ValueError, match="reactive model.*--model fin"):
+        optimize_job.robust_draws(KF, "reactive", 4, 0)
+    with pytest.raises(ValueError, match="manoeuvre"):
+        optimize_job.JobConfig(objective="turn", robust=True)
+
+
+# ---- the objective ----------------------------------------------------------------------------
+
+
+def test_the_robust_objective_is_the_mean_of_the_robots_own_objective_over_the_draws():
+    _, problem, baseline, base_value = optimize_job.build_problem(CONFIG)
+    draws, per_draw = problem.objective.robust
+    p = KF.gait_params(frequency=1.3, wavelength=0.3)
+    got = np.asarray(per_draw(p))
+    # each draw as a robot of its own, through the ordinary (untraced) objective
+    want = []
+    for row in draws.values:
+        robot = dataclasses.replace(KF, **dict(zip(draws.fields, map(float, row))))
+        want.append(float(hydro.objective("speed", robot, p, model="fin")))
+    np.testing.assert_allclose(got, want, rtol=1e-10)
+    assert float(problem.objective(p)) == pytest.approx(np.mean(want), rel=1e-12)
+    assert base_value == pytest.approx(float(jnp.mean(per_draw(baseline))), rel=1e-12)
+    assert np.std(want) > 0.01 * abs(np.mean(want))  # the draws move the objective
+
+
+def test_a_robust_job_and_an_ordinary_one_never_share_a_program(monkeypatch):
+    keys = []
+
+    class Stop(Exception):
+        pass
+
+    def capture(*args, cache_key=None, **kw):
+        keys.append(cache_key)
+        raise Stop
+
+    monkeypatch.setattr(optimize, "optimise", capture)
+    for robust in (True, False):
+        with pytest.raises(Stop):
+            optimize_job.run_job(dataclasses.replace(CONFIG, robust=robust))
+    with pytest.raises(Stop):
+        optimize_job.run_job(dataclasses.replace(CONFIG, robust_samples=K + 1))
+    assert len(set(keys)) == 3 and "robust_samples" in keys[0] and "robust" not in keys[1]
+
+
+# ---- the report ---------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def job():
+    return optimize_job.run_job(CONFIG)
+
+
+def test_the_report_gives_both_optima_over_the_same_draws(job):
+    doc = job["json"]
+    r = doc["robust"]
+    json.dumps(doc, allow_nan=False)
+    assert r["samples"] == K and r["spread_source"] == "default" and "not calibrated" in r["spread"]
+    _, per_draw = job["problem"].objective.robust
+    for key, params in (("robust_optimum", job["final"]), ("nominal_optimum", None)):
+        st = r[key]
+        if params is not None:
+            v = np.asarray(per_draw(params))
+            assert st["mean"] == pytest.approx(float(np.mean(v))) and st["p10"] == pytest.approx(
+                float(np.percentile(v, 10))) and st["sd"] == pytest.approx(float(np.std(v)))
+        assert st["min"] <= st["p10"] <= st["mean"] <= st["max"] and st["sd"] > 0
+    assert doc["optimised"]["objective"] == pytest.approx(r["robust_optimum"]["mean"])
+    # the robust run maximises the mean over the draws: at its optimum the mean is at least the
+    # ordinary run's (same steps, same start), and so is the low tail here
+    assert r["robust_optimum"]["mean"] >= r["nominal_optimum"]["mean"]
+    assert r["robust_optimum"]["p10"] >= r["nominal_optimum"]["p10"]
+    table = optimize_job.summary_table(doc)
+    assert "robust optimum" in table and "nominal optimum" in table and "not calibrated" in table
+    assert "averaged over 4 drawn sets" in doc["objective_label"]
+
+
+# ---- the command line ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--robust", "--samples", "1"], "--samples 1 must be a whole number from 2 to 256"),
+    (["--robust", "--samples", "257"], "--samples 257 must be a whole number from 2 to 256"),
+    (["--samples", "8"], "--samples 8 needs --robust"),
+    (["--robust", "--objective", "turn"], "manoeuvre"),
+])
+def test_bad_robust_options_are_refused_in_one_line(capsys, argv, message):
+    code, out, err = _run(capsys, "optimize", "--preset", "knifefish8", "--steps", "0", *argv)
+    _one_line(code, err, message)
+
+
+def test_robust_on_the_reactive_model_is_refused_before_any_work(capsys, tmp_path):
+    cfg = tmp_path / "job.toml"
+    cfg.write_text('model = "reactive"\nrobust = true\n')
+    code, out, err = _run(capsys, "optimize", "--preset", "knifefish8", "--config", str(cfg))
+    _one_line(code, err, "reactive model")
