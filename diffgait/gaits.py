@@ -250,6 +250,7 @@ def ray_angles(t, rays: Rays, params: GaitParams, angle: str = "paper"):
     return _ray_angles(t, rays, params, angle)
 
 
+@functools.partial(jax.jit, static_argnames=("angle",))  # one program for a table, not an eager op per line
 def _ray_angles(t, rays: Rays, params: GaitParams, angle: str = "paper"):
     """``ray_angles`` of a gait and rays already checked (``check_gait``): the layers below a
     public entry (the surrogates' kinematics, a preset's joint table) repeat no check."""

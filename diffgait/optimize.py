@@ -542,7 +542,7 @@ class Result:
 
 
 def _take(tree, i):
-    return jax.tree_util.tree_map(lambda a: a[i], tree)
+    return jax.tree_util.tree_map(lambda a: jnp.asarray(np.asarray(a)[i]), tree)  # in numpy: no kernel per leaf
 
 
 def optimise(problem: Problem, start: RawParams, *, steps: int = 200, starts: int = 4, seed: int = 0,
