@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import diffgait as dg
-from diffgait import calibrate, hydro, optimize, optimize_job, trials
+from diffgait import _budget, calibrate, hydro, optimize, optimize_job, trials
 from diffgait.cli import main
 
 KF = dg.get_preset("knifefish8")
@@ -81,6 +81,12 @@ def test_the_reactive_model_and_a_manoeuvre_are_refused_for_robust():
         optimize_job.robust_draws(KF, "reactive", 4, 0)
     with pytest.raises(ValueError, match="manoeuvre"):
         optimize_job.JobConfig(objective="turn", robust=True)
+
+
+def test_draws_times_starts_beyond_the_memory_are_refused_before_any_work(monkeypatch):
+    monkeypatch.setattr(_budget, "available_memory", lambda: 1 << 24)
+    with pytest.raises(ValueError, match=r"--samples 256 x --starts 256: .* at most about [\d,]+ coefficient sets"):
+        optimize_job.build_problem(dataclasses.replace(CONFIG, robust_samples=256, starts=256))
 
 
 # ---- the objective ----------------------------------------------------------------------------
