@@ -489,7 +489,9 @@ def fit(preset, data: trials_mod.Trials, *, names=None, angle: str = "paper", it
         rng = np.random.default_rng(0)  # reproducible: the same trials give the same intervals
         spread = np.where(use, 1.0 / np.where(w > 0, w, 1.0), 0.0)
         draws = []
-        for _ in range(int(bootstrap)):
+        estimate = _budget.Estimate("calibrate: the bootstrap's refits")  # said once, if over a minute
+        for b in range(int(bootstrap)):
+            estimate.update(b, int(bootstrap))
             # noise at the trials' scatter, widened by t / z where that was estimated (as the Laplace quantile is)
             y_b = pred + spread * rng.standard_normal(pred.shape) * (quantile / Z95 if estimated else 1.0)
             th_b, *_ = _lm(evaluate, theta, y_b, w, 10)
