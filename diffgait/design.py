@@ -27,7 +27,7 @@ as ``diffgait calibrate --trials`` reads it.
   ``j`` of a candidate's log speed in the log coefficients and the fit's speed scatter
   ``sigma``: ``C' = C - C j j^T C / (sigma^2 + j^T C j)`` (Sherman-Morrison); the candidate that
   most lowers ``g^T C' g`` (``g`` the optimum's Jacobian) is taken, greedily, ``n`` times, none
-  twice. The optimum's 95 % interval (coefficients' uncertainty alone) is reported before and
+  twice, nor a gait the trials already hold. The optimum's 95 % interval (coefficients' uncertainty alone) is reported before and
   after, assuming each new trial measures the speed with the fit's scatter.
 """
 
@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import hashlib
 import io
 import math
@@ -45,7 +46,7 @@ import numpy as np
 from diffgait import trials as trials_mod
 
 __all__ = ["Plan", "read_plan", "parse_plan", "measured_csv", "MEASURED_OUT", "SCALE_RANGE", "HARMONICS",
-           "MAX_SUGGEST", "CANDIDATES", "Suggestion", "candidates", "suggest", "plan_csv"]
+           "MAX_SUGGEST", "CANDIDATES", "ASSUMED_SCATTER", "PRIOR_SD", "Suggestion", "candidates", "suggest", "plan_csv"]
 
 _OUTPUTS = tuple(c for q in trials_mod.MEASURED for c in (q, q + "_sd")) + ("power_kind",)
 MEASURED_OUT = ("speed_m_s", "heading_rate_rad_s", "power_w", "power_kind")
@@ -162,3 +163,256 @@ def measured_csv(plan: Plan, measured, where: str = "--out") -> tuple[str, list[
     text = "\n".join(lines) + "\n"
     trials_mod.parse(text, where)  # what is written reads back as a trials file
     return text, warnings
+
+
+# ----------------------------------------------------------------------------- suggest
+
+ASSUMED_SCATTER = 0.1
+"""The speed's scatter (log units, about 10 %) assumed where no trials have measured it yet (the
+first pass of ``calibrate.fit`` assumes the same)."""
+PRIOR_SD = math.log(100.0) / (2 * 1.959963984540054)
+"""A weak prior on each log coefficient (sd about 1.17), used only where the trials so far do not
+identify the coefficients: the width at which ``calibrate`` calls a coefficient not determined."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Suggestion:
+    """What ``suggest`` proposes. ``trials``: the new gaits (``trials.Trial``, no measured values);
+    ``speed`` (n,) their predicted speeds, m/s, at the current coefficients; ``criterion``:
+    ``"first design"`` or ``"c-optimal"``; ``optimum``: the candidate of highest predicted speed
+    (a ``Trial``) and ``optimum_speed`` m/s; ``before`` / ``after``: its 95 % interval (m/s; the
+    coefficients' uncertainty alone) from the trials so far and expected after the new ones (None
+    where not defined); ``scatter``: the speed's scatter per trial assumed (log units);
+    ``names``: the coefficients; ``candidates``: playable candidates considered; ``note``: why
+    a weak prior was used, or ""."""
+
+    trials: tuple
+    speed: tuple[float, ...]
+    criterion: str
+    optimum: object
+    optimum_speed: float
+    before: tuple[float, float] | None
+    after: tuple[float, float] | None
+    scatter: float
+    names: tuple[str, ...]
+    candidates: int
+    note: str = ""
+
+
+def _round(x: float, digits: int = 3) -> float:
+    return float(f"{x:.{digits}g}")
+
+
+def candidates(preset, count: int = CANDIDATES, seed: int = 0) -> list:
+    """``count`` candidate trials (``trials.Trial``, SI) on a scrambled Sobol sequence over
+    frequency and wavelength (log scale, the robot's ranges), envelope scale (``SCALE_RANGE``)
+    and m (``nonharmonic.M_RANGE``), rounded to what a tank log writes (3 significant figures,
+    wavelength to the mm); deterministic for ``seed``. Not yet checked against the robot."""
+    from scipy.stats import qmc
+
+    from diffgait import nonharmonic
+
+    u = qmc.Sobol(d=4, scramble=True, seed=int(seed)).random(int(count))
+    (f0, f1), (w0, w1) = preset.frequency_range, preset.wavelength_bounds
+    m0, m1 = nonharmonic.M_RANGE
+    out = []
+    for i, (a, b, c, d) in enumerate(u, 1):
+        f = _round(f0 * (f1 / f0) ** a)
+        w = round(w0 * (w1 / w0) ** b * 1e3) / 1e3
+        out.append(trials_mod.Trial(row=i, label=f"s{i}", frequency=min(max(f, f0), f1),
+                                    wavelength=min(max(w, w0), w1), m=_round(m0 + (m1 - m0) * d, 2),
+                                    harmonics=HARMONICS,
+                                    envelope_scale=_round(SCALE_RANGE[0] + (SCALE_RANGE[1] - SCALE_RANGE[0]) * c, 2)))
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _model_fn(preset, model: str, names: tuple, angle: str):
+    """``(theta (p,), gaits) -> (speed m/s, d log|speed| / d theta (p,), worst servo margin)``,
+    vmapped over gaits and compiled once: ``theta`` the log coefficients ``names`` (SI), the
+    margin the smallest of every servo limit's (angle, speed, reach, torque where the model
+    predicts it) over the limit, >= 0 where the gait is within every one."""
+    import jax
+    import jax.numpy as jnp
+
+    from diffgait import calibrate, chain, hydro, losses, multibody
+
+    fields = [calibrate.FIELDS[n][0] for n in names]
+    limits = losses.ServoLimits.from_preset(preset)
+    rays = preset.rays()
+    joints = None if preset.kind == "parallel" else (lambda t, q: chain.preset_angles(t, preset, q, angle))
+    body = multibody.preset_body(preset) if model == "multibody" else None
+    torque = preset.torque_limit if model == "multibody" else None
+
+    def swim(theta, p):
+        values = {f: jnp.exp(theta[i]) for i, f in enumerate(fields)}
+        if model == "fin":
+            coef = calibrate.fin_coefficients(preset, values)
+            at = hydro.performance_fn(preset, p, model="fin", angle=angle, coefficients=coef)
+            u = hydro.self_propelled_speed_of(at, preset, coef)
+            return jnp.log(jnp.abs(u)), (u, jnp.inf)
+        res = multibody.swim(body, multibody.gait_harmonics(preset, p, angle), p.frequency,
+                             fluid=calibrate.preset_fluid(preset, values))
+        over = jnp.where(res.ok, 0.0, jnp.nan)  # an unconverged solve predicts nothing
+        worst = jnp.inf if torque is None else jnp.min(1.0 - res.torque_peak / torque)
+        return jnp.log(jnp.abs(res.speed)) + over, (res.speed + over, worst)
+
+    def one(theta, p):
+        jac, (u, torque_margin) = jax.jacfwd(swim, has_aux=True)(theta, p)
+        m = losses.constraint_margins(rays, p, limits, angle=angle, joint_angles=joints)
+        scaled = [jnp.min(m["angle"] / jnp.asarray(limits.angle)), jnp.min(m["angular_velocity"]) / limits.speed]
+        if m["reach"].size:
+            scaled.append(jnp.min(m["reach"] / rays.lengths))
+        return u, jac, jnp.minimum(jnp.min(jnp.stack(scaled)), torque_margin)
+
+    return jax.jit(jax.vmap(one, in_axes=(None, 0)))
+
+
+def _evaluate(preset, model, names, angle, gait_list, theta, size: int | None = None):
+    """``_model_fn`` over ``gait_list``, grouped by the gaits' static form: numpy arrays. With
+    ``size`` each group is padded to that many gaits (repeating its first), so the program has
+    one shape whatever was dropped, and is traced once per machine (``diffgait._aot``)."""
+    import jax
+    import jax.numpy as jnp
+
+    from diffgait import _aot
+
+    fn = _model_fn(preset, model, names, angle)
+    static = f"{preset.fingerprint}|{model}|{','.join(names)}|{angle}"
+    n = len(gait_list)
+    speed, jac, margin = np.full(n, np.nan), np.full((n, len(names)), np.nan), np.full(n, -np.inf)
+    groups = {}
+    for i, g in enumerate(gait_list):
+        groups.setdefault(jax.tree_util.tree_structure(g), []).append(i)
+    for idx in groups.values():
+        pad = idx + [idx[0]] * (max(size or 0, len(idx)) - len(idx))
+        g = jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *[gait_list[i] for i in pad])
+        u, j, m = _aot.call("design-speed", fn, (jnp.asarray(theta, dtype=float), g), static=static)
+        k = len(idx)
+        speed[idx], jac[idx], margin[idx] = np.asarray(u)[:k], np.asarray(j)[:k], np.asarray(m)[:k]
+    return speed, jac, margin
+
+
+def _interval(speed, g, cov, z=1.959963984540054):
+    if cov is None or not math.isfinite(speed):
+        return None
+    var = float(g @ cov @ g)
+    if not (var >= 0 and math.isfinite(var)):
+        return None
+    sd = math.sqrt(var)
+    return (speed * math.exp(-z * sd), speed * math.exp(z * sd))
+
+
+def _gait_key(t) -> tuple:
+    return (t.frequency, t.wavelength, t.m, t.harmonics, t.envelope_scale, t.backward, t.nodal_point)
+
+
+def suggest(preset, n: int, data: trials_mod.Trials | None = None, *, names=None, angle: str = "paper",
+            seed: int = 0, count: int = CANDIDATES) -> Suggestion:
+    """The next ``n`` trials to run on ``preset`` (module doc); ``data``: the trials so far (None:
+    a first design, or the robot file's own ``[calibration]`` where it has one).
+
+    ``ValueError`` for ``n`` outside 1 to ``MAX_SUGGEST`` or above the playable candidates, a
+    robot whose model ``calibrate`` does not fit, or trials that fail ``calibrate``'s checks."""
+    from diffgait import calibrate
+
+    if isinstance(n, bool) or int(n) != n or not 1 <= n <= MAX_SUGGEST:
+        raise ValueError(f"--n {n} must be a whole number from 1 to {MAX_SUGGEST} (the trials to propose)")
+    n = int(n)
+    model = calibrate.model_of(preset)
+    names = calibrate.parameters(model, names)
+    cov, scatter, note, base = None, ASSUMED_SCATTER, "", preset
+    if data is not None:
+        checked = calibrate.check_trials(preset, data, model, angle)  # the trials' own rows named
+        try:
+            result = calibrate.fit(preset, data, names=names, angle=angle, leave_one_out=False, bootstrap=0)
+        except ValueError as e:
+            if "identif" not in str(e) and "flat direction" not in str(e) and "do not determine" not in str(e):
+                raise
+            note = f"the trials so far do not identify the coefficients ({e}); the design is chosen against a weak prior"
+            result = None
+        if result is not None:
+            base = calibrate.calibrated(preset, result, data)
+            cov = np.asarray(result.log_covariance, dtype=float)
+            scatter = float(result.residual_sd.get("speed", ASSUMED_SCATTER))
+    elif preset.calibration is not None and tuple(preset.calibration.parameters) == tuple(names):
+        cov = preset.calibration.covariance()
+        scatter = float(dict(preset.calibration.residual_sd).get("speed", ASSUMED_SCATTER))
+    scatter = max(scatter, 1e-6)
+    theta = np.log([float(getattr(base, calibrate.FIELDS[k][0])) or calibrate.START_IF_ZERO[k] / calibrate.FIELDS[k][1]
+                    for k in names])
+    pool = []
+    tried = set() if data is None else {_gait_key(t) for t in data.trials}
+    for t in candidates(preset, count, seed):
+        if _gait_key(t) in tried:
+            continue  # a gait already swum (the same seed's first design): a new one tells more
+        try:
+            pool.append((t, calibrate.gait_of(preset, t)))
+        except ValueError:
+            continue  # out of reach, or a wave the chain cannot hold
+    speed, jac, margin = _evaluate(preset, model, names, angle, [g for _, g in pool], theta, count)
+    ok = (margin >= 0) & np.isfinite(speed) & (speed > 0) & np.all(np.isfinite(jac), axis=1)
+    keep = np.flatnonzero(ok)
+    if keep.size < n:
+        raise ValueError(f"--n {n}: only {keep.size} of {len(pool)} candidate gaits are within {preset.name}'s servo "
+                         f"limits and swim forward; ask for at most {keep.size}")
+    best = int(keep[np.argmax(speed[keep])])
+    g_opt = jac[best]
+    if data is not None and cov is None:  # the trials' information, speed alone, and the weak prior
+        s_t, j_t, _ = _evaluate(preset, model, names, angle, checked, theta)
+        rows = [j_t[i] for i, t in enumerate(data.trials) if t.value("speed") is not None and np.isfinite(s_t[i])]
+        info = sum((np.outer(j, j) for j in rows), np.zeros((len(names),) * 2)) / scatter**2
+        cov = np.linalg.inv(info + np.eye(len(names)) / PRIOR_SD**2)
+    if cov is None:  # a first design: spread over the gait space, in the sequence's order
+        chosen = [int(i) for i in keep[:n]]
+        criterion = "first design"
+        info = sum((np.outer(jac[i], jac[i]) for i in chosen), np.zeros((len(names),) * 2)) / scatter**2
+        after = None
+        if np.linalg.matrix_rank(info, tol=1e-10 * max(np.max(np.abs(info)), 1e-300)) == len(names):
+            after = _interval(float(speed[best]), g_opt, np.linalg.inv(info))
+        before = None
+    else:
+        criterion = "c-optimal"
+        before = _interval(float(speed[best]), g_opt, cov)
+        chosen, c = [], cov.copy()
+        left = list(keep)
+        for _ in range(n):  # greedy: the candidate that most lowers the optimum's variance (Sherman-Morrison)
+            cj = c @ jac[left].T  # (p, k)
+            gain = (g_opt @ cj) ** 2 / (scatter**2 + np.einsum("kp,pk->k", jac[left], cj))
+            k = int(np.argmax(gain))
+            i = left.pop(k)
+            chosen.append(int(i))
+            v = c @ jac[i]
+            c = c - np.outer(v, v) / (scatter**2 + jac[i] @ v)
+        after = _interval(float(speed[best]), g_opt, c)
+    picked = [dataclasses.replace(pool[i][0], label=f"s{k}", row=k) for k, i in enumerate(chosen, 1)]
+    return Suggestion(trials=tuple(picked), speed=tuple(float(speed[i]) for i in chosen), criterion=criterion,
+                      optimum=pool[best][0], optimum_speed=float(speed[best]), before=before, after=after,
+                      scatter=scatter, names=names, candidates=int(keep.size), note=note)
+
+
+def plan_csv(preset, suggestion: Suggestion, comment: str = "") -> str:
+    """The suggested trials as a trials file to fill in (``trials.template``'s columns): gait
+    columns in the command line's units (Hz, mm), measured cells empty."""
+    from diffgait import calibrate
+
+    quantities = calibrate.PREDICTS[calibrate.model_of(preset)]
+    cols = ["trial", "frequency_hz", "wavelength_mm", "m", "harmonics", "envelope_scale", "backward"]
+    for q in quantities:
+        c = next(k for k, v in trials_mod.MEASURED.items() if v == q)
+        cols += [c, c + "_sd"]
+    cols.append("power_kind")
+    lines = [f"# diffgait suggest: {len(suggestion.trials)} trials for {preset.name} ({suggestion.criterion})"
+             + (f"; {comment}" if comment else ""),
+             "# Gait: Hz, mm; envelope_scale multiplies the robot file's envelope. Fill in what you measure "
+             "(m/s, rad/s, N, W; power_kind mechanical or electrical), or rehearse: diffgait simulate --trials",
+             ",".join(cols)]
+    for t, u in zip(suggestion.trials, suggestion.speed):
+        row = {"trial": t.label, "frequency_hz": f"{t.frequency:g}", "wavelength_mm": f"{t.wavelength * 1e3:g}",
+               "m": f"{t.m:g}", "harmonics": str(t.harmonics), "envelope_scale": f"{t.envelope_scale:g}",
+               "backward": "false"}
+        lines.append(",".join(row.get(c, "") for c in cols))
+    text = "\n".join(lines) + "\n"
+    if len(suggestion.trials) >= 2:
+        parse_plan(text, "the suggested plan")  # it reads back as a plan
+    return text

@@ -125,6 +125,7 @@ DEFAULT_RUNS = {
     "schedule": ["plan.toml"],
     "simulate": ["--preset", "carangiform4", "--seconds", "12"],
     "calibrate": ["--template", "--preset", "carangiform4"],
+    "suggest": ["--preset", "knifefish8", "--n", "3"],
 }
 
 
