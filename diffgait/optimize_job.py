@@ -826,7 +826,10 @@ def summary_table(doc: dict) -> str:
                          f"{'met' if r['met'] else 'NOT met'}")
     if "robust" in doc:
         r = doc["robust"]
-        lines.append(f"robust over {r['samples']} coefficient sets, seed {r['seed']}: {r['spread']}")
+        import textwrap
+
+        lines.append(f"robust: the mean over {r['samples']} drawn sets of water coefficients (seed {r['seed']}), from")
+        lines += textwrap.wrap(r["spread"], 100, initial_indent="  ", subsequent_indent="  ", break_on_hyphens=False)
         lo = "worst 10 %"
         lines.append(f"{'':16s} {'mean':>11s} {lo:>11s} {'spread sd':>11s}")
         for name, key in (("robust optimum", "robust_optimum"), ("nominal optimum", "nominal_optimum")):
