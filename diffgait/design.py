@@ -15,7 +15,8 @@ as ``diffgait calibrate --trials`` reads it.
   (``HARMONICS`` harmonics), frequency and wavelength on a log scale. A candidate the robot
   cannot play is dropped: out of reach, a chain that cannot hold the wave, a joint beyond the
   servo's angle limit or its speed limit (``calibrate.check_trials``' checks), or a servo torque
-  beyond the stall torque where the model predicts one.
+  beyond the stall torque where the model predicts one (the free-swimming body's peak joint
+  torques; the fin model predicts none), each with ``HEADROOM`` to spare.
 * No trials yet: the first design is the first ``n`` playable points of the sequence, so they
   spread over the four gait parameters (6 to 8 is a good first design: enough to fit a model's
   three or four coefficients with a few degrees of freedom left for the scatter).
@@ -46,7 +47,7 @@ import numpy as np
 from diffgait import trials as trials_mod
 
 __all__ = ["Plan", "read_plan", "parse_plan", "measured_csv", "MEASURED_OUT", "SCALE_RANGE", "HARMONICS",
-           "MAX_SUGGEST", "CANDIDATES", "ASSUMED_SCATTER", "PRIOR_SD", "Suggestion", "candidates", "suggest", "plan_csv"]
+           "MAX_SUGGEST", "CANDIDATES", "HEADROOM", "ASSUMED_SCATTER", "PRIOR_SD", "Suggestion", "candidates", "suggest", "plan_csv"]
 
 _OUTPUTS = tuple(c for q in trials_mod.MEASURED for c in (q, q + "_sd")) + ("power_kind",)
 MEASURED_OUT = ("speed_m_s", "heading_rate_rad_s", "power_w", "power_kind")
@@ -59,6 +60,9 @@ MAX_SUGGEST = 50
 """The most trials ``suggest`` proposes at once (a tank day is a dozen)."""
 CANDIDATES = 128
 """Sobol points a design chooses from."""
+HEADROOM = 0.01
+"""A candidate keeps this fraction of every servo limit to spare (the maxima are taken on 64
+instants of a period, so a gait at the limit there may pass it between them)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -351,7 +355,7 @@ def suggest(preset, n: int, data: trials_mod.Trials | None = None, *, names=None
         except ValueError:
             continue  # out of reach, or a wave the chain cannot hold
     speed, jac, margin = _evaluate(preset, model, names, angle, [g for _, g in pool], theta, count)
-    ok = (margin >= 0) & np.isfinite(speed) & (speed > 0) & np.all(np.isfinite(jac), axis=1)
+    ok = (margin >= HEADROOM) & np.isfinite(speed) & (speed > 0) & np.all(np.isfinite(jac), axis=1)
     keep = np.flatnonzero(ok)
     if keep.size < n:
         raise ValueError(f"--n {n}: only {keep.size} of {len(pool)} candidate gaits are within {preset.name}'s servo "
