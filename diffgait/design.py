@@ -28,8 +28,11 @@ as ``diffgait calibrate --trials`` reads it.
   ``j`` of a candidate's log speed in the log coefficients and the fit's speed scatter
   ``sigma``: ``C' = C - C j j^T C / (sigma^2 + j^T C j)`` (Sherman-Morrison); the candidate that
   most lowers ``g^T C' g`` (``g`` the optimum's Jacobian) is taken, greedily, ``n`` times, none
-  twice, nor a gait the trials already hold. The optimum's 95 % interval (coefficients' uncertainty alone) is reported before and
-  after, assuming each new trial measures the speed with the fit's scatter.
+  twice, nor a gait the trials already hold. The optimum's 95 % interval (the coefficients'
+  uncertainty alone) is reported before and after, assuming each new trial measures the speed
+  with the fit's scatter. Where the trials so far do not identify the coefficients (``fit``
+  refuses them), their speed Jacobians and a weak prior (``PRIOR_SD``) stand in for ``C``. The
+  robot file's own ``[calibration]`` stands in for trials when none are given.
 """
 
 from __future__ import annotations
@@ -47,7 +50,8 @@ import numpy as np
 from diffgait import trials as trials_mod
 
 __all__ = ["Plan", "read_plan", "parse_plan", "measured_csv", "MEASURED_OUT", "SCALE_RANGE", "HARMONICS",
-           "MAX_SUGGEST", "CANDIDATES", "HEADROOM", "ASSUMED_SCATTER", "PRIOR_SD", "Suggestion", "candidates", "suggest", "plan_csv"]
+           "MAX_SUGGEST", "CANDIDATES", "HEADROOM", "ASSUMED_SCATTER", "PRIOR_SD", "Suggestion", "candidates",
+           "suggest", "plan_csv"]
 
 _OUTPUTS = tuple(c for q in trials_mod.MEASURED for c in (q, q + "_sd")) + ("power_kind",)
 MEASURED_OUT = ("speed_m_s", "heading_rate_rad_s", "power_w", "power_kind")
@@ -333,7 +337,8 @@ def suggest(preset, n: int, data: trials_mod.Trials | None = None, *, names=None
         except ValueError as e:
             if "identif" not in str(e) and "flat direction" not in str(e) and "do not determine" not in str(e):
                 raise
-            note = f"the trials so far do not identify the coefficients ({e}); the design is chosen against a weak prior"
+            note = (f"the trials so far do not identify the coefficients ({e}); the design is chosen against a weak "
+                    "prior")
             result = None
         if result is not None:
             base = calibrate.calibrated(preset, result, data)

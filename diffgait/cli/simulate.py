@@ -174,8 +174,8 @@ def _rehearse(args) -> int:
         return 0
     width = max(len(r["trial"]) for r in rows)
     lines = [f"{'trial':<{width}}  {'speed m/s':>10}  {'heading rad/s':>13}  {'power W':>9}  simulated"]
-    lines += [f"{r['trial']:<{width}}  {r['speed_m_s']:>10.4g}  {r['heading_rate_rad_s']:>13.3g}  {r['power_w']:>9.3g}  "
-              f"{r['seconds']:.3g} s" + ("" if r["converged"] else " (not settled)") for r in rows]
+    lines += [f"{r['trial']:<{width}}  {r['speed_m_s']:>10.4g}  {r['heading_rate_rad_s']:>13.3g}  "
+              f"{r['power_w']:>9.3g}  {r['seconds']:.3g} s" + ("" if r["converged"] else " (not settled)") for r in rows]
     lines.append(f"wrote {args.out} ({len(rows)} trials, MuJoCo as the robot): diffgait calibrate --trials {args.out}")
     sys.stdout.write("\n".join(lines) + "\n")
     return 0
