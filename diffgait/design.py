@@ -328,6 +328,9 @@ def suggest(preset, n: int, data: trials_mod.Trials | None = None, *, names=None
         raise ValueError(f"--n {n} must be a whole number from 1 to {MAX_SUGGEST} (the trials to propose)")
     n = int(n)
     model = calibrate.model_of(preset)
+    cal = preset.calibration
+    if names is None and data is None and cal is not None and cal.model == model:
+        names = tuple(cal.parameters)  # a calibrated robot: the coefficients its file's fit determined
     names = calibrate.parameters(model, names)
     cov, scatter, note, base = None, ASSUMED_SCATTER, "", preset
     if data is not None:
@@ -344,9 +347,9 @@ def suggest(preset, n: int, data: trials_mod.Trials | None = None, *, names=None
             base = calibrate.calibrated(preset, result, data)
             cov = np.asarray(result.log_covariance, dtype=float)
             scatter = float(result.residual_sd.get("speed", ASSUMED_SCATTER))
-    elif preset.calibration is not None and tuple(preset.calibration.parameters) == tuple(names):
-        cov = preset.calibration.covariance()
-        scatter = float(dict(preset.calibration.residual_sd).get("speed", ASSUMED_SCATTER))
+    elif cal is not None and cal.model == model and tuple(cal.parameters) == tuple(names):
+        cov = cal.covariance()
+        scatter = float(dict(cal.residual_sd).get("speed", ASSUMED_SCATTER))
     scatter = max(scatter, 1e-6)
     theta = np.log([float(getattr(base, calibrate.FIELDS[k][0])) or calibrate.START_IF_ZERO[k] / calibrate.FIELDS[k][1]
                     for k in names])

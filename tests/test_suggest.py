@@ -98,6 +98,11 @@ def test_the_next_trials_are_c_optimal_for_the_optimum_s_speed():
            for i in range(len(pool)) if margin[i] >= design.HEADROOM and speed[i] > 0}
     first = [i for i, t in enumerate(pool) if (t.frequency, t.m) == (s.trials[0].frequency, s.trials[0].m)][0]
     assert var[first] == pytest.approx(min(var.values()), rel=1e-9)
+    # a robot file calibrated on the same trials stands in for them
+    same = design.suggest(base, 3)
+    assert same.criterion == "c-optimal" and same.names == names
+    assert [t.frequency for t in same.trials] == [t.frequency for t in s.trials]
+    assert same.after == pytest.approx(s.after, rel=1e-6)
 
 
 @pytest.mark.parametrize("argv, says", [(["--n", "0"], "--n 0 must be from 1 to 50"),

@@ -28,12 +28,14 @@ def register(sub) -> None:
                                    "predicted speed at its optimum (c-optimal, greedy), and the 95 %% interval "
                                    "expected after them. Prints the plan as a trials file (docs/rehearse_suggest.md).")
     _common.add_robot_options(p)
-    p.add_argument("--trials", default=None, metavar="FILE.csv", help="the trials so far (diffgait calibrate's file)")
+    p.add_argument("--trials", default=None, metavar="FILE.csv",
+                   help="the trials so far (diffgait calibrate's file); without it a calibrated robot file's own "
+                        "[calibration] stands in, else a first design")
     p.add_argument("--n", type=int, default=None, metavar="N",
                    help="trials to propose, 1 to 50 (default 8 for a first design, else 4)")
     p.add_argument("--params", default=None, metavar="A,B,...",
                    help="the [hydro] coefficients the trials are to determine (default: all of the model's, as "
-                        "calibrate)")
+                        "calibrate; a calibrated robot's own)")
     p.add_argument("--seed", type=int, default=0, help="the design's scrambling seed (default 0; same seed, same plan)")
     p.add_argument("--out", default=None, metavar="PLAN.csv", help="write the plan here instead of stdout")
     p.add_argument("--angle", choices=("paper", "exact"), default="paper", help="ray angle form (as the gait commands)")
@@ -61,9 +63,9 @@ def run(args) -> int:
     from diffgait import calibrate, trials
 
     preset = _common.robot_of(args)
-    names = calibrate.parameters(calibrate.model_of(preset), args.params)
+    calibrate.parameters(calibrate.model_of(preset), args.params)  # checked before the trials are read
     data = trials.read(args.trials) if args.trials is not None else None
-    s = design.suggest(preset, n, data, names=names, angle=args.angle, seed=args.seed)
+    s = design.suggest(preset, n, data, names=args.params, angle=args.angle, seed=args.seed)
     opt = s.optimum
     gait = (f"{opt.frequency:g} Hz, {opt.wavelength * 1e3:g} mm, m {opt.m:g}, envelope x{opt.envelope_scale:g}")
 
