@@ -835,7 +835,8 @@ def summary_table(doc: dict) -> str:
         for name, key in (("robust optimum", "robust_optimum"), ("nominal optimum", "nominal_optimum")):
             st = r[key]
             # a minimised objective is shown as its loss: its worst tail is the high one
-            lines.append(f"{name:16s} {sign * st['mean']:11.5g} {sign * st['p10']:11.5g} {st['sd']:11.5g}")
+            lines.append(f"{name:16s} {sign * st['mean']:11.5g} {sign * st['p10']:11.5g} {st['sd']:11.5g}"
+                         + ("" if st["finite"] else "  (NOT finite for some draws: no number)"))
     if "from_m" in doc:
         fm = doc["from_m"]
         share = (f" ({fm['share_note']})" if fm["share"] is None
