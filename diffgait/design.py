@@ -283,8 +283,10 @@ def _evaluate(preset, model, names, angle, gait_list, theta, size: int | None = 
     import jax
     import jax.numpy as jnp
 
-    from diffgait import _aot
+    from diffgait import _aot, calibrate
 
+    # the program reads the fitted coefficients from theta alone: one program for every value of them
+    preset = dataclasses.replace(preset, calibration=None, **{calibrate.FIELDS[k][0]: 1.0 for k in names})
     fn = _model_fn(preset, model, names, angle)
     static = f"{preset.fingerprint}|{model}|{','.join(names)}|{angle}"
     n = len(gait_list)
