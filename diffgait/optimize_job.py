@@ -82,6 +82,8 @@ LIMIT_WHY = {"steps": " (longer runs: resume a --checkpoint in pieces)",
              "starts": " (each start holds its own copy of the problem in memory)",
              "samples": " (instants per period of the constraint check)",
              "robust_samples": " (coefficient sets of a robust job: each is one more objective per step)"}
+ROBUST_SAMPLES = 16
+"""The coefficient sets a robust job draws unless ``robust_samples`` (``--samples``) says."""
 ROBUST_FACTOR = 2.0
 """An uncalibrated robot's robust draws: log-uniform within this factor either way of each coefficient."""
 ROBUST_PERCENTILE = 10.0
@@ -136,7 +138,7 @@ class JobConfig:
     nodal_point_mm: float | None = None
     compare_m1: bool = True
     robust: bool = False
-    robust_samples: int = 16
+    robust_samples: int | None = None  # with robust: ROBUST_SAMPLES unless given
 
     def __post_init__(self):
         from diffgait import hydro
@@ -148,6 +150,9 @@ class JobConfig:
         known = hydro.OBJECTIVES + manoeuvre.MANOEUVRES
         if self.objective not in known:
             raise ValueError(f"unknown objective {self.objective!r}; known objectives: {', '.join(known)}")
+        if self.robust_samples is not None and not self.robust:
+            raise ValueError(f"robust_samples = {self.robust_samples} needs robust = true (the coefficient sets a "
+                             "robust job draws)")
         if self.objective in manoeuvre.MANOEUVRES:
             self.manoeuvre()  # validates the targets
             if self.robust:
@@ -194,6 +199,11 @@ class JobConfig:
         if unused:
             raise ValueError(f"objective = {self.objective!r} does not use {_MANOEUVRE_KEYS[unused[0]]} "
                              f"(only {', '.join(manoeuvre.OPTION_USERS[unused[0]])} do): drop one of them")
+
+    @property
+    def draws(self) -> int:
+        """The coefficient sets a robust job draws (``robust_samples``, default ``ROBUST_SAMPLES``)."""
+        return ROBUST_SAMPLES if self.robust_samples is None else self.robust_samples
 
     def replace(self, **changes) -> "JobConfig":
         """A copy with the changes whose value is not None (command-line overrides)."""
@@ -361,7 +371,7 @@ def _build_problem(config: JobConfig):
         raise ValueError(f"the {man.name} manoeuvre aims the mean force of a fin; robot {preset.name!r} swims free "
                          "(its steady mean force is zero): turn it instead")
     if man is None and config.robust:
-        draws = robust_draws(preset, model or hydro.default_model(preset), config.robust_samples, config.seed)
+        draws = robust_draws(preset, model or hydro.default_model(preset), config.draws, config.seed)
         _check_robust_size(preset, draws, config.starts)
         per_draw = robust_objective(config, preset, draws)
 
@@ -732,7 +742,7 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
     }
     if config.robust:
         # the ordinary run's optimum, evaluated over the same draws
-        nominal = run_job(dataclasses.replace(config, robust=False), progress=progress)
+        nominal = run_job(dataclasses.replace(config, robust=False, robust_samples=None), progress=progress)
         doc["robust"] = robust_report(config, problem, final, nominal["final"])
         doc["robust"]["nominal_run"] = {"objective": nominal["json"]["optimised"]["objective"],
                                         "params": nominal["json"]["optimised"]["params"]}
@@ -783,7 +793,7 @@ def objective_label(config: JobConfig, preset, free: bool) -> str:
         text = (f"minimise the force miss |F - F*|^2 / |F*|^2 plus {man.power_weight:g} x the power over the "
                 "baseline's (dimensionless)")
     if config.robust:
-        text += f", averaged over {config.robust_samples} drawn sets of water coefficients"
+        text += f", averaged over {config.draws} drawn sets of water coefficients"
     return text
 
 

@@ -81,6 +81,9 @@ def test_the_reactive_model_and_a_manoeuvre_are_refused_for_robust():
         optimize_job.robust_draws(KF, "reactive", 4, 0)
     with pytest.raises(ValueError, match="manoeuvre"):
         optimize_job.JobConfig(objective="turn", robust=True)
+    with pytest.raises(ValueError, match="robust_samples = 8 needs robust = true"):
+        optimize_job.JobConfig(robust_samples=8)
+    assert optimize_job.JobConfig(robust=True).draws == optimize_job.ROBUST_SAMPLES
 
 
 def test_draws_times_starts_beyond_the_memory_are_refused_before_any_work(monkeypatch):
@@ -121,7 +124,7 @@ def test_a_robust_job_and_an_ordinary_one_never_share_a_program(monkeypatch):
     monkeypatch.setattr(optimize, "optimise", capture)
     for robust in (True, False):
         with pytest.raises(Stop):
-            optimize_job.run_job(dataclasses.replace(CONFIG, robust=robust))
+            optimize_job.run_job(dataclasses.replace(CONFIG, robust=robust, robust_samples=K if robust else None))
     with pytest.raises(Stop):
         optimize_job.run_job(dataclasses.replace(CONFIG, robust_samples=K + 1))
     assert len(set(keys)) == 3 and "robust_samples" in keys[0] and "robust" not in keys[1]
