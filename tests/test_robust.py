@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import diffgait as dg
-from diffgait import _budget, calibrate, hydro, optimize, optimize_job, trials
+from diffgait import _budget, calibrate, hydro, optimize, optimize_job, robots, trials
 from diffgait.cli import main
 
 KF = dg.get_preset("knifefish8")
@@ -128,6 +128,18 @@ def test_a_robust_job_and_an_ordinary_one_never_share_a_program(monkeypatch):
     with pytest.raises(Stop):
         optimize_job.run_job(dataclasses.replace(CONFIG, robust_samples=K + 1))
     assert len(set(keys)) == 3 and "robust_samples" in keys[0] and "robust" not in keys[1]
+
+
+def test_a_calibrated_robot_file_s_job_draws_from_its_posterior(tmp_path):
+    cov = np.diag([0.01, 0.04, 0.0225])
+    path = tmp_path / "fin.toml"
+    path.write_text(robots.dump(_calibrated(KF, cov)))
+    config = dataclasses.replace(CONFIG, preset=None, robot=str(path))
+    _, problem, baseline, base_value = optimize_job.build_problem(config)
+    draws, per_draw = problem.objective.robust
+    assert draws.source == "calibration" and "posterior" in draws.note
+    assert draws.values.shape == (K, 3) and np.all(draws.values[:, 1] > 0)  # C_T drawn about 0.05, not held at 0
+    assert base_value == pytest.approx(float(np.mean(np.asarray(per_draw(baseline)))), rel=1e-12)
 
 
 # ---- the report ---------------------------------------------------------------------------
