@@ -688,6 +688,11 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
     fingerprint = {"diffgait_version": diffgait.__version__, "preset": preset.name, "robot": preset.fingerprint,
                    "config": {k: v for k, v in dataclasses.asdict(config).items()
                               if k != "steps" and (config.robust or not k.startswith("robust"))}}
+    if config.robust:  # the draws themselves (the loop's program holds them as constants)
+        import hashlib
+
+        fingerprint["robust_draws"] = hashlib.sha256(np.ascontiguousarray(
+            problem.objective.robust[0].values, dtype=np.float64).tobytes()).hexdigest()
     result = optimize.optimise(problem, start, steps=config.steps, starts=config.starts, seed=config.seed,
                                optimizer=config.optimizer, learning_rate=config.learning_rate,
                                init_scale=config.init_scale, chunk=config.checkpoint_every, checkpoint=checkpoint,
