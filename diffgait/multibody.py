@@ -263,6 +263,7 @@ GRAVITY = 9.80665  # m/s^2, standard gravity, for the cost of transport (as diff
 __all__ = [
     "SerialBody",
     "Fluid",
+    "preset_fluid",
     "State",
     "SwimResult",
     "Trajectory",
@@ -1494,9 +1495,20 @@ def gait_harmonics(preset, params, angle: str = "paper") -> chain.JointHarmonics
     return h
 
 
+def preset_fluid(preset) -> Fluid:
+    """The water of a robot file: its ``[hydro]`` density and ``multibody_*`` coefficients (the
+    model's own defaults unless the file, e.g. a calibrated one, sets them)."""
+    return Fluid(density=preset.water_density, normal_drag=preset.multibody_normal_drag,
+                 tangential_drag=preset.multibody_tangential_drag, added_mass=preset.multibody_added_mass,
+                 edge_flux=preset.multibody_edge_flux)
+
+
 def swim_gait(preset, params, angle: str = "paper", **options) -> SwimResult:
-    """``swim`` of a serial robot playing a gait (``gait_harmonics``); options go to ``swim``."""
+    """``swim`` of a serial robot playing a gait (``gait_harmonics``) in the robot file's water
+    (``preset_fluid``, unless ``fluid=`` is given); options go to ``swim``."""
     options.setdefault("wavelength", params.wavelength)
+    if options.get("fluid") is None:
+        options["fluid"] = preset_fluid(preset)
     return swim(preset_body(preset), gait_harmonics(preset, params, angle), params.frequency, **options)
 
 
@@ -1508,8 +1520,8 @@ def gait_objective(name: str, preset, params, *, speed=None, angle: str = "paper
     robot's nominal speed, no recoil). Traceable in the gait's leaves. ``unconverged``: what a
     swimming figure is where the periodic steady state was not reached (``SwimResult.ok``
     False; a sweep passes NaN so that the point gives no number); None keeps the figure.
-    ``fluid``: the coefficients (default ``Fluid()``; its leaves may be traced)."""
-    fluid = Fluid() if fluid is None else fluid
+    ``fluid``: the coefficients (default the robot file's, ``preset_fluid``; its leaves may be traced)."""
+    fluid = preset_fluid(preset) if fluid is None else fluid
     if name not in OBJECTIVES:
         raise ValueError(f"unknown objective {name!r} for the multibody model; known: {', '.join(OBJECTIVES)}")
     if name == "thrust":

@@ -366,3 +366,28 @@ def test_speed_gradient_through_chain_harmonics():
 
     args = (jnp.asarray(1.5), jnp.asarray(L), jnp.asarray(1.0), jnp.asarray(1.2))
     check_grads(speed, args, order=1, modes=("fwd",), eps=1e-4, atol=1e-6, rtol=1e-4)
+
+
+def test_a_robot_files_water_is_the_one_every_free_swimming_figure_uses(monkeypatch):
+    """``[hydro] multibody_*`` (a calibrated file's fitted values) reach ``swim_gait`` and the
+    optimiser's objective, not the model's defaults."""
+    from pathlib import Path
+
+    from diffgait import robots
+
+    text = (Path(__file__).parent / "fixtures" / "robots" / "fish4.toml").read_text()
+    text = text.replace("[hydro]", "[hydro]\nmultibody_normal_drag = 2.4\nmultibody_edge_flux = 0.5", 1) \
+        if "[hydro]" in text else text + "\n[hydro]\nmultibody_normal_drag = 2.4\nmultibody_edge_flux = 0.5\n"
+    preset = robots.loads(text, "fish4 with its water")
+    fluid = multibody.preset_fluid(preset)
+    assert (fluid.normal_drag, fluid.edge_flux, fluid.density) == (2.4, 0.5, preset.water_density)
+    assert (fluid.tangential_drag, fluid.added_mass) == (multibody.Fluid().tangential_drag, multibody.Fluid().added_mass)
+    seen = []
+    monkeypatch.setattr(multibody, "swim", lambda *a, fluid, **k: seen.append(fluid) or multibody.SwimResult(
+        *[jnp.zeros(())] * len(multibody.SwimResult._fields)))
+    multibody.swim_gait(preset, preset.gait_params())
+    multibody.gait_objective("speed", preset, preset.gait_params())
+    assert seen == [fluid, fluid]
+    own = multibody.Fluid(normal_drag=3.0)
+    multibody.swim_gait(preset, preset.gait_params(), fluid=own)
+    assert seen[-1] is own

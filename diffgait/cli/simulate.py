@@ -67,7 +67,8 @@ def run(args) -> int:
     if args.engine == "multibody":
         if args.mjcf:
             raise _common.UsageError("--mjcf writes the MuJoCo model: give --engine mujoco")
-        res = multibody.swim(body, harmonics, params.frequency, wavelength=params.wavelength)
+        res = multibody.swim(body, harmonics, params.frequency, wavelength=params.wavelength,
+                             fluid=multibody.preset_fluid(preset))  # the robot file's water (calibrated or not)
         doc = {"engine": "multibody", "speed_m_s": float(res.speed), "heading_rate_rad_s": float(res.heading_rate),
                "joint_torque_peak_n_m": np.asarray(res.torque_peak).tolist(),
                "joint_torque_rms_n_m": np.asarray(res.torque_rms).tolist(), "power_w": float(res.power),
