@@ -1,11 +1,11 @@
 """Rehearsing a plan of tank trials with MuJoCo as the robot (``simulate --trials PLAN --out TRIALS``)."""
 
+import json
+
 import pytest
 
 from diffgait import design, trials
 from diffgait.cli import main
-
-
 
 PLAN = ("# two gaits at 2 Hz (short runs)\n"
         "trial,frequency_hz,wavelength_mm,envelope_scale,speed_m_s,power_kind\n"
@@ -19,8 +19,6 @@ def test_a_rehearsal_writes_a_trials_file_calibrate_reads(tmp_path, capsys):
     out = tmp_path / "trials.csv"
     assert main(["simulate", "--preset", "carangiform4", "--trials", str(plan), "--out", str(out),
                  "--seconds", "3", "--json"]) == 0
-    import json
-
     doc = json.loads(capsys.readouterr().out)
     data = trials.read(out)  # what calibrate --trials reads
     assert [t.label for t in data.trials] == ["a", "b"]
@@ -87,3 +85,19 @@ def test_every_run_s_size_is_checked_before_the_first_runs():
     with pytest.raises(ValueError, match="Hz needs at least"):
         mujoco_sim.run_trials(body, [(h, 2.0), (h, 1e-7)], seconds=None, progress=lambda i, r: ran.append(i))
     assert ran == [] and isinstance(h, chain.JointHarmonics)
+
+
+@pytest.mark.slow
+def test_the_whole_loop_suggest_rehearse_calibrate_suggest(tmp_path, capsys):
+    """A first design for the serial robot, swum in MuJoCo, calibrated, then the next trials."""
+    plan, measured, robot, nxt = (tmp_path / n for n in ("plan.csv", "trials.csv", "cal.toml", "next.csv"))
+    assert main(["suggest", "--preset", "carangiform4", "--n", "6", "--out", str(plan)]) == 0
+    assert main(["simulate", "--preset", "carangiform4", "--trials", str(plan), "--out", str(measured)]) == 0
+    assert main(["calibrate", "--preset", "carangiform4", "--trials", str(measured), "--out", str(robot)]) == 0
+    capsys.readouterr()
+    assert main(["suggest", "--robot", str(robot), "--n", "2", "--out", str(nxt), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["criterion"] == "c-optimal" and len(doc["coefficients"]) == 4  # the robot file's calibration
+    now, after = doc["optimum"]["interval_now"], doc["optimum"]["interval_after"]
+    assert after["high_m_s"] - after["low_m_s"] < now["high_m_s"] - now["low_m_s"]
+    assert len(design.read_plan(nxt).trials) == 2
