@@ -416,7 +416,8 @@ def plan_csv(preset, suggestion: Suggestion, comment: str = "") -> str:
         c = next(k for k, v in trials_mod.MEASURED.items() if v == q)
         cols += [c, c + "_sd"]
     cols.append("power_kind")
-    lines = [f"# diffgait suggest: {len(suggestion.trials)} trials for {preset.name} ({suggestion.criterion})"
+    k = len(suggestion.trials)
+    lines = [f"# diffgait suggest: {k} trial{'s' if k > 1 else ''} for {preset.name} ({suggestion.criterion})"
              + (f"; {comment}" if comment else ""),
              "# Gait: Hz, mm; envelope_scale multiplies the robot file's envelope. Fill in what you measure "
              "(m/s, rad/s, N, W; power_kind mechanical or electrical), or rehearse: diffgait simulate --trials",

@@ -72,7 +72,7 @@ def run(args) -> int:
     def interval(iv):
         return None if iv is None else {"low_m_s": iv[0], "high_m_s": iv[1]}
 
-    summary = (f"{len(s.trials)} trials for {preset.name} ({s.criterion}, from {s.candidates} candidates within the "
+    summary = (f"{len(s.trials)} trial{'s' if len(s.trials) > 1 else ''} for {preset.name} ({s.criterion}, from {s.candidates} candidates within the "
                f"servo limits); predicted optimum {gait}: {_mm_s(s.optimum_speed)}")
     if s.before is not None:
         summary += f", 95 % [{_mm_s(s.before[0])}, {_mm_s(s.before[1])}] now"
