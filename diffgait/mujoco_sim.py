@@ -720,8 +720,13 @@ def run_trials(body, runs, *, seconds: float | None = None, progress=None, **opt
     if not runs:
         raise ValueError("no runs to simulate: give at least one (harmonics, frequency)")
     n_joints = _geometry(body)[0].size - 1
-    for harmonics, frequency in runs:
+    need = 1 + int(options.get("min_cycles", 3)) + int(options.get("average_cycles", 2))
+    for i, (harmonics, frequency) in enumerate(runs):
         check_size(frequency, seconds, n_joints, options.get("timestep"), options.get("servo_hz", SERVO_HZ))
+        if seconds is not None and math.floor(float(seconds) * float(frequency) + 1e-9) < need:
+            raise ValueError(f"run {i + 1} at {float(frequency):g} Hz: seconds = {float(seconds):g} s holds fewer than "
+                             f"the {need} periods a run needs (the ramp, settling and measuring); give at least "
+                             f"{need / float(frequency):.3g} s")
     out = []
     for i, (harmonics, frequency) in enumerate(runs):
         result = simulate(body, harmonics, frequency, seconds=seconds, **options)

@@ -101,3 +101,15 @@ def test_the_whole_loop_suggest_rehearse_calibrate_suggest(tmp_path, capsys):
     now, after = doc["optimum"]["interval_now"], doc["optimum"]["interval_after"]
     assert after["high_m_s"] - after["low_m_s"] < now["high_m_s"] - now["low_m_s"]
     assert len(design.read_plan(nxt).trials) == 2
+
+
+def test_a_run_too_short_for_its_gait_is_refused_before_the_first_runs():
+    from diffgait import mujoco_sim, multibody, robots
+
+    preset = robots.PRESETS["carangiform4"]
+    body = multibody.preset_body(preset)
+    h = multibody.gait_harmonics(preset, preset.gait_params(), "paper")
+    ran = []
+    with pytest.raises(ValueError, match=r"run 2 at 0.5 Hz: seconds = 4 s .* give at least 12 s"):
+        mujoco_sim.run_trials(body, [(h, 2.0), (h, 0.5)], seconds=4.0, progress=lambda i, r: ran.append(i))
+    assert ran == []
