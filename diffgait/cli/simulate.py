@@ -138,9 +138,12 @@ def _rehearse(args) -> int:
     _common.check_writable(args.out, "--out")
     from diffgait import calibrate, design, mujoco_sim, multibody
 
-    plan = design.read_plan(args.trials)
     preset = _common.robot_of(args)
-    body = multibody.preset_body(preset)  # a fin robot cannot swim in MuJoCo: one line
+    if preset.kind != "serial":
+        raise _common.UsageError(f"robot {preset.name!r} is not a serial body (kind {preset.file_kind!r}): only a head "
+                                 "and links swim in MuJoCo, so its plan cannot be rehearsed there")
+    plan = design.read_plan(args.trials)
+    body = multibody.preset_body(preset)
     mujoco_sim.check_available()
     gaits = calibrate.check_trials(preset, plan.trials, "multibody", args.angle)
     runs = [(multibody.gait_harmonics(preset, g, args.angle), float(g.frequency)) for g in gaits]
