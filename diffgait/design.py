@@ -340,8 +340,8 @@ def suggest(preset, n: int, data: trials_mod.Trials | None = None, *, names=None
         try:
             result = calibrate.fit(preset, data, names=names, angle=angle, leave_one_out=False, bootstrap=0)
         except ValueError as e:
-            if "identif" not in str(e) and "flat direction" not in str(e) and "do not determine" not in str(e):
-                raise
+            if not any(w in str(e) for w in ("identif", "flat direction", "do not determine", "cannot be estimated")):
+                raise  # a malformed trial, not too few of them
             note = (f"the trials so far do not identify the coefficients ({e}); the design is chosen against a weak "
                     "prior")
             result = None
