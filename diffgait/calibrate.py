@@ -135,14 +135,14 @@ def fin_coefficients(preset, values: dict | None = None) -> hydro.Coefficients:
 
 
 def preset_fluid(preset, values: dict | None = None):
-    """The free-swimming body's ``multibody.Fluid``: the robot file's ``multibody_*`` coefficients
-    (the model's defaults unless calibrated), with ``values`` (field -> possibly traced) over them."""
+    """The free-swimming body's ``multibody.Fluid``: the robot file's water (``multibody.preset_fluid``:
+    its density and ``multibody_*`` coefficients), with ``values`` (field -> possibly traced) over them."""
     from diffgait import multibody
 
-    v = {**_values(preset, "multibody"), **(values or {})}
-    return multibody.Fluid(normal_drag=v["multibody_normal_drag"],
-                           tangential_drag=v["multibody_tangential_drag"], added_mass=v["multibody_added_mass"],
-                           edge_flux=v["multibody_edge_flux"])
+    v = values or {}
+    return dataclasses.replace(multibody.preset_fluid(preset), **{k: v[f] for k, f in (
+        ("normal_drag", "multibody_normal_drag"), ("tangential_drag", "multibody_tangential_drag"),
+        ("added_mass", "multibody_added_mass"), ("edge_flux", "multibody_edge_flux")) if f in v})
 
 
 def gait_of(preset, trial):
