@@ -268,6 +268,7 @@ def default_run(tmp_path_factory):
     return code, out
 
 
+@pytest.mark.slow
 def test_default_run_beats_the_analytic_baseline_within_every_constraint(default_run, capsys):
     code, out = default_run
     assert code == 0

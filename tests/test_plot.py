@@ -48,6 +48,7 @@ def test_gait_animation_frames_size_and_first_frame_is_the_still(robot, tmp_path
     assert np.mean(np.abs(last - first)) > 0.5
 
 
+@pytest.mark.slow
 def test_fit_and_comparison_animations(tmp_path):
     mid = bodyframe.preprocess(datasets.load("lamprey"))
     res = fit.fit_midlines(mid)  # the default fit: the program the fit tests trace (diffgait._aot keeps it)
@@ -62,6 +63,7 @@ def test_fit_and_comparison_animations(tmp_path):
     assert n2 == 8 and size2[0] > size[0]
 
 
+@pytest.mark.slow
 def test_animate_command_and_bad_paths(tmp_path, capsys):
     out = tmp_path / "g.gif"
     assert main(["animate", "--preset", "manta", "--frames", "6", "--out", str(out), "--still", str(tmp_path / "s.png")]) == 0

@@ -138,6 +138,7 @@ def test_users_robot_runs_through_every_command(robot, tmp_path, capsys):
     assert len(rows[0]) == 1 + len(doc["joints"]) and len(rows) == 51
 
 
+@pytest.mark.slow
 def test_optimize_config_names_a_robot_file_relative_to_itself(tmp_path, capsys):
     (tmp_path / "fin.toml").write_text(MYFIN.read_text())
     (tmp_path / "job.toml").write_text('robot = "fin.toml"\nsteps = 0\nstarts = 1\n')

@@ -150,6 +150,7 @@ def job():
     return optimize_job.run_job(CONFIG)
 
 
+@pytest.mark.slow
 def test_the_report_gives_both_optima_over_the_same_draws(job):
     doc = job["json"]
     r = doc["robust"]

@@ -58,6 +58,7 @@ def test_chain_robot_without_sections_is_a_clear_error(tmp_path, capsys):
     assert "not a serial body" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_sweep_on_a_chain_robot():
     space = sweep.make_space("carangiform4", ["wavelength_mm=300:800:3", "m=0.8,1.25"])
     res = sweep_run.run_sweep(space, sweep.make_objective("speed", "carangiform4"))
