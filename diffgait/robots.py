@@ -51,6 +51,13 @@ built-in presets are such files in ``diffgait/presets/``, read by the same loade
     fin_tangential_coefficient = 0.0
     nominal_speed_m_s = 0.1            # where "thrust" is evaluated by default
     reference_point_mm = [125, 0, -40] # where moments are taken: x, y, z (default: mid-base, rays)
+    multibody_normal_drag = 1.2        # a chain only: its free-swimming model's coefficients
+    multibody_tangential_drag = 0.01   # (``multibody.Fluid``: C_n, C_t, C_a, the edge flux; the
+    multibody_added_mass = 1.0         # model's defaults unless calibrated)
+    multibody_edge_flux = 1.0
+
+    [calibration]                      # written by ``diffgait calibrate`` (``diffgait.trials``): the
+                                       # fit behind [hydro], refused where they no longer match
 
 A chain on a ray (``kind = "rays"``): ``[chain]`` with ``on_ray = k`` (1-based) and its own wave
 in ``[chain.wave]`` (``envelope_poly_mm`` or ``envelope_mm``, ``wavelength_mm``); frequency,
