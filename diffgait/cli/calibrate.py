@@ -22,7 +22,7 @@ def register(sub) -> None:
     """Add the ``calibrate`` sub-command to an argparse sub-parser set."""
     p = sub.add_parser("calibrate", help="fit the model's water coefficients to tank trials (a calibrated robot file)",
                        description="Fit the robot's hydrodynamic coefficients to measured trials (Levenberg-Marquardt "
-                                   "on JAX Jacobians, 95 %% Laplace intervals, leave-one-out error) and write a "
+                                   "on JAX Jacobians, 95 % Laplace intervals, leave-one-out error) and write a "
                                    "calibrated robot file. Trials file: docs/calibration.md.")
     _common.add_robot_options(p)
     p.add_argument("--template", action="store_true",

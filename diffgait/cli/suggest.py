@@ -25,7 +25,7 @@ def register(sub) -> None:
                        description="Proposes trials within every servo limit: with no --trials a first design (a "
                                    "scrambled Sobol sequence over frequency, wavelength, envelope scale and m); with "
                                    "--trials the gaits that most lower the variance of the calibrated model's "
-                                   "predicted speed at its optimum (c-optimal, greedy), and the 95 %% interval "
+                                   "predicted speed at its optimum (c-optimal, greedy), and the 95 % interval "
                                    "expected after them. Prints the plan as a trials file (docs/rehearse_suggest.md).")
     _common.add_robot_options(p)
     p.add_argument("--trials", default=None, metavar="FILE.csv",
