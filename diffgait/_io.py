@@ -67,3 +67,14 @@ def angle_table_csv(times, joints, angles_rad) -> str:
     for ti, row in zip(times, angles_rad):
         w.writerow([f"{float(ti):.6f}"] + [f"{math.degrees(float(v)):.6f}" for v in row])
     return buf.getvalue()
+
+
+def finite_json(obj):
+    """``obj`` with every non-finite float replaced by ``None``, so ``json.dumps`` writes standard JSON."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: finite_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [finite_json(v) for v in obj]
+    return obj

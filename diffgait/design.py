@@ -43,7 +43,6 @@ import functools
 import hashlib
 import io
 import math
-from pathlib import Path
 
 import numpy as np
 
@@ -83,23 +82,8 @@ class Plan:
 
 def read_plan(path) -> Plan:
     """The plan in the CSV file ``path`` (module doc); ``ValueError`` in one line."""
-    p = Path(path)
-    if p.is_dir():
-        raise ValueError(f"--trials {path} is a folder; give a CSV file")
-    if not p.exists():
-        raise ValueError(f"--trials {path}: no such file")
-    if not p.is_file():
-        raise ValueError(f"--trials {path} is not a regular file")
-    with open(p, "rb") as f:
-        data = f.read(trials_mod.MAX_FILE_BYTES + 1)
-    if len(data) > trials_mod.MAX_FILE_BYTES:
-        raise ValueError(f"--trials {path} is larger than {trials_mod.MAX_FILE_BYTES >> 20} MiB; a plan is one row per "
-                         "trial")
-    try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError as e:
-        raise ValueError(f"{path}: not UTF-8 text (byte {e.start}); save the plan as a UTF-8 CSV file") from None
-    return parse_plan(text, str(path), sha256=hashlib.sha256(data).hexdigest())
+    text, sha = trials_mod.read_text(path, "plan")
+    return parse_plan(text, str(path), sha256=sha)
 
 
 def _cells(where, n, line):

@@ -66,7 +66,7 @@ from diffgait import _io, gaits, losses, manoeuvre, nonharmonic, optimize, robot
 
 __all__ = ["JobConfig", "load_config", "build_problem", "run_job", "RobustDraws", "robust_draws", "robust_objective",
            "ROBUST_FACTOR", "write_outputs", "summary_table", "objective_label",
-           "checkpoint_exists", "finite_json", "OBJECTIVE_UNITS", "MINIMISED"]
+           "checkpoint_exists", "OBJECTIVE_UNITS", "MINIMISED"]
 
 OBJECTIVE_UNITS = {"speed": "m/s", "thrust": "N", "efficiency": "", "cost_of_transport": "",
                    "turn": "N m", "force": "", "hover": ""}
@@ -885,7 +885,7 @@ def write_outputs(job: dict, out) -> list[Path]:
         for d in made:
             d.mkdir()
         stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
-        _io.atomic_write_text(stage / "result.json", json.dumps(finite_json(doc), indent=2, allow_nan=False) + "\n")
+        _io.atomic_write_text(stage / "result.json", json.dumps(_io.finite_json(doc), indent=2, allow_nan=False) + "\n")
         t, joints, angles = joint_table(preset, job["final"], angle)
         _io.atomic_write_text(stage / "gait.csv", _io.angle_table_csv(t, joints, angles))
         from diffgait import plot
@@ -913,15 +913,6 @@ def write_outputs(job: dict, out) -> list[Path]:
     return [out / name for name in names]
 
 
-def finite_json(obj):
-    """``obj`` with every non-finite float replaced by None (standard JSON has no NaN)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: finite_json(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [finite_json(v) for v in obj]
-    return obj
 
 
 def checkpoint_exists(directory) -> bool:

@@ -33,7 +33,7 @@ import math
 from pathlib import Path
 
 __all__ = ["Trial", "Trials", "Calibration", "GAIT_COLUMNS", "MEASURED", "QUANTITIES", "MAX_TRIALS",
-           "MAX_ENVELOPE_SCALE", "read", "parse", "template", "read_calibration", "calibration_lines"]
+           "MAX_ENVELOPE_SCALE", "read", "read_text", "parse", "template", "read_calibration", "calibration_lines"]
 
 GAIT_COLUMNS = ("frequency_hz", "wavelength_mm", "m", "harmonics", "envelope_scale", "backward", "nodal_point_mm")
 REQUIRED = ("frequency_hz", "wavelength_mm")
@@ -128,6 +128,13 @@ def _number(where: str, column: str, text: str) -> float:
 
 def read(path) -> Trials:
     """The trials in the CSV file ``path`` (module doc); ``ValueError`` naming the row and column."""
+    text, sha = read_text(path, "trials")
+    return parse(text, str(path), sha256=sha)
+
+
+def read_text(path, what: str = "trials") -> tuple[str, str]:
+    """``(text, sha256)`` of the CSV file ``path`` given as ``--trials``: a regular file of UTF-8
+    text (a byte-order mark dropped) of at most ``MAX_FILE_BYTES``; ``ValueError`` in one line."""
     p = Path(path)
     if p.is_dir():
         raise ValueError(f"--trials {path} is a folder; give a CSV file")
@@ -138,13 +145,13 @@ def read(path) -> Trials:
     with open(p, "rb") as f:
         data = f.read(MAX_FILE_BYTES + 1)
     if len(data) > MAX_FILE_BYTES:
-        raise ValueError(f"--trials {path} is larger than {MAX_FILE_BYTES >> 20} MiB; a trials file is one row per "
-                         f"tank trial (at most {MAX_TRIALS:,})")
+        raise ValueError(f"--trials {path} is larger than {MAX_FILE_BYTES >> 20} MiB; a {what} file is one row per "
+                         f"trial (at most {MAX_TRIALS:,})")
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as e:
-        raise ValueError(f"{path}: not UTF-8 text (byte {e.start}); save the trials as a UTF-8 CSV file") from None
-    return parse(text, str(path), sha256=hashlib.sha256(data).hexdigest())
+        raise ValueError(f"{path}: not UTF-8 text (byte {e.start}); save the {what} as a UTF-8 CSV file") from None
+    return text, hashlib.sha256(data).hexdigest()
 
 
 def parse(text: str, where: str = "trials", *, sha256: str | None = None) -> Trials:

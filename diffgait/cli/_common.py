@@ -13,6 +13,8 @@ import os
 import sys
 from pathlib import Path
 
+from diffgait._io import finite_json  # re-exported for the commands (no JAX)
+
 __all__ = ["UsageError", "add_robot_options", "add_gait_options", "robot_of", "gait_setup", "gait_table",
            "params_json", "emit", "check_writable", "finite_json"]
 
@@ -223,12 +225,3 @@ def emit(text: str, out) -> None:
         atomic_write_text(out, text)
 
 
-def finite_json(obj):
-    """``obj`` with every non-finite float replaced by ``None``, so ``json.dumps`` writes standard JSON."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: finite_json(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [finite_json(v) for v in obj]
-    return obj
