@@ -43,8 +43,9 @@ def source_hash() -> str:
 
 
 def _folder() -> Path | None:
+    """``exported/`` inside the compilation cache's folder (``diffgait._cache``; off when it is off)."""
     base = _cache.cache_dir()
-    return None if base is None else base.parent / "exported"
+    return None if base is None else base / "exported"
 
 
 def _key(name: str, static: str, treedef, leaves) -> str:

@@ -6,6 +6,9 @@ same command skips most of its compile time (``experiments/bench.py`` measures
 
 * ``$DIFFGAIT_CACHE_DIR`` if set (``off``, ``none``, ``0`` or empty disable the cache),
 * else ``$XDG_CACHE_HOME/diffgait/jax``, else ``~/.cache/diffgait/jax``.
+
+Its ``exported/`` subfolder keeps the programs ``diffgait._aot`` traced once (the fit, the
+optimiser's loop): deleting the folder only makes the next run trace and compile again.
 """
 
 from __future__ import annotations

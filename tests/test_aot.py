@@ -20,7 +20,7 @@ def _fn(scale):
 def cache(tmp_path, monkeypatch):
     monkeypatch.setenv("DIFFGAIT_CACHE_DIR", str(tmp_path / "jax"))
     monkeypatch.setattr(_aot, "_loaded", {})
-    return tmp_path / "exported"
+    return tmp_path / "jax" / "exported"
 
 
 ARGS = ({"a": jnp.arange(3.0), "b": jnp.ones(2)}, jnp.linspace(0, 1, 3))
