@@ -13,20 +13,13 @@ import pytest
 
 import diffgait as dg
 from diffgait import _budget, _io, manoeuvre, optimize, optimize_job, sweep, sweep_run
-from diffgait.cli import main
+
+import _cli
 
 KF = dg.get_preset("knifefish8")
 
 
-def _run(capsys, *argv):
-    code = main(list(argv))
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
-
-
-def _one_line(code, err, message):
-    assert code == 2 and err.startswith("diffgait: error: ") and err.count("\n") == 1, err
-    assert message in err, err
+_run, _one_line = _cli.run, _cli.one_line
 
 
 @pytest.mark.parametrize("argv,message", [

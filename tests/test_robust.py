@@ -11,7 +11,8 @@ import pytest
 
 import diffgait as dg
 from diffgait import _budget, calibrate, hydro, optimize, optimize_job, robots, trials
-from diffgait.cli import main
+
+import _cli
 
 KF = dg.get_preset("knifefish8")
 K = 4
@@ -20,15 +21,7 @@ CONFIG = optimize_job.JobConfig(preset="knifefish8", robust=True, robust_samples
                                 checkpoint_every=10)
 
 
-def _run(capsys, *argv):
-    code = main(list(argv))
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
-
-
-def _one_line(code, err, message):
-    assert code == 2 and err.startswith("diffgait: error: ") and err.count("\n") == 1, err
-    assert message in err, err
+_run, _one_line = _cli.run, _cli.one_line
 
 
 def _calibrated(preset, cov):
