@@ -705,20 +705,43 @@ def simulate(body, harmonics, frequency, *, seconds: float | None = None, min_cy
     return result
 
 
-def run_trials(body, runs, *, seconds: float | None = None, progress=None, **options) -> tuple[MujocoResult, ...]:
+def _run_one(job):
+    """One run of ``run_trials`` in a worker process: (result or None, the error's line or None)."""
+    body, harmonics, frequency, seconds, keep_going, options = job
+    try:
+        return simulate(body, harmonics, frequency, seconds=seconds, **options), None
+    except ValueError as e:
+        if not keep_going:
+            raise
+        return None, str(e)
+
+
+def _portable(harmonics):
+    """A ``chain.JointHarmonics`` of numpy arrays (a worker process needs no JAX to read it)."""
+    return type(harmonics)(*(np.asarray(x) for x in harmonics))
+
+
+def run_trials(body, runs, *, seconds: float | None = None, progress=None, workers: int = 1, keep_going: bool = False,
+               **options) -> tuple[MujocoResult | None, ...]:
     """Swim ``body`` once per run, as ``simulate`` does: a rehearsal of a plan of tank trials.
 
     ``runs``: a sequence of ``(harmonics, frequency)`` (``chain.JointHarmonics``, Hz), one per
     trial. Every run's size is checked (``check_size``) before the first starts, so a plan with
     one run too long for the machine runs none. Each run starts from rest, ramps in over one
     period, settles and measures over its last ``average_cycles`` periods, stopping once settled
-    or at ``seconds`` (default ``simulate``'s). ``progress(i, result)`` is called after run ``i``.
+    or at ``seconds`` (default ``simulate``'s). ``progress(i, result)`` is called after run ``i``
+    (in order). ``workers``: processes to run them in (each run is independent and MuJoCo's
+    stepping is single-threaded; started with ``spawn``, so no JAX state is forked).
+    ``keep_going``: a run that fails (``simulate``'s ``ValueError``: an unstable state, or
+    ``strict``) gives None and ``progress(i, message)`` instead of stopping the rehearsal.
     ``**options``: ``simulate``'s other keywords (``strict``, ``timestep``, ``torque_limit``, ...).
-    Returns one ``MujocoResult`` per run, in order.
+    Returns one ``MujocoResult`` (or None) per run, in order.
     """
     runs = list(runs)
     if not runs:
         raise ValueError("no runs to simulate: give at least one (harmonics, frequency)")
+    if isinstance(workers, bool) or int(workers) != workers or workers < 1:
+        raise ValueError(f"workers = {workers} must be a whole number >= 1")
     n_joints = _geometry(body)[0].size - 1
     need = 1 + int(options.get("min_cycles", 3)) + int(options.get("average_cycles", 2))
     for i, (harmonics, frequency) in enumerate(runs):
@@ -727,12 +750,26 @@ def run_trials(body, runs, *, seconds: float | None = None, progress=None, **opt
             raise ValueError(f"run {i + 1} at {float(frequency):g} Hz: seconds = {float(seconds):g} s holds fewer than "
                              f"the {need} periods a run needs (the ramp, settling and measuring); give at least "
                              f"{need / float(frequency):.3g} s")
+    jobs = [(body, _portable(h), float(f), seconds, bool(keep_going), options) for h, f in runs]
     out = []
-    for i, (harmonics, frequency) in enumerate(runs):
-        result = simulate(body, harmonics, frequency, seconds=seconds, **options)
+
+    def take(i, answer):
+        result, error = answer
         out.append(result)
         if progress is not None:
-            progress(i, result)
+            progress(i, result if error is None else error)
+
+    if int(workers) == 1 or len(jobs) == 1:
+        for i, job in enumerate(jobs):
+            take(i, _run_one(job))
+        return tuple(out)
+    import concurrent.futures
+    import multiprocessing
+
+    with concurrent.futures.ProcessPoolExecutor(min(int(workers), len(jobs)),
+                                                mp_context=multiprocessing.get_context("spawn")) as pool:
+        for i, answer in enumerate(pool.map(_run_one, jobs)):
+            take(i, answer)
     return tuple(out)
 
 

@@ -46,6 +46,10 @@ rate is the best of several repeats (``reps``; the machine may be shared with ot
   The references in the same run: ``python -c pass`` (``python_s``), the interpreter's own
   start, and ``python_loop_1e7_s``, a 10^7-step Python loop (about 0.6 s on a current x86
   core): the machine's speed, to compare runs on different machines by.
+* ``calibration``: ``calibrate`` on 12 trials (6 with --quick) of ``carangiform4`` (the
+  multibody model's four coefficients; the trials made by the model at known coefficients with
+  5 % noise, ``calibration_trials``) and ``suggest --n 4`` with those trials, each in a fresh
+  process, cold and warm cache. Targets on two cores, warm: calibrate < 60 s, suggest < 30 s.
 * ``command_phases_s``: where the seconds of ``fit`` and the main job go, warm cache, in a
   fresh process: ``import_jax_s``, ``import_diffgait_and_parser_s``, then JAX's own timing
   events: ``tracing_s`` (Python tracing to a jaxpr), ``lowering_s`` (jaxpr to MLIR),
@@ -434,6 +438,53 @@ def bench_commands(names=None) -> dict:
     return out
 
 
+CALIBRATION_TARGETS = {"calibrate": 60.0, "suggest": 30.0}
+CALIBRATION_ROBOT = "carangiform4"
+CALIBRATION_FACTORS = (1.5, 0.7, 1.3, 0.6)  # the synthetic trials' truth over the robot file's coefficients
+
+
+def calibration_trials(path: Path, n: int = 12, seed: int = 0) -> None:
+    """A trials file of ``n`` suggested gaits on ``CALIBRATION_ROBOT``, measured by the multibody
+    model itself at known coefficients (``CALIBRATION_FACTORS`` times the file's) with 5 % noise
+    in speed and power and 0.01 rad/s in the heading rate: what a tank day gives, made in seconds."""
+    import dataclasses
+
+    from diffgait import calibrate, design, robots, trials
+
+    preset = robots.get_preset(CALIBRATION_ROBOT)
+    names = calibrate.DEFAULTS["multibody"]
+    plan = design.parse_plan(design.plan_csv(preset, design.suggest(preset, n)), "bench plan")
+    rows = tuple(dataclasses.replace(t, measured=(("speed", 1.0), ("heading_rate", 0.0), ("power", 1.0)),
+                                     power_kind="mechanical") for t in plan.trials.trials)
+    gaits = calibrate.check_trials(preset, trials.Trials(rows, "bench", ""), "multibody")
+    ev = calibrate._evaluator(preset, "multibody", names, ("speed", "heading_rate", "power"), "paper", gaits)
+    truth = [math.log(getattr(preset, calibrate.FIELDS[k][0]) * f) for k, f in zip(names, CALIBRATION_FACTORS)]
+    logs = np.asarray(ev(np.asarray(truth))[0])
+    y = logs + np.random.default_rng(seed).normal(size=logs.shape) * np.array([0.05, 0.01, 0.05])
+    text, _ = design.measured_csv(plan, [(math.exp(a), b, math.exp(c)) for a, b, c in y], "bench trials")
+    path.write_text(text)
+
+
+def bench_calibration(n_trials: int = 12) -> dict:
+    """``calibrate`` on ``n_trials`` trials and ``suggest --n 4`` with them, each in a fresh
+    process, cold and warm cache (module doc; targets warm on two cores: calibrate < 60 s,
+    suggest < 30 s)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        env = dict(os.environ, DIFFGAIT_CACHE_DIR=str(Path(tmp) / "cache"))
+        trials_path = Path(tmp) / "trials.csv"
+        calibration_trials(trials_path, n_trials)
+        py = [sys.executable, "-m", "diffgait"]
+        argv = {"calibrate": ["calibrate", "--preset", CALIBRATION_ROBOT, "--trials", str(trials_path), "--out",
+                              str(Path(tmp) / "calibrated.toml")],
+                "suggest": ["suggest", "--preset", CALIBRATION_ROBOT, "--trials", str(trials_path), "--n", "4"]}
+        out = {"trials": n_trials, "robot": CALIBRATION_ROBOT, "command_s": {}}
+        for name, a in argv.items():
+            cold = _wall(py + a, env, tmp)
+            warm = min(_wall(py + a, env, tmp) for _ in range(2))
+            out["command_s"][name] = {"cold": cold, "warm": warm, "target_warm": CALIBRATION_TARGETS[name]}
+    return out
+
+
 def run(quick: bool) -> dict:
     import jax
 
@@ -510,6 +561,12 @@ def run(quick: bool) -> dict:
     res.update(bench_commands(["gait", "evaluate"] if quick else None))
     res["command_phases_s"] = bench_phases(("fit",) if quick else ("fit", "main_job"))
     sections["commands"] = time.perf_counter() - t1
+    t1 = time.perf_counter()
+    res["calibration"] = bench_calibration(6 if quick else 12)
+    sections["calibration"] = time.perf_counter() - t1
+    for name, c in res["calibration"]["command_s"].items():
+        checks[f"{name}_{res['calibration']['trials']}_trials_warm_s"] = {
+            "value": c["warm"], "target": f"< {c['target_warm']:g}", "met": bool(c["warm"] < c["target_warm"])}
     if not quick:  # the free-swimming serial body (experiments/bench_multibody.py; its --quick alone for a check)
         sys.path.insert(0, str(Path(__file__).resolve().parent))
         import bench_multibody

@@ -89,18 +89,35 @@ def test_every_run_s_size_is_checked_before_the_first_runs():
 
 @pytest.mark.slow
 def test_the_whole_loop_suggest_rehearse_calibrate_suggest(tmp_path, capsys):
-    """A first design for the serial robot, swum in MuJoCo, calibrated, then the next trials."""
-    plan, measured, robot, nxt = (tmp_path / n for n in ("plan.csv", "trials.csv", "cal.toml", "next.csv"))
+    """A first design for the serial robot, swum in MuJoCo, calibrated, then the next trials; the
+    calibration lowers the error of the model's speeds on those next gaits (held out: the fit
+    never saw them), swum in MuJoCo too."""
+    import numpy as np
+
+    from diffgait import calibrate, multibody, robots
+
+    plan, measured, robot, nxt, held = (tmp_path / n for n in ("plan.csv", "trials.csv", "cal.toml", "next.csv",
+                                                               "held.csv"))
     assert main(["suggest", "--preset", "carangiform4", "--n", "6", "--out", str(plan)]) == 0
     assert main(["simulate", "--preset", "carangiform4", "--trials", str(plan), "--out", str(measured)]) == 0
     assert main(["calibrate", "--preset", "carangiform4", "--trials", str(measured), "--out", str(robot)]) == 0
     capsys.readouterr()
-    assert main(["suggest", "--robot", str(robot), "--n", "2", "--out", str(nxt), "--json"]) == 0
+    assert main(["suggest", "--robot", str(robot), "--n", "4", "--out", str(nxt), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["criterion"] == "c-optimal" and len(doc["coefficients"]) == 4  # the robot file's calibration
     now, after = doc["optimum"]["interval_now"], doc["optimum"]["interval_after"]
     assert after["high_m_s"] - after["low_m_s"] < now["high_m_s"] - now["low_m_s"]
-    assert len(design.read_plan(nxt).trials) == 2
+    assert len(design.read_plan(nxt).trials) == 4
+    assert main(["simulate", "--preset", "carangiform4", "--trials", str(nxt), "--out", str(held)]) == 0
+    data = trials.read(held)
+    mujoco = np.array([t.value("speed") for t in data.trials], dtype=float)
+    file_pre, cal_pre = robots.get_preset("carangiform4"), robots.load(robot)
+    err = {}
+    for name, pre in (("file", file_pre), ("calibrated", cal_pre)):
+        u = np.array([float(multibody.swim_gait(pre, calibrate.gait_of(pre, t)).speed) for t in data.trials])
+        err[name] = float(np.median(np.abs(u / mujoco - 1)))
+    assert err["calibrated"] < 0.5 * err["file"], err  # the file's coefficients are several times too fast
+    assert err["calibrated"] < 0.3, err
 
 
 def test_a_run_too_short_for_its_gait_is_refused_before_the_first_runs():
