@@ -151,15 +151,18 @@ def gait_of(preset, trial):
     from diffgait.sweep import scale_envelope
 
     lab = {"frequency": ("frequency_hz =", 1.0, ""), "wavelength": ("wavelength_mm =", 1e3, ""),
-           "nodal_point": ("nodal_point_mm", 1e3, ""), "harmonics": ("harmonics =", 1, ""), "m": ("m =", 1, "")}
+           "nodal_point": ("nodal_point_mm", 1e3, ""), "harmonics": ("harmonics =", 1, ""), "m": ("m =", 1, ""),
+           "bias": ("bias_deg", 180 / math.pi, "")}
     env = preset.envelope if trial.envelope_scale == 1.0 else scale_envelope(preset.envelope, trial.envelope_scale)
     params = preset.gait_params(frequency=trial.frequency, wavelength=trial.wavelength, m=trial.m,
                                 harmonics=trial.harmonics, backward=trial.backward, envelope=env,
-                                nodal_point=trial.nodal_point, labels=lab)
+                                nodal_point=trial.nodal_point, bias=trial.bias, labels=lab)
     if preset.ray_positions:
         gaits.check_reach(preset.rays(), params, "paper")
     if preset.chain is not None:
         chain.check_fits(chain.preset_chain(preset), chain.chain_params(preset, params))
+    if params.bias is not None:  # the offset plus the wave within the servo limits
+        chain.check_angle_limits(preset, params, "paper", text="bias_deg", unit="")
     return params
 
 

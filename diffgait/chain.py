@@ -88,6 +88,7 @@ __all__ = [
     "preset_joint_names",
     "preset_joint_limits",
     "preset_angles",
+    "check_angle_limits",
 ]
 
 CHAIN_METHODS = ("implicit", "newton")
@@ -290,13 +291,22 @@ def chain_angles(t, chain: Chain, params: gaits.GaitParams, *, relative: bool = 
     ``False``: the absolute link angles.
     """
     joints = chain_joints(t, chain, params, method=method)
-    return relative_angles(joints) if relative else link_angles(joints)
+    return _biased(relative_angles(joints) if relative else link_angles(joints), params.bias, relative)
 
 
 def _chain_angles(t, chain: Chain, params: gaits.GaitParams, relative: bool = True):
     """``chain_angles`` (implicit solve) of a chain and gait already checked."""
     joints = _chain_joints(t, chain, params)
-    return relative_angles(joints) if relative else link_angles(joints)
+    return _biased(relative_angles(joints) if relative else link_angles(joints), params.bias, relative)
+
+
+def _biased(angles, bias, relative: bool):
+    """The gait's bias on the chain's angles: each relative angle plus its joint's offset, so a
+    link's absolute angle plus the sum of the offsets up to it."""
+    if bias is None:
+        return angles
+    b = jnp.broadcast_to(jnp.asarray(bias, dtype=angles.dtype), angles.shape[-1:])
+    return angles + (b if relative else jnp.cumsum(b))
 
 
 def forward_kinematics(angles, link_lengths, base=None, *, relative: bool = True):
@@ -338,6 +348,8 @@ def check_chain(chain: Chain, params: gaits.GaitParams, samples: int = 64) -> No
     """
     _check_links(chain)
     gaits.check_gait(gaits.Rays(jnp.zeros((0,)), jnp.zeros((0,))), params)
+    lengths = nonharmonic._concrete(chain.link_lengths)
+    gaits.check_bias(params.bias, None if lengths is None else int(np.size(lengths)), "joints")
     check_fits(chain, params, samples)
 
 
@@ -468,11 +480,12 @@ def chain_params(preset, params: gaits.GaitParams) -> gaits.GaitParams:
 
     For a serial preset the chain's wave is the preset's wave, so ``params`` is returned as is
     (with any overrides). For a hybrid (the manta) the chain keeps its own envelope and
-    wavelength (eq 12: 0.001 x^2 mm, 1200 mm) and shares frequency, waveform and direction.
+    wavelength (eq 12: 0.001 x^2 mm, 1200 mm) and shares frequency, waveform and direction;
+    its bias, one per column of the joint table, is added to that table (``preset_angles``).
     """
     if preset.kind == "hybrid":
         return dataclasses.replace(params, envelope=preset.chain.envelope,
-                                   wavelength=jnp.asarray(preset.chain.wavelength))
+                                   wavelength=jnp.asarray(preset.chain.wavelength), bias=None)
     return params
 
 
@@ -519,6 +532,8 @@ def preset_angles(t, preset, params: gaits.GaitParams, angle: str = "paper"):
       harmonic alone, ``A^s sin(2 pi f t + phi^s)``, for the harmonic gait; Sec. IV).
     * hybrid (the manta): the ray carrying the chain plays undulation + flapping joint 1,
       the next column the chain's joint 2 (module doc).
+
+    The gait's bias (``GaitParams.bias``, one value or one per column) is added to every column.
     """
     t = jnp.asarray(t)
     if preset.kind == "parallel":
@@ -529,6 +544,33 @@ def preset_angles(t, preset, params: gaits.GaitParams, angle: str = "paper"):
     if preset.kind == "serial":
         return chain_part
     k = preset.chain_on_ray
-    rays = gaits.ray_angles(t, preset.rays(), params, angle)
+    gaits.check_bias(params.bias, len(preset_joint_names(preset)), "columns")
+    rays = gaits.ray_angles(t, preset.rays(), dataclasses.replace(params, bias=None), angle)
     carrier = rays[..., k:k + 1] + chain_part[..., :1]
-    return jnp.concatenate([rays[..., :k], carrier, chain_part[..., 1:], rays[..., k + 1:]], axis=-1)
+    table = jnp.concatenate([rays[..., :k], carrier, chain_part[..., 1:], rays[..., k + 1:]], axis=-1)
+    return gaits.add_bias(table, params.bias)
+
+
+def check_angle_limits(preset, params: gaits.GaitParams, angle: str = "paper", *, text: str = "bias",
+                       factor: float = 180 / math.pi, unit: str = " deg", samples: int = 64) -> None:
+    """``ValueError`` (one line, naming the bias and the limit) when a gait with a bias reaches past
+    a servo's angle limit: the offset plus the wave, ``max_t |theta_j(t)| > limit_j`` over
+    ``samples`` instants of one period (``preset_angles``, ``preset_joint_limits``). A gait without
+    a bias, or with traced values, passes (its limits are the optimiser's and ``robot check``'s).
+    ``text``, ``factor``, ``unit`` name the bias as the edge does (``--bias-deg``, degrees)."""
+    b = None if params.bias is None else nonharmonic._concrete(params.bias)
+    f = nonharmonic._concrete(params.frequency)
+    if b is None or f is None:
+        return
+    theta = nonharmonic._concrete(preset_angles(_cycle_times(float(f), samples), preset, params, angle))
+    if theta is None:
+        return
+    peak = np.max(np.abs(theta), axis=0)
+    limits = preset_joint_limits(preset)
+    over = peak > limits
+    if np.any(over):
+        i = int(np.argmax(peak - limits))
+        bi = float(np.broadcast_to(np.asarray(b, dtype=float), limits.shape)[i])
+        raise ValueError(f"{text} {bi * factor:g}{unit} with the wave reaches {math.degrees(peak[i]):.4g} deg at "
+                         f"{preset_joint_names(preset)[i]}, beyond its servo limit of +-{math.degrees(limits[i]):g} "
+                         "deg: lower the bias or the envelope")

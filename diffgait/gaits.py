@@ -48,6 +48,8 @@ __all__ = [
     "ANGLE_FORMS",
     "MAX_HARMONICS",
     "check_values",
+    "check_bias",
+    "add_bias",
     "check_reach",
     "concrete",
 ]
@@ -79,6 +81,9 @@ class GaitParams:
     Static: ``harmonics`` (terms of eq 11; ``None`` with an m means the exact spline of
     eq 9) and ``backward``. ``nodal_point`` (m, a leaf, or ``None``): counter-propagating
     waves meeting there (``waves.wave_phase``), measured like the ray positions.
+    ``bias`` (rad, a leaf, or ``None`` for no offset): a constant offset added to every angle
+    the gait drives, one value or one per joint (a ray's absolute angle, a chain's relative
+    joint angle; the turning control of a rudder, ``docs/turning.md``).
     """
 
     envelope: waves.Envelope
@@ -88,6 +93,7 @@ class GaitParams:
     harmonics: int | None = dataclasses.field(default=None, metadata=dict(static=True))
     backward: bool = dataclasses.field(default=False, metadata=dict(static=True))
     nodal_point: jax.Array | None = None
+    bias: jax.Array | None = None
 
     def waveform(self, phase):
         """The unit waveform W at ``phase`` (radians). The gait's m and harmonics are trusted here:
@@ -96,7 +102,7 @@ class GaitParams:
 
 
 @functools.partial(jax.tree_util.register_dataclass,
-                   data_fields=["envelope", "wavelength", "frequency", "m", "nodal_point", "gates"],
+                   data_fields=["envelope", "wavelength", "frequency", "m", "nodal_point", "bias", "gates"],
                    meta_fields=["harmonics", "backward"])
 @dataclasses.dataclass(frozen=True)
 class GatedGaitParams(GaitParams):
@@ -205,6 +211,25 @@ def check_gait(rays: Rays, params: GaitParams, angle: str = "paper") -> None:
         nonharmonic.check_m(params.m)
     check_reach(rays, params, angle)
     check_nodal_point(rays, params.nodal_point)
+    pos = concrete(rays.positions)
+    check_bias(params.bias, np.size(pos) if pos is not None and np.size(pos) else None)  # no rays: a chain's gait
+
+
+def check_bias(bias, n: int | None, what: str = "rays", labels=("bias", 180 / math.pi, " deg")) -> None:
+    """``ValueError`` unless a concrete bias (rad) is finite and holds one value or ``n`` (one per
+    joint; ``what`` names them in the message). ``labels``: (text, factor, unit) of the value shown
+    (default degrees). Traced values and ``None`` pass."""
+    b = None if bias is None else concrete(bias)
+    if b is None:
+        return
+    b = np.asarray(b, dtype=float)
+    text, k, unit = labels
+    if b.ndim > 1 or (b.ndim == 1 and n is not None and b.size not in (1, n)):
+        raise ValueError(f"{text.removesuffix(' =')} has {b.size} values; give one, or one per {what[:-1]} "
+                         f"({n} {what})")
+    bad = ~np.isfinite(np.atleast_1d(b))
+    if np.any(bad):
+        raise ValueError(f"{text} {np.atleast_1d(b)[np.argmax(bad)] * k:g}{unit} must be a finite number")
 
 
 def check_reach(rays: Rays, params: GaitParams, angle: str = "paper") -> None:
@@ -259,9 +284,15 @@ def _ray_angles(t, rays: Rays, params: GaitParams, angle: str = "paper"):
     phase = 2 * math.pi * params.frequency * t[..., None] + phi
     w = params.waveform(phase)
     ratio = params.envelope(rays.positions) / rays.lengths
-    if angle == "paper":
-        return safe_arcsin(ratio) * w
-    return safe_arcsin(ratio * w)
+    theta = safe_arcsin(ratio) * w if angle == "paper" else safe_arcsin(ratio * w)
+    return add_bias(theta, params.bias)
+
+
+def add_bias(angles, bias):
+    """``angles + bias`` (rad) over the last axis (one value or one per joint); ``None``: unchanged."""
+    if bias is None:
+        return angles
+    return angles + jnp.asarray(bias, dtype=angles.dtype)
 
 
 def ray_tips(angles, rays: Rays):

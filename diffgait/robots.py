@@ -31,6 +31,8 @@ built-in presets are such files in ``diffgait/presets/``, read by the same loade
     # or envelope_poly_mm = [c0, c1, c2, ...]: f_e(x) = sum c_k x^k, x and f_e in mm
     wavelength_mm = 250
     frequency_hz = 1.0
+    bias_deg = 0                       # optional: a constant offset of every joint (or one per joint),
+                                       # the turning control (docs/turning.md); within the servo limit
 
     [servo]
     angle_limit_deg = 60               # every joint, unless limits_deg says otherwise
@@ -202,6 +204,7 @@ class Preset:
     multibody_tangential_drag: float = 0.01  # C_t on the wetted area
     multibody_added_mass: float = 1.0  # C_a on the strip added mass
     multibody_edge_flux: float = 1.0  # Lighthill's flux term where the flow leaves (1: the theory)
+    bias: float | tuple[float, ...] | None = None  # rad, [wave] bias_deg: one offset, or one per table column
     calibration: object | None = None  # ``trials.Calibration``: the fit behind [hydro] (``diffgait calibrate``)
     source: str = "built-in"  # where it was read from (a path or "built-in"; not part of its identity)
 
@@ -269,21 +272,53 @@ class Preset:
 
         return gaits.Rays(jnp.asarray(self.ray_positions), jnp.asarray(self.ray_lengths))
 
+    @property
+    def joint_count(self) -> int:
+        """Columns of the robot's joint table: rays, a chain's joints, or both (the manta's ray
+        carrying the chain plays its first joint too; ``chain.preset_joint_names``)."""
+        if self.chain is None:
+            return len(self.ray_positions)
+        n = len(self.chain.link_lengths)
+        return n if not self.ray_positions else len(self.ray_positions) + n - 1
+
+    def check_bias(self, bias, text: str = "bias", factor: float = 180 / math.pi, unit: str = " deg") -> None:
+        """``ValueError`` naming the value unless a concrete bias (rad) holds one value or one per
+        joint-table column, each finite and inside its servo's angle limit (the wave comes on top:
+        ``chain.check_angle_limits``). ``text``, ``factor``, ``unit`` name it as the edge does."""
+        gaits.check_bias(bias, self.joint_count, "rays" if self.kind == "parallel" else "joints",
+                         (text, factor, unit))
+        b = None if bias is None else gaits.concrete(bias)
+        if b is None:
+            return
+        from diffgait import chain
+
+        limits = chain.preset_joint_limits(self)
+        b = np.broadcast_to(np.asarray(b, dtype=float), limits.shape)
+        over = np.abs(b) >= limits
+        if np.any(over):
+            i = int(np.argmax(over))
+            name = chain.preset_joint_names(self)[i]
+            raise ValueError(f"{text} {b[i] * factor:g}{unit} is beyond the servo limit of {name}, "
+                             f"+-{math.degrees(limits[i]):g} deg, before any wave")
+
     def gait_params(self, *, frequency=None, wavelength=None, m=None, harmonics=None,
-                    backward=False, envelope=None, nodal_point=None, labels=None) -> gaits.GaitParams:
+                    backward=False, envelope=None, nodal_point=None, bias=None, labels=None) -> gaits.GaitParams:
         """The preset's ray gait with any value overridden (SI units; ``nodal_point`` in m).
 
         The edge where a gait's numbers are checked, once (``ValueError`` naming the value; traced
         values pass): frequency finite and > 0, a wavelength the robot can play
         (``check_wavelength``), m in ``nonharmonic.M_RANGE``, harmonics from 1 to
-        ``gaits.MAX_HARMONICS``, a nodal point on the fin or body. ``labels`` names the values in
+        ``gaits.MAX_HARMONICS``, a nodal point on the fin or body, a bias (rad; default the robot
+        file's ``bias_deg``) of one value or one per joint within the servo limits
+        (``check_bias``). ``labels`` names the values in
         messages, ``{"frequency": (text, factor)}`` (the value shown times factor), as a command's
         options (``--wavelength``, mm) or a file's keys say them.
         """
         import jax.numpy as jnp
 
         lab = {"frequency": ("frequency =", 1.0, " Hz"), "wavelength": ("wavelength =", 1e3, " mm"),
-               "nodal_point": ("nodal point", 1e3, " mm"), "harmonics": ("harmonics =", 1, ""), "m": ("m =", 1, "")}
+               "nodal_point": ("nodal point", 1e3, " mm"), "harmonics": ("harmonics =", 1, ""), "m": ("m =", 1, ""),
+               "bias": ("bias", 180 / math.pi, " deg")}
         for key, value in (labels or {}).items():
             lab[key] = (value[0], value[1], "") if len(value) == 2 else tuple(value)
         gaits.check_values(frequency=frequency, m=m, harmonics=harmonics, labels=lab)
@@ -301,6 +336,9 @@ class Preset:
                     raise ValueError(f"{shown} is off the fin: it must lie from the first ray ({lo * 1e3:g} mm) to "
                                      f"the last ({hi * 1e3:g} mm)")
                 raise ValueError(f"{shown} is off the body (0 to {hi * 1e3:g} mm)")
+        bias = self.bias if bias is None else bias
+        if bias is not None:
+            self.check_bias(bias, *lab["bias"])
         return gaits.GaitParams(
             envelope=self.envelope if envelope is None else envelope,
             wavelength=jnp.asarray(self.wavelength if wavelength is None else wavelength),
@@ -309,6 +347,7 @@ class Preset:
             harmonics=harmonics,
             backward=backward,
             nodal_point=None if nodal_point is None else jnp.asarray(nodal_point),
+            bias=None if bias is None else jnp.asarray(bias),
         )
 
 
@@ -414,7 +453,8 @@ _RAYS = {"positions_mm": "nums", "lengths_mm": "nums", "names": "strs", "limits_
 _CHAIN = {"head_length_mm": "num", "link_lengths_mm": "nums", "widths_mm": "nums", "heights_mm": "nums",
           "active_length_mm": "num", "names": "strs", "limits_deg": "nums", "mass_kg": "num", "on_ray": "int",
           "wave": "table"}
-_WAVE = {"envelope_mm": "nums", "envelope_poly_mm": "nums", "wavelength_mm": "num", "frequency_hz": "num"}
+_WAVE = {"envelope_mm": "nums", "envelope_poly_mm": "nums", "wavelength_mm": "num", "frequency_hz": "num",
+         "bias_deg": "numish"}
 _CHAIN_WAVE = {"envelope_mm": "nums", "envelope_poly_mm": "nums", "wavelength_mm": "num"}
 _SERVO = {"angle_limit_deg": "num", "speed_deg_s": "num", "torque_n_m": "num"}
 _RANGES = {"frequency_hz": "pair", "wavelength_mm": "pair"}
@@ -440,7 +480,7 @@ HYDRO_BOUNDS = {field: bound for field, _, bound in _HYDRO.values()} | {"mass": 
 """The one rule for each hydrodynamic field of a ``Preset`` (and its mass): the loader and
 ``hydro.check_hydro`` both apply it. "pos": > 0 (a zero drag, area or normal coefficient leaves the
 self-propelled speed undefined or infinite), "nonneg": >= 0, "speed": a speed within ``MAX_SPEED``."""
-_TYPES = {"str": "a string", "num": "a number", "int": "a whole number", "nums": "a list of numbers",
+_TYPES = {"str": "a string", "num": "a number", "numish": "a number or a list of numbers", "int": "a whole number", "nums": "a list of numbers",
           "strs": "a list of strings", "pair": "a list of two numbers [low, high]", "table": "a table"}
 _UNIT_SUFFIXES = ("_mm", "_m", "_cm", "_deg", "_rad", "_hz", "_rad_s", "_deg_s", "_n_m", "_kg", "_g", "_mm2", "_m2",
                   "_kg_m3", "_m_s")
@@ -477,6 +517,7 @@ class _Reader:
             "num": isnum(value),
             "int": isinstance(value, int) and not isinstance(value, bool),
             "nums": isinstance(value, list) and all(isnum(v) for v in value),
+            "numish": isnum(value) or (isinstance(value, list) and all(isnum(v) for v in value)),
             "strs": isinstance(value, list) and all(isinstance(v, str) for v in value),
             "pair": isinstance(value, list) and len(value) == 2 and all(isnum(v) for v in value),
             "table": isinstance(value, dict),
@@ -484,7 +525,7 @@ class _Reader:
         if not ok:
             raise ValueError(f"{self.where}: {self._name(key)} must be {_TYPES[kind]}, got {_show(value)}")
         many = isinstance(value, list)
-        if kind in ("num", "nums", "pair", "int"):
+        if kind in ("num", "nums", "numish", "pair", "int"):
             for i, v in enumerate(value if many else [value]):
                 at = f"{self._name(key)}[{i}]" if many else self._name(key)
                 if isinstance(v, int) and abs(v) >= 2**53:  # also keeps a 400-digit integer out of float()
@@ -724,6 +765,11 @@ def loads(text: str, where: str = "robot file", *, source: str | None = None) ->
                     mass=float(mass) if mass is not None else _DEFAULT_MASS,
                     source=source if source is not None else where, **fields)
     check_wavelength(preset, wavelength, f"{where}: [wave] wavelength_mm =", unit="")
+    if "bias_deg" in wave.table:
+        given = wave.table["bias_deg"]
+        bias = tuple(_deg(v) for v in (given if isinstance(given, list) else [given]))
+        preset.check_bias(bias if isinstance(given, list) else bias[0], f"{where}: [wave] bias_deg =", 180 / math.pi, "")
+        preset = dataclasses.replace(preset, bias=bias if isinstance(given, list) else bias[0])
     if "calibration" in doc:
         from diffgait import trials
 
@@ -920,6 +966,9 @@ def dump(preset: Preset) -> str:
     out += _envelope_lines(preset.envelope, knots)
     out += [f"wavelength_mm = {_number(preset.wavelength, *mm)}",
             f"frequency_hz = {_number(preset.frequency, *same)}"]
+    if preset.bias is not None:
+        out.append("bias_deg = " + (_list(preset.bias, *deg) if isinstance(preset.bias, tuple)
+                                    else _number(preset.bias, *deg)) + "   # the joints' constant offset")
     out += ["", "[servo]", f"angle_limit_deg = {_number(preset.angle_limit, *deg)}",
             f"speed_deg_s = {_number(preset.speed_limit, *deg)}"]
     if preset.torque_limit is not None:

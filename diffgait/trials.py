@@ -3,10 +3,11 @@
 One row per trial. Gait columns, named as the command line's options with their units::
 
     frequency_hz, wavelength_mm           (required)
-    m, harmonics, envelope_scale, backward, nodal_point_mm     (optional; empty: the robot's own)
+    m, harmonics, envelope_scale, backward, nodal_point_mm, bias_deg   (optional; empty: the robot's own)
 
 ``envelope_scale`` multiplies the robot file's envelope (``--envelope-scale``); ``backward``
-is ``true`` / ``false`` (also 1 / 0, yes / no). Measured columns, any subset (at least one),
+is ``true`` / ``false`` (also 1 / 0, yes / no); ``bias_deg`` is the joints' constant offset
+(``--bias-deg``: one number, or one per joint separated by ``;``). Measured columns, any subset (at least one),
 each row giving at least one of them::
 
     speed_m_s            steady speed along the heading (m/s, > 0 forward, < 0 for a backward gait)
@@ -35,7 +36,8 @@ from pathlib import Path
 __all__ = ["Trial", "Trials", "Calibration", "GAIT_COLUMNS", "MEASURED", "QUANTITIES", "MAX_TRIALS",
            "MAX_ENVELOPE_SCALE", "read", "read_text", "parse", "template", "read_calibration", "calibration_lines"]
 
-GAIT_COLUMNS = ("frequency_hz", "wavelength_mm", "m", "harmonics", "envelope_scale", "backward", "nodal_point_mm")
+GAIT_COLUMNS = ("frequency_hz", "wavelength_mm", "m", "harmonics", "envelope_scale", "backward", "nodal_point_mm",
+                "bias_deg")
 REQUIRED = ("frequency_hz", "wavelength_mm")
 MEASURED = {"speed_m_s": "speed", "heading_rate_rad_s": "heading_rate", "thrust_n": "thrust", "power_w": "power"}
 """Measured column -> quantity name."""
@@ -69,6 +71,7 @@ class Trial:
     envelope_scale: float = 1.0
     backward: bool = False
     nodal_point: float | None = None
+    bias: float | tuple[float, ...] | None = None  # rad: one offset, or one per joint (``bias_deg``)
     measured: tuple[tuple[str, float], ...] = ()
     sd: tuple[tuple[str, float], ...] = ()
     power_kind: str | None = None
@@ -241,6 +244,11 @@ def _row(at: str, k: int, line: int, cell: dict) -> Trial:
             raise ValueError(f"{at}, column backward: {cell['backward']!r} must be true or false")
         backward = b in _TRUE
     nodal = num("nodal_point_mm")
+    bias = None
+    if cell.get("bias_deg", "").strip():
+        parts = [p for p in cell["bias_deg"].replace(";", ",").split(",")]
+        bias = tuple(math.radians(_number(at, "bias_deg", p.strip())) for p in parts)
+        bias = bias[0] if len(bias) == 1 else bias
     measured, sds = [], []
     for c, q in MEASURED.items():
         v = num(c)
@@ -277,7 +285,7 @@ def _row(at: str, k: int, line: int, cell: dict) -> Trial:
         raise ValueError(f"{at}, column power_kind: empty; say whether power_w is mechanical or electrical")
     return Trial(row=line, label=cell.get("trial") or f"row {k}", frequency=frequency, wavelength=wavelength_mm / 1e3,
                  m=m, harmonics=harmonics, envelope_scale=1.0 if scale is None else scale, backward=backward,
-                 nodal_point=None if nodal is None else nodal / 1e3, measured=tuple(measured), sd=tuple(sds),
+                 nodal_point=None if nodal is None else nodal / 1e3, bias=bias, measured=tuple(measured), sd=tuple(sds),
                  power_kind=kind)
 
 

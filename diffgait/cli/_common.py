@@ -54,6 +54,10 @@ def add_gait_options(p: argparse.ArgumentParser, *, robot: bool = True) -> None:
                         "reversal; Sefati et al. 2013); with --backward they run outward from X")
     g.add_argument("--envelope-scale", type=float, default=None, metavar="S",
                    help="multiply the robot file's envelope by S (0 < S <= 10; a trials file's envelope_scale)")
+    g.add_argument("--bias-deg", default=None, metavar="DEG",
+                   help="a constant offset of every joint angle (a chain) or ray angle (a fin), deg: one value or a "
+                        "comma list, one per joint; the turning control of a rudder (docs/turning.md). With the "
+                        "wave it must stay within the servo limits; default the robot file's [wave] bias_deg")
     g.add_argument("--angle", choices=("paper", "exact"), default="paper",
                    help="ray angle: paper = A_i W(phase) (eq 2, 4, 11), exact = arcsin(f(x_i, t) / r_i)")
 
@@ -68,7 +72,23 @@ def robot_of(args):
 
 MAX_HARMONICS = 64  # gaits.MAX_HARMONICS (not imported here: building the parser imports no JAX)
 _LABELS = {"frequency": ("--frequency", 1.0, ""), "wavelength": ("--wavelength", 1e3, ""),
-           "harmonics": ("--harmonics", 1, "")}  # the options' names, in their units (mm, Hz)
+           "harmonics": ("--harmonics", 1, ""), "bias": ("--bias-deg", 180 / math.pi, "")}  # options' names, units
+
+
+def parse_bias_deg(text, flag: str = "--bias-deg"):
+    """``--bias-deg`` text (one number, or a comma list) as radians: a float, a tuple, or None."""
+    if text is None:
+        return None
+    parts = [p.strip() for p in str(text).split(",")]
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise UsageError(f"{flag} {text!r} must be a number of degrees, or a comma list of them (one per joint)") from None
+    bad = [v for v in values if not math.isfinite(v)]
+    if bad:
+        raise UsageError(f"{flag} {bad[0]:g} must be a finite number of degrees")
+    rad = tuple(math.radians(v) for v in values)
+    return rad[0] if len(rad) == 1 else rad
 
 
 def gait_setup(args):
@@ -87,7 +107,15 @@ def gait_setup(args):
         frequency=args.frequency,
         wavelength=None if args.wavelength is None else args.wavelength / 1000.0,
         m=m, harmonics=harmonics, backward=args.backward,
-        nodal_point=None if nodal is None else nodal / 1000.0, labels=_LABELS)
+        nodal_point=None if nodal is None else nodal / 1000.0,
+        bias=parse_bias_deg(getattr(args, "bias_deg", None)), labels=_LABELS)
+    if params.bias is not None:  # the offset plus the wave within every servo's limit
+        from diffgait import chain
+
+        given = getattr(args, "bias_deg", None) is not None
+        chain.check_angle_limits(preset, params, getattr(args, "angle", "paper"),
+                                 text="--bias-deg" if given else "the robot file's [wave] bias_deg =",
+                                 unit="" if given else " deg")
     return preset, params
 
 
@@ -167,6 +195,8 @@ def table_fn(preset, angle: str):
 
 def params_json(preset, params, args) -> dict:
     """The gait's parameters in user units, for JSON output."""
+    import numpy as np
+
     from diffgait import waves
 
     doc = {
@@ -180,6 +210,7 @@ def params_json(preset, params, args) -> dict:
         "wavelength_mm": float(params.wavelength) * 1000.0,
         "direction": "backward" if params.backward else "forward",
         "nodal_point_mm": None if params.nodal_point is None else float(params.nodal_point) * 1e3,
+        "bias_deg": None if params.bias is None else np.degrees(np.asarray(params.bias, dtype=float)).tolist(),
         "angle_form": args.angle,
         "envelope": waves.describe_envelope(params.envelope),
     }
