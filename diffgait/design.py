@@ -204,7 +204,10 @@ def candidates(preset, count: int = CANDIDATES, seed: int = 0) -> list:
 
     from diffgait import nonharmonic
 
-    u = qmc.Sobol(d=4, scramble=True, seed=int(seed)).random(int(count))
+    count = int(count)
+    # the first count points of a power-of-two draw: the same points random(count) gives, without
+    # scipy's warning that a prefix loses the balance a whole power of two has
+    u = qmc.Sobol(d=4, scramble=True, seed=int(seed)).random_base2(max(0, math.ceil(math.log2(max(count, 1)))))[:count]
     (f0, f1), (w0, w1) = preset.frequency_range, preset.wavelength_bounds
     m0, m1 = nonharmonic.M_RANGE
     out = []

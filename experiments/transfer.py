@@ -234,6 +234,8 @@ def fit_trials(preset, data: trials.Trials):
 
 
 def metrics(predicted, measured, settled) -> dict:
+    predicted, measured = np.asarray(predicted, dtype=float), np.asarray(measured, dtype=float)
+    settled = np.asarray(settled, dtype=bool)
     ok = np.isfinite(predicted) & np.isfinite(measured) & settled & (measured > 0)
     if ok.sum() < 3:
         return {"gaits": int(ok.sum()), "median_abs_error": None, "worst_abs_error": None, "spearman": None}
@@ -289,7 +291,7 @@ def run_robot_engine(preset, robot_path: Path, engine: str, settings: Settings, 
     cal_path = out / f"{preset.name}_{engine}_calibrated.toml"
     atomic_write_text(cal_path, robots.dump(cal))
     fitted = {n: float(v) for n, v in zip(result.names, result.values)}
-    mj = np.array([np.nan if r is None else r["speed"] for r in sweep_mj])
+    mj = np.array([np.nan if r is None or r["speed"] is None else r["speed"] for r in sweep_mj], dtype=float)
     settled = np.array([r is not None and r["settled"] for r in sweep_mj])
     before = model_speeds(preset, sweep)
     after = model_speeds(preset, sweep, fitted)
@@ -306,10 +308,10 @@ def run_robot_engine(preset, robot_path: Path, engine: str, settings: Settings, 
                                          keep_going=True, torque_limit=preset.torque_limit, added_mass=engine)
             return None if r is None else {"speed": r.speed, "settled": bool(r.converged)}
 
-        mj = parts.get(f"{preset.name}_{engine}_{label}_optimum_mujoco", {**key, "optimum": o}, swim)
-        u = mj["speed"] if mj else math.nan
+        swum = parts.get(f"{preset.name}_{engine}_{label}_optimum_mujoco", {**key, "optimum": o}, swim)
+        u = swum["speed"] if swum and swum["speed"] is not None else math.nan
         optima[label] = {**{k: o[k] for k in ("predicted_speed", "params", "constraints_satisfied", "robust") if k in o},
-                         "mujoco": mj, "regret": 1 - u / best if math.isfinite(u) else None}
+                         "mujoco": swum, "regret": 1 - u / best if math.isfinite(u) else None}
     return {
         "engine": engine, "trials": len(data.trials), "rehearsal_warnings": warnings,
         "fit": {"names": list(result.names), "values": fitted,
