@@ -9,9 +9,9 @@ keys (the CLI's options, with units in the names)::
     [[segment]]
     duration_s = 5
     frequency_hz = 1.0          # frequency_hz, wavelength_mm, m, harmonics, backward,
-    [[segment]]                 # nodal_point_mm, envelope_scale, name
+    [[segment]]                 # nodal_point_mm, envelope_scale, bias_deg, name
     duration_s = 3
-    m = 1.8
+    m = 1.8                     # or bias_deg = 5 (one value, or one per joint): docs/turning.md
     [[segment]]
     duration_s = 4
     backward = true
@@ -75,7 +75,7 @@ _CHUNK = 8192
 MAX_DURATION_S = 24 * 3600.0
 MAX_SAMPLES = 1_000_000
 GAIT_KEYS = {"frequency_hz": "num", "wavelength_mm": "num", "m": "num", "harmonics": "int", "backward": "bool",
-             "nodal_point_mm": "num", "envelope_scale": "num", "name": "str"}
+             "nodal_point_mm": "num", "envelope_scale": "num", "bias_deg": "nums", "name": "str"}
 _PLAN_KEYS = {"robot": "str", "transition_s": "num", "rate_hz": "num", "from_rest": "bool", "to_rest": "bool",
               "segment": "list"}
 
@@ -104,7 +104,7 @@ class Plan:
 
 
 _KIND_WORDS = {"num": "a finite number", "int": "a whole number", "bool": "true or false", "str": "a string",
-               "list": "a list of [[segment]] tables"}
+               "list": "a list of [[segment]] tables", "nums": "a finite number or a list of them (one per joint)"}
 
 
 def _type_ok(kind, v):
@@ -112,6 +112,8 @@ def _type_ok(kind, v):
         return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
     if kind == "int":
         return isinstance(v, int) and not isinstance(v, bool)
+    if kind == "nums":
+        return _type_ok("num", v) or (isinstance(v, list) and len(v) > 0 and all(_type_ok("num", x) for x in v))
     return {"bool": bool, "str": str, "list": list}[kind] is type(v)
 
 
@@ -215,7 +217,10 @@ def segment_params(preset, seg: Segment):
         frequency=g.get("frequency_hz"), wavelength=None if "wavelength_mm" not in g else g["wavelength_mm"] / 1e3,
         m=m, harmonics=harmonics, backward=bool(g.get("backward", False)), envelope=env,
         nodal_point=None if "nodal_point_mm" not in g else g["nodal_point_mm"] / 1e3,
-        labels={"wavelength": ("wavelength_mm =", 1e3, ""), "frequency": ("frequency_hz =", 1.0, "")})
+        bias=None if "bias_deg" not in g else (tuple(math.radians(v) for v in g["bias_deg"])
+                                               if isinstance(g["bias_deg"], list) else math.radians(g["bias_deg"])),
+        labels={"wavelength": ("wavelength_mm =", 1e3, ""), "frequency": ("frequency_hz =", 1.0, ""),
+                "bias": ("bias_deg =", 180 / math.pi, "")})
     return params
 
 
@@ -323,7 +328,8 @@ def play(plan: Plan, *, angle: str = "paper", check: bool = True) -> Table:
         for seg, (fi, Ci) in zip(plan.segments, series):
             pa, pv = _own_peaks(fi, Ci)
             _check_part(seg.name, pa, pv, limits, preset.speed_limit, joints,
-                        "lower that segment's frequency or envelope (a longer transition_s cannot help)")
+                        "lower that segment's frequency or envelope (a longer transition_s cannot help)",
+                        bias=dict(seg.gait).get("bias_deg"))
     report = []
     for i, seg in enumerate(plan.segments):
         sel = k == i
@@ -355,10 +361,16 @@ def _own_peaks(frequency, C, samples: int = 16 * HARMONICS):
     return np.max(np.abs(theta), axis=0), np.max(np.abs(speed), axis=0)
 
 
-def _check_part(part, pa, pv, limits, speed_limit, joints, advice):
-    """``ValueError`` naming ``part`` and the joint when a peak angle or speed is over its limit."""
+def _check_part(part, pa, pv, limits, speed_limit, joints, advice, bias=None):
+    """``ValueError`` naming ``part`` and the joint when a peak angle or speed is over its limit
+    (and the segment's ``bias_deg``, deg, when it has one: the offset plus the wave)."""
     if np.any(pa > limits * (1 + 1e-9)):
         j = int(np.argmax(pa / limits))
+        if bias is not None:
+            b = float(np.broadcast_to(np.asarray(bias, dtype=float), limits.shape)[j])
+            raise ValueError(f"{part}: bias_deg = {b:g} with the wave reaches {np.degrees(pa[j]):.4g} deg at joint "
+                             f"{joints[j]}, over its {np.degrees(limits[j]):.4g} deg limit; lower that segment's "
+                             "bias_deg or envelope")
         raise ValueError(f"{part}: joint {joints[j]} reaches {np.degrees(pa[j]):.4g} deg, over its "
                          f"{np.degrees(limits[j]):.4g} deg limit; lower that segment's envelope")
     if np.any(pv > speed_limit * (1 + 1e-9)):
