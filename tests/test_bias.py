@@ -1,0 +1,195 @@
+"""A gait's bias (``GaitParams.bias``, ``--bias-deg``): a constant offset of every ray or joint
+angle, the rudder control of docs/turning.md. Oracles: the unbiased table plus the offset
+(numpy), finite differences (``check_grads``), the mirror symmetry of a turn (a bias of -b turns
+the other way at the same speed), and MuJoCo as an independent engine for the sign."""
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.test_util import check_grads
+
+from diffgait import chain, gaits, manoeuvre, multibody, robots, schedule, trials
+from tests._cli import one_line, run
+
+FIN = robots.get_preset("knifefish8")
+FISH = robots.get_preset("carangiform4")
+MANTA = robots.get_preset("manta")
+T = np.linspace(0.0, 1.0, 9, endpoint=False)
+
+
+@pytest.mark.parametrize("preset", [FIN, FISH, MANTA], ids=lambda p: p.name)
+@pytest.mark.parametrize("angle", ["paper", "exact"])
+def test_a_bias_adds_exactly_its_offset_to_every_column_of_the_joint_table(preset, angle):
+    n = preset.joint_count
+    per_joint = np.linspace(-0.1, 0.15, n)
+    base = np.asarray(chain.preset_angles(T, preset, preset.gait_params(m=1.4, harmonics=3), angle))
+    one = np.asarray(chain.preset_angles(T, preset, preset.gait_params(m=1.4, harmonics=3, bias=0.05), angle))
+    each = np.asarray(chain.preset_angles(T, preset, preset.gait_params(m=1.4, harmonics=3, bias=per_joint), angle))
+    assert base.shape == (len(T), n)
+    np.testing.assert_allclose(one, base + 0.05, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(each, base + per_joint, rtol=0, atol=1e-12)
+
+
+def test_no_bias_leaves_the_gait_pytree_unchanged():
+    import jax
+
+    p = FIN.gait_params()
+    assert p.bias is None
+    assert len(jax.tree_util.tree_leaves(p)) == len(jax.tree_util.tree_leaves(FIN.gait_params(bias=0.1))) - 1
+
+
+def test_the_chain_carries_the_bias_on_its_relative_angles_and_its_harmonics_mean():
+    ch = chain.preset_chain(FISH)
+    b = np.array([0.02, -0.03, 0.05, 0.01])
+    p0, p1 = FISH.gait_params(), FISH.gait_params(bias=b)
+    rel0, rel1 = (np.asarray(chain.chain_angles(T, ch, p)) for p in (p0, p1))
+    abs0, abs1 = (np.asarray(chain.chain_angles(T, ch, p, relative=False)) for p in (p0, p1))
+    np.testing.assert_allclose(rel1, rel0 + b, atol=1e-12)
+    np.testing.assert_allclose(abs1, abs0 + np.cumsum(b), atol=1e-12)  # a link turns by the offsets up to it
+    h0, h1 = (chain.chain_harmonics(ch, p, 3, samples=32) for p in (p0, p1))
+    np.testing.assert_allclose(np.asarray(h1.mean), np.asarray(h0.mean) + b, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(h1.amplitude), np.asarray(h0.amplitude), atol=1e-12)
+
+
+def test_gradients_reach_the_bias():
+    rays = FIN.rays()
+    base = FIN.gait_params(m=1.3, harmonics=3)
+    t = jnp.asarray(T)
+
+    def fin(b):
+        import dataclasses
+
+        return jnp.sum(jnp.sin(gaits._ray_angles(t, rays, dataclasses.replace(base, bias=b))) ** 2)
+
+    check_grads(fin, (jnp.asarray([0.1, -0.05, 0.0, 0.2, 0.1, -0.1, 0.05, 0.02]),), order=1, modes=["fwd", "rev"])
+    ch = chain.preset_chain(FISH)
+    fish = FISH.gait_params()
+
+    def mean_bend(b):
+        import dataclasses
+
+        h = chain.chain_harmonics(ch, dataclasses.replace(fish, bias=b), 1, samples=16)
+        return jnp.sum(jnp.sin(h.mean) * jnp.arange(1.0, 5.0))
+
+    check_grads(mean_bend, (jnp.asarray(0.07),), order=1, modes=["fwd", "rev"])
+
+
+@pytest.fixture(scope="module")
+def turns():
+    """The fish's steady swim at a bias of +5, -5 deg and none (the free-swimming model)."""
+    b = math.radians(5.0)
+    return {k: multibody.swim_gait(FISH, FISH.gait_params(bias=v)) for k, v in (("+", b), ("-", -b), ("0", None))}
+
+
+def test_a_bias_turns_the_chain_toward_its_bent_side_and_the_mirror_the_other_way(turns):
+    # A positive relative angle turns each link counter-clockwise from its parent: with the body
+    # swimming toward its -x, the tail is bent to the fish's right (+y, seen from above with +z
+    # up). The body follows its bend like a rudder: clockwise, heading rate < 0, a right turn.
+    plus, minus, straight = turns["+"], turns["-"], turns["0"]
+    L = FISH.body_length
+    assert float(plus.heading_rate) < -0.1 and float(plus.speed) > 0.1
+    assert abs(float(straight.heading_rate)) * L < 1e-6 * float(straight.speed)
+    np.testing.assert_allclose(float(minus.heading_rate), -float(plus.heading_rate), rtol=1e-3)
+    np.testing.assert_allclose(float(minus.speed), float(plus.speed), rtol=1e-3)
+
+
+def test_mujoco_turns_a_biased_chain_the_same_way():
+    from diffgait import mujoco_sim
+
+    body = multibody.preset_body(FISH)
+    rates = {}
+    for sign in (1.0, -1.0):
+        p = FISH.gait_params(bias=sign * math.radians(8.0))
+        h = multibody.gait_harmonics(FISH, p)
+        r = mujoco_sim.simulate(body, h, float(p.frequency), seconds=4.0, min_cycles=1, average_cycles=1)
+        rates[sign] = r.heading_rate
+    assert rates[1.0] < -0.02 < 0.02 < rates[-1.0]  # the multibody model's sign (the rudder)
+    # -b with the same wave mirrors the steady swim but not the start from rest (the mirror of the
+    # table is -b with the wave half a period later), so 4 s from rest agree to the transient only
+    np.testing.assert_allclose(rates[-1.0], -rates[1.0], rtol=0.15)
+
+
+def test_turn_left_means_a_positive_heading_rate_on_a_chain(turns):
+    left, right = manoeuvre.Manoeuvre("turn", turn="left"), manoeuvre.Manoeuvre("turn", turn="right")
+    p = FISH.gait_params(bias=-math.radians(5.0))  # bent to the left: a left turn
+    ok_left, got = manoeuvre.reached(left, FISH, p)
+    ok_right, _ = manoeuvre.reached(right, FISH, p)
+    assert got["heading_rate_rad_s"] > 0.1
+    assert ok_left and not ok_right
+    assert float(manoeuvre.objective(left, FISH, p)) > 0 > float(manoeuvre.objective(right, FISH, p))
+
+
+def test_a_bias_on_a_fin_makes_a_yaw_moment_odd_in_the_bias():
+    from diffgait import hydro
+
+    b = math.radians(5.0)
+    yaw = {s: float(hydro.evaluate(FIN, FIN.gait_params(bias=s * b)).yaw_moment) for s in (1.0, -1.0)}
+    # the tips lean to +y: the thrust, acting off the centre line on the +y side, yaws about +z (left)
+    assert yaw[1.0] > 1e-5
+    np.testing.assert_allclose(yaw[-1.0], -yaw[1.0], rtol=1e-9)
+
+
+# ---- the edges: robot files, trials, schedules, the command line ------------------------------
+
+
+def test_a_robot_file_carries_its_bias_and_dumps_it_back():
+    text = robots.dump(FISH).replace("frequency_hz = 1.0\n", "frequency_hz = 1.0\nbias_deg = [2, -1, 0, 3]\n", 1)
+    assert "bias_deg" in text
+    p = robots.loads(text)
+    np.testing.assert_allclose(np.asarray(p.bias), np.radians([2, -1, 0, 3]))
+    assert robots.loads(robots.dump(p)) == p and "bias_deg" in robots.dump(p)
+    np.testing.assert_allclose(np.asarray(p.gait_params().bias), np.radians([2, -1, 0, 3]))
+    assert robots.dump(FISH) == robots.dump(robots.loads(robots.dump(FISH)))  # no key without a bias
+
+
+@pytest.mark.parametrize("line, message", [
+    ("bias_deg = 70", "bias_deg = 70 is beyond the servo limit of joint1, +-60 deg"),
+    ("bias_deg = [1, 2]", "bias_deg has 2 values; give one, or one per joint (4 joints)"),
+    ("bias_deg = nan", "must hold finite numbers"),
+    ("bias_deg = \"x\"", "must be a number or a list of numbers"),
+])
+def test_a_robot_files_bad_bias_is_one_line(line, message):
+    text = robots.dump(FISH).replace("frequency_hz = 1.0\n", f"frequency_hz = 1.0\n{line}\n", 1)
+    with pytest.raises(ValueError, match=None) as e:
+        robots.loads(text, "fish.toml")
+    assert message in str(e.value) and "\n" not in str(e.value)
+
+
+def test_a_trials_column_and_a_schedule_segment_carry_the_bias():
+    from diffgait import calibrate
+
+    data = trials.parse("frequency_hz,wavelength_mm,bias_deg,speed_m_s\n1,330,4,0.1\n1,330,\"1;2;3;4\",0.1\n")
+    a, b = (calibrate.gait_of(FISH, t) for t in data.trials)
+    assert float(a.bias) == pytest.approx(math.radians(4))
+    np.testing.assert_allclose(np.asarray(b.bias), np.radians([1, 2, 3, 4]))
+    seg = schedule.Segment(3.0, (("bias_deg", 6.0),))
+    f, C = schedule.segment_series(FISH, schedule.segment_params(FISH, seg))
+    f0, C0 = schedule.segment_series(FISH, schedule.segment_params(FISH, schedule.Segment(3.0)))
+    np.testing.assert_allclose(C[:, 0] - C0[:, 0], math.radians(6.0), atol=1e-12)  # the offset is the mean
+    np.testing.assert_allclose(C[:, 1:], C0[:, 1:], atol=1e-12)
+
+
+def test_gait_command_takes_bias_deg(capsys):
+    code, out, err = run(capsys, "gait", "--preset", "carangiform4", "--rate", "8")
+    code2, out2, err2 = run(capsys, "gait", "--preset", "carangiform4", "--rate", "8", "--bias-deg", "1,2,3,4")
+    assert code == code2 == 0, err + err2
+    a = np.loadtxt(out.splitlines()[1:], delimiter=",")
+    b = np.loadtxt(out2.splitlines()[1:], delimiter=",")
+    np.testing.assert_allclose(b[:, 1:] - a[:, 1:], np.broadcast_to([1, 2, 3, 4], a[:, 1:].shape), atol=2e-6)
+
+
+@pytest.mark.parametrize("command", ["gait", "export", "evaluate", "simulate", "animate"])
+@pytest.mark.parametrize("value, message", [
+    ("50", "--bias-deg 50 with the wave reaches"),
+    ("1,2", "--bias-deg has 2 values; give one, or one per joint (4 joints)"),
+    ("nan", "--bias-deg nan must be a finite number"),
+])
+def test_every_gait_command_refuses_a_bad_bias_in_one_line(capsys, tmp_path, command, value, message):
+    extra = {"export": ["--out", str(tmp_path / "t.csv")], "animate": ["--out", str(tmp_path / "a.gif")],
+             "simulate": ["--engine", "multibody"]}.get(command, [])
+    code, _, err = run(capsys, command, "--preset", "carangiform4", "--bias-deg", value, *extra)
+    one_line(code, err, message)
+    if value == "50":
+        assert "servo limit of +-60 deg" in err
