@@ -126,11 +126,13 @@ DEFAULT_RUNS = {
     "simulate": ["--preset", "carangiform4", "--seconds", "12"],
     "calibrate": ["--template", "--preset", "carangiform4"],
     "suggest": ["--preset", "knifefish8", "--n", "3"],
+    "command-map": ["--preset", "carangiform4", "--speeds", "3", "--turn-rates", "3", "--frequencies", "2",
+                    "--out", "map.h"],
 }
 
 
 def test_every_command_has_a_default_run_in_this_test():
-    assert set(DEFAULT_RUNS) == {m.__name__.rsplit(".", 1)[1] for m in cli.COMMANDS}
+    assert set(DEFAULT_RUNS) == {m.__name__.rsplit(".", 1)[1].replace("_", "-") for m in cli.COMMANDS}
 
 
 def test_every_command_s_help_from_outside_the_repository(tmp_path):

@@ -1,0 +1,700 @@
+"""A gait command map for the robot's firmware: for each (speed, heading rate) command on a grid,
+the least-power gait within every servo limit, and the joint drive that plays it.
+
+Real robots switch gaits on board from speed and turn commands (Crespi and Ijspeert 2008). The
+map is what such a robot carries; ``to_c_header`` writes it with a small gait generator in C.
+
+The gait family: a table of candidates, one row per gait, columns ``FAMILY`` (SI):
+
+* ``frequency`` (Hz): ``FREQUENCIES`` levels spaced geometrically over the robot's
+  ``frequency_range``;
+* ``envelope_scale``: a multiplier of the robot file's envelope, ``SCALES``;
+* ``m``: the non-harmonic shape parameter (eq 5, ``HARMONICS`` terms of eq 11), ``M_LEVELS``,
+  symmetric in log m (the mirror pair m, 1/m turns opposite ways);
+* ``bias`` (rad): ``GaitParams.bias``, one offset of every joint angle, the mean bend of a
+  rudder (Yu, Tan, Wang and Chen 2004; a positive bend turns the body clockwise,
+  ``diffgait.multibody``), ``BIAS_LEVELS_DEG`` on a serial robot, 0 on a fin.
+
+The rest of the wave is the robot file's (wavelength, direction).
+
+Each candidate is evaluated once, vmapped and compiled once per robot (``evaluate``): a serial
+robot in the free-swimming multibody model (``multibody.swim``: speed, heading rate, the
+servos' mean mechanical power, the peak joint torques, ``ok``), a fin robot in the fin model
+(self-propelled speed and power; the fin model has no hull, so no heading rate: a fin robot's
+map is over speed only, one column at heading rate 0, and says so in ``note``). A candidate is
+kept when the solve converged and every servo margin (angle, angular speed, a ray's reach, the
+stall torque where the model predicts a torque; ``losses.constraint_margins`` on the angles the
+drive plays) keeps ``HEADROOM`` of its limit to spare, and it swims forward.
+
+The grid and the choice (documented choices): the speeds are ``n_speeds`` points evenly from the
+slowest to the fastest kept candidate; the heading rates ``n_turns`` points evenly over
+``[-R, R]``, R the largest turning rate of a kept candidate (one column: heading rate 0). Each
+command is a cell of half a grid step either side (``tolerance``; one point on an axis: half the
+range, and ``STRAIGHT_TOLERANCE`` of R for a single heading-rate column, so a map with one
+column holds straight-swimming gaits). A kept candidate's distance from a command is
+``max(|du| / tol_u, |dr| / tol_r)`` (the cell: distance <= 1). The cell's gait is the nearest kept
+candidate in the cell, or of those within ``MATCH`` of being as near, the least power: the least
+power alone would take the cell's slow edge, up to half a grid step short of the command.
+A cell no kept candidate lies in is not reachable (``reachable``) and
+holds the gait of the nearest reachable cell (in grid steps), so a firmware lookup always finds
+a gait and can flag the substitution. ``speed_range`` is the reachable boundary: for each
+heading rate column, the slowest and fastest kept candidate in it.
+
+A command outside the map is clamped (``lookup``; the C generator's lookup does the same and
+sets a flag).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import numpy as np
+
+__all__ = ["FAMILY", "FREQUENCIES", "SCALES", "M_LEVELS", "BIAS_LEVELS_DEG", "HARMONICS", "HEADROOM", "MAX_GRID",
+           "MATCH", "STRAIGHT_TOLERANCE", "SAMPLES", "Evaluated", "CommandMap", "Lookup", "candidate_table", "evaluate",
+           "command_map", "lookup", "to_json", "to_c_header", "drive_angles"]
+
+FAMILY = ("frequency", "envelope_scale", "m", "bias")
+"""Columns of a candidate table (Hz, a multiplier, dimensionless, rad)."""
+FREQUENCIES = 6
+"""Frequency levels of the default family (geometric over the robot's ``frequency_range``)."""
+SCALES = (0.5, 0.75, 1.0, 1.25, 1.5)
+"""Envelope scales of the default family."""
+M_LEVELS = (0.5, 2 ** -0.5, 1.0, 2 ** 0.5, 2.0)
+"""m levels of the default family (symmetric in log m, inside ``nonharmonic.M_RANGE``)."""
+BIAS_LEVELS_DEG = (-20.0, -10.0, 0.0, 10.0, 20.0)
+"""Joint-angle offsets of the default family on a serial robot, deg (a fin robot: 0 alone)."""
+HARMONICS = 3
+"""Terms of eq (11) every candidate plays (the command line's default with --m)."""
+HEADROOM = 0.01
+"""A kept candidate keeps this fraction of every servo limit to spare (the maxima are taken on
+``SAMPLES`` instants of a period; ``design.HEADROOM``)."""
+MAX_GRID = 64
+"""Most points on either axis of the command grid."""
+MATCH = 0.25
+"""A cell's gait is the least-power one of those within ``MATCH`` (a fraction of the cell's half
+width) of being as near the command as the nearest (module doc)."""
+STRAIGHT_TOLERANCE = 0.05
+"""With one heading-rate column, the cell holds gaits turning at most this fraction of the
+largest turning rate (straight swimming)."""
+SAMPLES = 64
+"""Instants per period for the servo margins and a fin's harmonics (FFT)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Evaluated:
+    """Candidates and what the model predicts for each. ``table`` (K, 4) in ``FAMILY`` order (SI);
+    ``speed`` m/s, ``heading_rate`` rad/s (counter-clockwise seen from above, left, positive; 0 on
+    a fin robot), ``power`` W, ``margin`` the worst servo margin as a fraction of its limit, ``ok``
+    the solve converged, all (K,); ``mean`` (K, J), ``amplitude``, ``phase`` (K, J, H): the joint
+    drive ``theta_j = mean_j + sum_k A_jk sin(k 2 pi f t + phi_jk)``, rad."""
+
+    table: np.ndarray
+    speed: np.ndarray
+    heading_rate: np.ndarray
+    power: np.ndarray
+    margin: np.ndarray
+    ok: np.ndarray
+    mean: np.ndarray
+    amplitude: np.ndarray
+    phase: np.ndarray
+
+    @property
+    def kept(self) -> np.ndarray:
+        """(K,) bool: converged, within every servo limit with ``HEADROOM``, swimming forward."""
+        with np.errstate(invalid="ignore"):
+            return (self.ok & (self.margin >= HEADROOM) & np.isfinite(self.speed) & (self.speed > 0)
+                    & np.isfinite(self.power) & np.isfinite(self.heading_rate))
+
+
+@dataclasses.dataclass(frozen=True)
+class CommandMap:
+    """The map (module doc). Commands: ``speeds`` (N,) m/s, ``heading_rates`` (M,) rad/s;
+    ``tolerance`` (speed m/s, heading rate rad/s): a cell's half width. Per cell (N, M):
+    ``reachable`` bool, ``choice`` the candidate index, ``gait`` (N, M, 4) its ``FAMILY`` row,
+    ``power`` W, ``speed`` and ``heading_rate`` the model's prediction for it, ``margin`` its
+    worst servo margin (a fraction of the limit); ``mean`` (N, M, J), ``amplitude``, ``phase``
+    (N, M, J, H) its joint drive, rad. ``speed_range`` (M, 2) m/s: the reachable boundary
+    (NaN where a column reaches nothing). ``joints`` the joint names, ``limits`` (J,) rad,
+    ``speed_limit`` rad/s; ``model`` "multibody" or "fin"; ``note``: what the map leaves out."""
+
+    robot: str
+    source: str
+    model: str
+    joints: tuple[str, ...]
+    limits: np.ndarray
+    speed_limit: float
+    wavelength: float
+    backward: bool
+    speeds: np.ndarray
+    heading_rates: np.ndarray
+    tolerance: tuple[float, float]
+    reachable: np.ndarray
+    choice: np.ndarray
+    gait: np.ndarray
+    power: np.ndarray
+    speed: np.ndarray
+    heading_rate: np.ndarray
+    margin: np.ndarray
+    mean: np.ndarray
+    amplitude: np.ndarray
+    phase: np.ndarray
+    speed_range: np.ndarray
+    candidates: int
+    kept: int
+    note: str = ""
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (len(self.speeds), len(self.heading_rates))
+
+
+class Lookup:
+    """The cell for a command: ``index`` (i, j), ``clamped`` (the command was outside the map, or
+    its cell not reachable: the gait is the nearest reachable one's), ``message`` saying why."""
+
+    __slots__ = ("index", "clamped", "message")
+
+    def __init__(self, index, clamped, message):
+        self.index, self.clamped, self.message = index, clamped, message
+
+
+def _model(preset) -> str:
+    if preset.kind == "serial":
+        if preset.chain is None or preset.chain.widths is None or preset.chain.heights is None:
+            raise ValueError(f"robot {preset.name!r} has no free-swimming body: give its [chain] head_length_mm, "
+                             "widths_mm and heights_mm for the multibody model, which the command map needs")
+        return "multibody"
+    return "fin"
+
+
+def candidate_table(preset, frequencies=None, scales=None, m_levels=None, bias_deg=None) -> np.ndarray:
+    """The family's candidates (module doc): (K, 4) in ``FAMILY`` order, SI. ``frequencies``: a
+    count of levels over the robot's ``frequency_range`` or the levels (Hz); ``bias_deg``: the
+    offsets (deg); each None: the module's default (``FREQUENCIES``, ``SCALES``, ``M_LEVELS``,
+    ``BIAS_LEVELS_DEG`` on a serial robot, (0,) on a fin)."""
+    from diffgait import nonharmonic
+
+    frequencies = FREQUENCIES if frequencies is None else frequencies
+    scales = SCALES if scales is None else scales
+    m_levels = M_LEVELS if m_levels is None else m_levels
+
+    f0, f1 = preset.frequency_range
+    if np.ndim(frequencies) == 0:
+        k = int(frequencies)
+        if k != frequencies or k < 1:
+            raise ValueError(f"frequency levels {frequencies} must be a whole number >= 1")
+        freqs = np.array([math.sqrt(f0 * f1)]) if k == 1 else f0 * (f1 / f0) ** np.linspace(0, 1, k)
+    else:
+        freqs = np.asarray(frequencies, float)
+    if bias_deg is None:
+        bias_deg = BIAS_LEVELS_DEG if _model(preset) == "multibody" else (0.0,)
+    scales, m_levels, bias = (np.asarray(v, float).ravel() for v in (scales, m_levels, bias_deg))
+    for name, v, ok in (("frequency", freqs, (freqs >= f0 * (1 - 1e-12)) & (freqs <= f1 * (1 + 1e-12))),
+                        ("envelope scale", scales, (scales > 0) & (scales <= 10)),
+                        ("m", m_levels, (m_levels >= nonharmonic.M_RANGE[0]) & (m_levels <= nonharmonic.M_RANGE[1])),
+                        ("bias", bias, np.abs(bias) < 90)):
+        if v.size == 0 or not np.all(np.isfinite(v) & ok):
+            raise ValueError(f"{name} levels {v.tolist()} must be finite and in range (frequency in the robot's "
+                             f"{f0:g} to {f1:g} Hz, envelope scale in (0, 10], m in {nonharmonic.M_RANGE}, "
+                             "|bias| < 90 deg)")
+    if _model(preset) == "fin" and np.any(bias != 0):
+        raise ValueError("a fin robot's map has no bias levels: the fin model predicts no heading rate to steer")
+    grid = np.meshgrid(freqs, scales, m_levels, np.radians(bias), indexing="ij")
+    return np.stack([g.ravel() for g in grid], axis=1)
+
+
+def _base(preset):
+    """The robot's gait with ``HARMONICS`` terms of eq (11), validated once (the family varies its leaves)."""
+    return preset.gait_params(m=1.0, harmonics=HARMONICS)
+
+
+def _gait(preset, base, row):
+    """The ``GaitParams`` of one candidate row (traceable): on a serial robot the row's bias, one
+    value for every joint, is ``GaitParams.bias`` (in place of the robot file's); a fin keeps its file's."""
+    import jax.numpy as jnp
+
+    from diffgait.sweep import scale_envelope
+
+    return dataclasses.replace(base, envelope=scale_envelope(base.envelope, row[1]), frequency=row[0],
+                               m=row[2], wavelength=jnp.asarray(base.wavelength, dtype=row.dtype),
+                               bias=row[3] if preset.kind == "serial" else base.bias)
+
+
+def _drive(preset, params):
+    """The joint drive (``chain.JointHarmonics``) a candidate plays, rad.
+
+    Serial: ``multibody.gait_harmonics`` (the chain's harmonics; the bias is in their mean). Fin:
+    the FFT (``chain.joint_harmonics``) of the joint table over ``SAMPLES`` instants of a period;
+    the paper form of eq (11) holds exactly ``HARMONICS`` harmonics, so the series is exact."""
+    import jax.numpy as jnp
+
+    from diffgait import chain, multibody
+
+    if preset.kind == "serial":
+        return multibody.gait_harmonics(preset, params)
+    t = jnp.arange(SAMPLES, dtype=params.frequency.dtype) / (SAMPLES * params.frequency)
+    return chain.joint_harmonics(chain.preset_angles(t, preset, params, "paper"), HARMONICS)
+
+
+@functools.lru_cache(maxsize=8)
+def _program(preset, model: str):
+    """``rows (K, 4) -> (speed, heading rate, power, margin, ok, mean, amplitude, phase)``, vmapped, compiled once."""
+    import jax
+    import jax.numpy as jnp
+
+    from diffgait import chain, hydro, losses, multibody
+
+    limits = losses.ServoLimits.from_preset(preset)
+    rays = preset.rays()
+    base = _base(preset)
+    body = multibody.preset_body(preset) if model == "multibody" else None
+    fluid = multibody.preset_fluid(preset) if model == "multibody" else None
+    torque = preset.torque_limit if model == "multibody" else None
+
+    def one(row):
+        p = _gait(preset, base, row)
+        h = _drive(preset, p)
+        drive = (lambda t, q: chain.harmonic_drive(t, h, q.frequency))
+        m = losses.constraint_margins(rays, p, limits, samples=SAMPLES, joint_angles=drive)
+        scaled = [jnp.min(m["angle"] / jnp.asarray(limits.angle, dtype=row.dtype)), jnp.min(m["angular_velocity"]) / limits.speed]
+        if m["reach"].size:
+            scaled.append(jnp.min(m["reach"] / rays.lengths))
+        worst = jnp.min(jnp.stack(scaled))
+        if model == "multibody":
+            res = multibody.swim(body, h, p.frequency, fluid=fluid)
+            if torque is not None:
+                worst = jnp.minimum(worst, jnp.min(1.0 - res.torque_peak / torque))
+            speed, rate, power, ok = res.speed, res.heading_rate, res.power, res.ok
+        else:
+            at = hydro.performance_fn(preset, p, model="fin")
+            speed = hydro.self_propelled_speed_of(at, preset)
+            power, rate, ok = at(speed).power, jnp.zeros_like(speed), jnp.isfinite(speed)
+        return speed, rate, power, worst, ok, h.mean, h.amplitude, h.phase
+
+    return jax.jit(jax.vmap(one))
+
+
+def evaluate(preset, table) -> Evaluated:
+    """Every candidate of ``table`` (``candidate_table``) in the robot's model (module doc)."""
+    import jax.numpy as jnp
+
+    from diffgait import chain
+
+    model = _model(preset)
+    table = np.asarray(table, float)
+    if table.ndim != 2 or table.shape[1] != len(FAMILY) or len(table) == 0:
+        raise ValueError(f"a candidate table is (K, {len(FAMILY)}) with K >= 1; got shape {table.shape}")
+    base = _base(preset)
+    if preset.chain is not None:  # a wave the chain cannot hold at some scale and m: refuse it here, by name
+        for s, m in sorted({(float(r[1]), float(r[2])) for r in table}):
+            p = _gait(preset, base, jnp.asarray([float(base.frequency), s, m, 0.0]))
+            try:
+                chain.check_fits(chain.preset_chain(preset), chain.chain_params(preset, p))
+            except ValueError as e:
+                raise ValueError(f"envelope scale {s:g}, m {m:g}: {e}") from None
+    out = [np.asarray(v) for v in _program(preset, model)(jnp.asarray(table))]
+    return Evaluated(table, *(np.asarray(v, float) for v in out[:4]), np.asarray(out[4], bool),
+                     *(np.asarray(v, float) for v in out[5:]))
+
+
+def _axis(lo, hi, n):
+    """n points evenly over [lo, hi] and the cells' half width."""
+    if n == 1:
+        return np.array([(lo + hi) / 2]), max((hi - lo) / 2, 0.0)
+    return np.linspace(lo, hi, n), (hi - lo) / (2 * (n - 1))
+
+
+def _distance(delta, tol):
+    """``|delta| / tol``, a cell being distance <= 1 (with round-off slack at its edge; tol 0: 0 or inf)."""
+    a = np.abs(delta)
+    if tol > 0:
+        return a / (tol * (1 + 1e-9))
+    return np.where(a <= 1e-12, 0.0, np.inf)
+
+
+def _check_count(n, flag):
+    if isinstance(n, bool) or int(n) != n or not 1 <= n <= MAX_GRID:
+        raise ValueError(f"{flag} {n} must be a whole number from 1 to {MAX_GRID} (grid points of the command map)")
+    return int(n)
+
+
+def command_map(preset, n_speeds: int = 5, n_turns: int = 5, *, table=None, frequencies=None) -> CommandMap:
+    """The command map of ``preset`` on an ``n_speeds`` x ``n_turns`` grid (module doc).
+
+    ``table``: the candidates (default ``candidate_table(preset, frequencies)``). A fin robot maps speed
+    only (``n_turns`` becomes 1; ``note`` says so). ``ValueError`` for a grid size outside 1 to
+    ``MAX_GRID``, a robot with no model to swim in, or no candidate within the limits."""
+    from diffgait import chain
+
+    n_speeds, n_turns = _check_count(n_speeds, "--speeds"), _check_count(n_turns, "--turn-rates")
+    model = _model(preset)
+    note = ""
+    if model == "fin":
+        note = ("speed only: the fin model has no hull yet, so it predicts no heading rate; the map is one column "
+                "at heading rate 0")
+        n_turns = 1
+    ev = evaluate(preset, candidate_table(preset, frequencies) if table is None else table)
+    keep = np.flatnonzero(ev.kept)
+    if keep.size == 0:
+        raise ValueError(f"none of the {len(ev.table)} candidate gaits of {preset.name} is within every servo limit "
+                         "and swims forward: the map is empty")
+    u, r, w = ev.speed[keep], ev.heading_rate[keep], ev.power[keep]
+    speeds, tol_u = _axis(float(u.min()), float(u.max()), n_speeds)
+    big = float(np.max(np.abs(r)))
+    if n_turns == 1:
+        rates, tol_r = np.zeros(1), STRAIGHT_TOLERANCE * big
+    else:
+        rates, tol_r = _axis(-big, big, n_turns)
+    N, M = len(speeds), len(rates)
+    du = _distance(u[None, :] - speeds[:, None], tol_u)  # (N, k)
+    dr = _distance(r[None, :] - rates[:, None], tol_r)  # (M, k)
+    choice = np.full((N, M), -1)
+    speed_range = np.full((M, 2), np.nan)
+    for j in range(M):
+        if np.any(dr[j] <= 1):
+            speed_range[j] = u[dr[j] <= 1].min(), u[dr[j] <= 1].max()
+        for i in range(N):
+            d = np.maximum(du[i], dr[j])
+            if np.any(d <= 1):
+                near = np.flatnonzero(d <= min(d.min() + MATCH, 1.0))
+                choice[i, j] = keep[near[np.argmin(w[near])]]
+    reachable = choice >= 0
+    if not reachable.any():
+        raise ValueError(f"no cell of the {N} x {M} map holds a gait within the limits; use fewer grid points")
+    ii, jj = np.nonzero(reachable)
+    for i, j in zip(*np.nonzero(~reachable)):  # the nearest reachable cell, in grid steps (ties: the slower, the straighter)
+        d = (ii - i) ** 2 + (jj - j) ** 2
+        k = np.lexsort((np.abs(rates[jj]), speeds[ii], d))[0]
+        choice[i, j] = choice[ii[k], jj[k]]
+    c = choice
+    return CommandMap(robot=preset.name, source=preset.source, model=model, joints=tuple(chain.preset_joint_names(preset)),
+                      limits=np.asarray(chain.preset_joint_limits(preset), float), speed_limit=float(preset.speed_limit),
+                      wavelength=float(preset.wavelength), backward=False, speeds=speeds, heading_rates=rates,
+                      tolerance=(float(tol_u), float(tol_r)), reachable=reachable, choice=c, gait=ev.table[c],
+                      power=ev.power[c], speed=ev.speed[c], heading_rate=ev.heading_rate[c], margin=ev.margin[c],
+                      mean=ev.mean[c], amplitude=ev.amplitude[c], phase=ev.phase[c], speed_range=speed_range,
+                      candidates=len(ev.table), kept=int(keep.size), note=note)
+
+
+def _nearest(axis, tol, x):
+    """Index of the nearest grid point to ``x`` (clamped) and whether ``x`` lay outside the axis."""
+    if len(axis) == 1:
+        return 0, not (abs(x - axis[0]) <= tol * (1 + 1e-9))
+    step = axis[1] - axis[0]
+    i = int(np.clip(np.floor((x - axis[0]) / step + 0.5), 0, len(axis) - 1))
+    return i, not (axis[0] - tol * (1 + 1e-9) <= x <= axis[-1] + tol * (1 + 1e-9))
+
+
+def lookup(cmap: CommandMap, speed: float, heading_rate: float) -> Lookup:
+    """The cell of the command (``speed`` m/s, ``heading_rate`` rad/s): the nearest grid point,
+    clamped to the map; ``clamped`` when the command lay outside the map or its cell is not
+    reachable (it then plays the nearest reachable cell's gait). The C generator's
+    ``<prefix>_map_lookup`` is the same rule. ``ValueError`` for a command that is not a number."""
+    speed, heading_rate = float(speed), float(heading_rate)
+    if not (math.isfinite(speed) and math.isfinite(heading_rate)):
+        raise ValueError(f"command ({speed:g} m/s, {heading_rate:g} rad/s) must be finite numbers")
+    i, out_u = _nearest(cmap.speeds, cmap.tolerance[0], speed)
+    j, out_r = _nearest(cmap.heading_rates, cmap.tolerance[1], heading_rate)
+    why = []
+    if out_u:
+        why.append(f"speed {speed:g} m/s is outside the map's {cmap.speeds[0] - cmap.tolerance[0]:.4g} to "
+                   f"{cmap.speeds[-1] + cmap.tolerance[0]:.4g} m/s")
+    if out_r:
+        why.append(f"heading rate {heading_rate:g} rad/s is outside the map's {cmap.heading_rates[0] - cmap.tolerance[1]:.4g}"
+                   f" to {cmap.heading_rates[-1] + cmap.tolerance[1]:.4g} rad/s")
+    if not cmap.reachable[i, j]:
+        why.append(f"cell ({cmap.speeds[i]:.4g} m/s, {cmap.heading_rates[j]:.4g} rad/s) is not reachable within the "
+                   "servo limits")
+    msg = ""
+    if why:
+        msg = ("; ".join(why) + f": clamped to cell ({i}, {j}), playing {cmap.speed[i, j]:.4g} m/s, "
+               f"{cmap.heading_rate[i, j]:.4g} rad/s")
+    return Lookup((i, j), bool(why), msg)
+
+
+def drive_angles(t, mean, amplitude, phase, frequency):
+    """``theta_j(t) = mean_j + sum_k A_jk sin(2 pi k f t + phi_jk)`` in numpy float64 (rad), shape (len(t), J)."""
+    t = np.asarray(t, float)
+    k = np.arange(1, np.shape(amplitude)[-1] + 1)
+    arg = 2 * np.pi * frequency * t[:, None, None] * k + np.asarray(phase)[None]
+    return np.asarray(mean)[None] + np.sum(np.asarray(amplitude)[None] * np.sin(arg), axis=-1)
+
+
+# ----------------------------------------------------------------------------- outputs
+
+
+def to_json(cmap: CommandMap) -> dict:
+    """The map as a JSON document (user units named in the keys; no NaN: ``_io.finite_json``)."""
+    from diffgait._io import finite_json
+
+    cells = []
+    N, M = cmap.shape
+    for i in range(N):
+        for j in range(M):
+            f, s, m, b = (float(v) for v in cmap.gait[i, j])
+            cells.append({
+                "speed_index": i, "turn_index": j,
+                "command_speed_m_s": float(cmap.speeds[i]), "command_heading_rate_rad_s": float(cmap.heading_rates[j]),
+                "reachable": bool(cmap.reachable[i, j]),
+                "frequency_hz": f, "envelope_scale": s, "m": m, "harmonics": HARMONICS, "bias_deg": math.degrees(b),
+                "wavelength_mm": cmap.wavelength * 1e3,
+                "power_w": float(cmap.power[i, j]), "speed_m_s": float(cmap.speed[i, j]),
+                "heading_rate_rad_s": float(cmap.heading_rate[i, j]), "servo_margin": float(cmap.margin[i, j]),
+                "joints": [{"joint": name, "mean_deg": math.degrees(cmap.mean[i, j, q]),
+                            "amplitude_deg": np.degrees(cmap.amplitude[i, j, q]).tolist(),
+                            "phase_deg": np.degrees(cmap.phase[i, j, q]).tolist()}
+                           for q, name in enumerate(cmap.joints)],
+            })
+    doc = {
+        "robot": cmap.robot,
+        "robot_file": None if cmap.source == "built-in" else cmap.source,
+        "model": cmap.model,
+        "note": cmap.note,
+        "speeds_m_s": cmap.speeds.tolist(),
+        "heading_rates_rad_s": cmap.heading_rates.tolist(),
+        "tolerance": {"speed_m_s": cmap.tolerance[0], "heading_rate_rad_s": cmap.tolerance[1]},
+        "heading_rate_sign": "counter-clockwise seen from above (to the robot's left) positive",
+        "choice": "per cell, of the gaits within every servo limit whose predicted speed and heading rate lie within "
+                  "the cell's tolerance, the nearest the command (distance max(|du| / tol_u, |dr| / tol_r)) or, of "
+                  f"those within {MATCH:g} of being as near, the least power; a cell with none is not reachable and "
+                  "plays the nearest reachable cell's gait",
+        "candidates": cmap.candidates,
+        "kept": cmap.kept,
+        "headroom": HEADROOM,
+        "reachable": cmap.reachable.tolist(),
+        "boundary": [{"heading_rate_rad_s": float(r), "speed_min_m_s": float(lo), "speed_max_m_s": float(hi)}
+                     for r, (lo, hi) in zip(cmap.heading_rates, cmap.speed_range)],
+        "joints": list(cmap.joints),
+        "limit_deg": np.degrees(cmap.limits).tolist(),
+        "cells": cells,
+    }
+    return finite_json(doc)
+
+
+def _c_real(x) -> str:
+    x = float(x)
+    if not math.isfinite(x):
+        raise ValueError(f"a command map value {x!r} is not finite; nothing to write into a C header")
+    s = repr(x)
+    return s if ("e" in s or "." in s) else s + ".0"
+
+
+_GENERATOR = r"""
+/* The drive of one cell as the generator blends it: theta_j = mean_j + sum_k (a_jk sin(k psi) +
+ * b_jk cos(k psi)), with a_jk = A_jk cos(phi_jk), b_jk = A_jk sin(phi_jk). Blending a and b (not
+ * amplitude and phase) has no wrap in it: a phase blended across +-pi would swing the wave. */
+typedef struct {
+    @real frequency_hz;
+    @real mean[@P_N_JOINTS];
+    @real a[@P_N_JOINTS][@P_N_HARMONICS];
+    @real b[@P_N_JOINTS][@P_N_HARMONICS];
+} @p_drive;
+
+/* A gait generator: the drive now, the drive it blends toward, the phase psi (rad, in [0, 2 pi)). */
+typedef struct {
+    @p_drive now;
+    @p_drive target;
+    @real phase;
+    @real dt_s;
+    @real alpha;
+    int cell;
+    int clamped; /* 1 once any command was clamped to the map (sticky: report it once) */
+} @p_gen;
+
+/* The drive of cell (speed index * @P_N_TURNS + turn index). */
+static inline void @p_drive_of(int cell, @p_drive *d)
+{
+    int i = cell / @P_N_TURNS, j = cell % @P_N_TURNS, q, k;
+    const @p_cell *c = &@p_cells[i][j];
+    d->frequency_hz = c->frequency_hz;
+    for (q = 0; q < @P_N_JOINTS; q++) {
+        d->mean[q] = c->mean_rad[q];
+        for (k = 0; k < @P_N_HARMONICS; k++) {
+            d->a[q][k] = c->amplitude_rad[q][k] * (@real)cos(c->phase_rad[q][k]);
+            d->b[q][k] = c->amplitude_rad[q][k] * (@real)sin(c->phase_rad[q][k]);
+        }
+    }
+}
+
+/* The nearest grid index to x on an axis of n points from x0 by step (tol: a cell's half width);
+ * *out set to 1 when x lies outside the axis (or is not a number). */
+static inline int @p_axis_index(@real x, @real x0, @real step, int n, @real tol, int *out)
+{
+    @real lo = x0 - tol * (@real)(1 + 1e-9), hi = x0 + step * (@real)(n - 1) + tol * (@real)(1 + 1e-9);
+    @real u;
+    if (!(x >= lo && x <= hi)) *out = 1;
+    if (x != x) return 0;
+    if (n == 1) return 0;
+    u = (x - x0) / step + (@real)0.5;
+    if (!(u >= 0)) return 0;
+    if (u >= (@real)(n - 1)) return n - 1;
+    return (int)u;
+}
+
+/* The cell for a command (speed m/s, heading rate rad/s, counter-clockwise seen from above
+ * positive): the nearest grid point, clamped to the map. *clamped is set to 1 when the command
+ * lay outside the map or its cell is not reachable (the cell then plays the nearest reachable
+ * cell's gait), else 0. */
+static inline int @p_lookup(@real speed_m_s, @real turn_rad_s, int *clamped)
+{
+    int out = 0;
+    int i = @p_axis_index(speed_m_s, @p_speeds_m_s[0], @P_SPEED_STEP, @P_N_SPEEDS, @P_SPEED_TOL, &out);
+    int j = @p_axis_index(turn_rad_s, @p_turn_rates_rad_s[0], @P_TURN_STEP, @P_N_TURNS, @P_TURN_TOL, &out);
+    if (!@p_reachable[i][j]) out = 1;
+    if (clamped) *clamped = out;
+    return i * @P_N_TURNS + j;
+}
+
+/* Start at a cell, phase 0, with tick dt_s seconds and blend time constant tau_s seconds
+ * (first order: each tick moves the drive alpha = 1 - exp(-dt/tau) of the way to the target;
+ * tau_s <= 0: switch at once). */
+static inline void @p_init(@p_gen *g, int cell, @real dt_s, @real tau_s)
+{
+    @p_drive_of(cell, &g->now);
+    g->target = g->now;
+    g->phase = 0;
+    g->dt_s = dt_s;
+    g->alpha = tau_s > 0 ? (@real)(1.0 - exp(-(double)dt_s / (double)tau_s)) : (@real)1;
+    g->cell = cell;
+    g->clamped = 0;
+}
+
+/* Command a speed (m/s) and heading rate (rad/s): the generator blends toward that cell's gait.
+ * Returns 1 when the command was clamped (and sets the sticky g->clamped), else 0. */
+static inline int @p_command(@p_gen *g, @real speed_m_s, @real turn_rad_s)
+{
+    int clamped = 0;
+    int cell = @p_lookup(speed_m_s, turn_rad_s, &clamped);
+    if (cell != g->cell) {
+        @p_drive_of(cell, &g->target);
+        g->cell = cell;
+    }
+    if (clamped) g->clamped = 1;
+    return clamped;
+}
+
+/* One tick: the joint angles now (rad, relative joint angles of a chain, absolute ray angles of
+ * a fin; add the servo centre), then the drive blends toward the target and the phase advances
+ * by 2 pi f dt (wrapped), so neither the angle nor the frequency ever jumps. */
+static inline void @p_step(@p_gen *g, @real angles_rad[@P_N_JOINTS])
+{
+    const @real two_pi = (@real)6.283185307179586;
+    int q, k;
+    for (q = 0; q < @P_N_JOINTS; q++) {
+        @real th = g->now.mean[q];
+        for (k = 0; k < @P_N_HARMONICS; k++) {
+            @real x = (@real)(k + 1) * g->phase;
+            th += g->now.a[q][k] * (@real)sin(x) + g->now.b[q][k] * (@real)cos(x);
+        }
+        angles_rad[q] = th;
+    }
+    g->phase += two_pi * g->now.frequency_hz * g->dt_s;
+    if (g->phase >= two_pi) g->phase -= two_pi * (@real)floor(g->phase / two_pi);
+    g->now.frequency_hz += g->alpha * (g->target.frequency_hz - g->now.frequency_hz);
+    for (q = 0; q < @P_N_JOINTS; q++) {
+        g->now.mean[q] += g->alpha * (g->target.mean[q] - g->now.mean[q]);
+        for (k = 0; k < @P_N_HARMONICS; k++) {
+            g->now.a[q][k] += g->alpha * (g->target.a[q][k] - g->now.a[q][k]);
+            g->now.b[q][k] += g->alpha * (g->target.b[q][k] - g->now.b[q][k]);
+        }
+    }
+}
+"""
+
+
+def to_c_header(cmap: CommandMap, prefix: str = "DIFFGAIT", tau_s: float = 0.5) -> str:
+    """The map and a gait generator as one C99 header (module doc; ``tests/test_commandmap.py``
+    compiles it strictly). Names from the robot file go in escaped (``export.c_comment``,
+    ``c_string``); ``tau_s``: the blend time the header suggests (``<PREFIX>_MAP_TAU_S``)."""
+    from diffgait.export import _c_ident, c_comment, c_string
+
+    if not (math.isfinite(tau_s) and tau_s >= 0):
+        raise ValueError(f"blend time {tau_s:g} s must be a finite number >= 0")
+    P = _c_ident(prefix).upper() + "_MAP"
+    p = P.lower()
+    N, M = cmap.shape
+    J, H = cmap.amplitude.shape[-2:]
+    step_u = cmap.speeds[1] - cmap.speeds[0] if N > 1 else 1.0
+    step_r = cmap.heading_rates[1] - cmap.heading_rates[0] if M > 1 else 1.0
+    lines = [
+        "/* Gait command map and on-board gait generator generated by diffgait command-map.",
+        f" * Robot: {c_comment(cmap.robot)} ({c_comment(cmap.source)}); model: {cmap.model}.",
+        f" * Joints: {c_comment(', '.join(cmap.joints))}.",
+        f" * Grid: {N} speeds x {M} heading rates (m/s, rad/s, counter-clockwise seen from above positive);",
+        " * each cell: the gait within every servo limit nearest its command, the least power of the nearly",
+        " * as near (reachable = 0: none there; the cell plays the nearest reachable cell's gait).",
+        " * Joint drive: theta_j(t) = mean_j + sum_k A_jk sin(k psi + phi_jk), rad,",
+        " * psi the phase (psi += 2 pi f dt each tick).",
+    ]
+    if cmap.note:
+        lines.append(f" * Note: {c_comment(cmap.note)}.")
+    lines += [
+        f" * Use: {p}_gen g; {p}_init(&g, {p}_lookup(u, r, 0), dt, {P}_TAU_S); then each tick",
+        f" * {p}_command(&g, u, r) (when the command changes) and {p}_step(&g, angles).",
+        f" * Define {P}_REAL as float before including for single precision. Link with -lm.",
+        " */",
+        f"#ifndef {P}_H",
+        f"#define {P}_H",
+        "",
+        "#include <math.h>",
+        "",
+        f"#ifndef {P}_REAL",
+        f"#define {P}_REAL double",
+        "#endif",
+        f"typedef {P}_REAL {p}_real;",
+        "",
+        f"#define {P}_N_SPEEDS {N}",
+        f"#define {P}_N_TURNS {M}",
+        f"#define {P}_N_JOINTS {J}",
+        f"#define {P}_N_HARMONICS {H}",
+        f"#define {P}_SPEED_STEP (({p}_real){_c_real(step_u)})",
+        f"#define {P}_TURN_STEP (({p}_real){_c_real(step_r)})",
+        f"#define {P}_SPEED_TOL (({p}_real){_c_real(cmap.tolerance[0])})",
+        f"#define {P}_TURN_TOL (({p}_real){_c_real(cmap.tolerance[1])})",
+        f"#ifndef {P}_TAU_S",
+        f"#define {P}_TAU_S (({p}_real){_c_real(tau_s)})",
+        "#endif",
+        "",
+        f"static const char *const {p}_robot = {c_string(cmap.robot)};",
+        f"static const char *const {p}_joint_names[{P}_N_JOINTS] = {{" + ", ".join(c_string(j) for j in cmap.joints) + "};",
+        f"static const {p}_real {p}_limit_rad[{P}_N_JOINTS] = {{" + ", ".join(_c_real(v) for v in cmap.limits) + "};",
+        f"static const {p}_real {p}_speeds_m_s[{P}_N_SPEEDS] = {{" + ", ".join(_c_real(v) for v in cmap.speeds) + "};",
+        f"static const {p}_real {p}_turn_rates_rad_s[{P}_N_TURNS] = {{"
+        + ", ".join(_c_real(v) for v in cmap.heading_rates) + "};",
+        f"static const unsigned char {p}_reachable[{P}_N_SPEEDS][{P}_N_TURNS] = {{",
+    ]
+    lines += ["    {" + ", ".join(str(int(v)) for v in row) + "}," for row in cmap.reachable]
+    lines += [
+        "};",
+        "",
+        "typedef struct {",
+        f"    {p}_real frequency_hz;",
+        f"    {p}_real power_w; /* the model's mean servo power */",
+        f"    {p}_real speed_m_s; /* the model's speed and heading rate for this gait */",
+        f"    {p}_real heading_rate_rad_s;",
+        f"    {p}_real mean_rad[{P}_N_JOINTS];",
+        f"    {p}_real amplitude_rad[{P}_N_JOINTS][{P}_N_HARMONICS];",
+        f"    {p}_real phase_rad[{P}_N_JOINTS][{P}_N_HARMONICS];",
+        f"}} {p}_cell;",
+        "",
+        f"static const {p}_cell {p}_cells[{P}_N_SPEEDS][{P}_N_TURNS] = {{",
+    ]
+    for i in range(N):
+        lines.append("    {")
+        for j in range(M):
+            f, s, m, b = cmap.gait[i, j]
+            vec = lambda a: "{" + ", ".join(_c_real(v) for v in a) + "}"  # noqa: E731
+            mat = lambda a: "{" + ", ".join(vec(r) for r in a) + "}"  # noqa: E731
+            lines.append(f"        /* ({i}, {j}): f {f:.4g} Hz, envelope x{s:.4g}, m {m:.4g}, bias {math.degrees(b):.4g} deg */")
+            lines.append(f"        {{{_c_real(f)}, {_c_real(cmap.power[i, j])}, {_c_real(cmap.speed[i, j])}, "
+                         f"{_c_real(cmap.heading_rate[i, j])}, {vec(cmap.mean[i, j])}, {mat(cmap.amplitude[i, j])}, "
+                         f"{mat(cmap.phase[i, j])}}},")
+        lines.append("    },")
+    lines += ["};"]
+    gen = _GENERATOR.replace("@real", f"{p}_real").replace("@P_", f"{P}_").replace("@p_", f"{p}_")
+    lines += gen.split("\n")
+    lines += [f"#endif /* {P}_H */", ""]
+    return "\n".join(lines)

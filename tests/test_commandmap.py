@@ -1,0 +1,316 @@
+"""The command map and its C gait generator: the drive each cell plays is the robot's own joint
+table (plus the bias), every chosen gait is within every servo limit (numpy on a fine grid, and
+the free-swimming model's torques), each cell holds the nearest candidate, or the least-power of the nearly as near (brute force),
+the compiled generator plays the drive to 1e-4 deg and blends a command change with no jump
+(against a numpy replay of its recurrences), a command outside the map is clamped and said once.
+
+One tiny family (54 candidates) and a 3 x 3 grid on carangiform4, evaluated once per run."""
+
+import json
+import shutil
+import subprocess
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from diffgait import chain, commandmap, gaits, multibody, robots
+from tests._cli import one_line, run
+
+P = robots.resolve("carangiform4", None)
+LEVELS = dict(scales=(0.75, 1.0), m_levels=(0.5, 1.0, 2.0), bias_deg=(-10.0, 0.0, 10.0))
+TABLE = commandmap.candidate_table(P, frequencies=3, **LEVELS)
+DT = 1.0 / 250.0
+
+
+@pytest.fixture(scope="module")
+def ev():
+    return commandmap.evaluate(P, TABLE)
+
+
+@pytest.fixture(scope="module")
+def cmap(ev):
+    return commandmap.command_map(P, 3, 3, table=TABLE)
+
+
+def _compile(tmp_path, header: str, main: str, *flags) -> list[str]:
+    cc = shutil.which("cc")
+    assert cc is not None, "a C compiler (cc) is part of this project's test machine"
+    (tmp_path / "map.h").write_text(header, encoding="utf-8")
+    (tmp_path / "main.c").write_text('#include <stdio.h>\n#include "map.h"\n' + main)
+    build = subprocess.run([cc, "-std=c99", "-trigraphs", "-pedantic", "-Wall", "-Wextra", "-Werror", *flags,
+                            "-o", str(tmp_path / "prog"), str(tmp_path / "main.c"), "-lm"], capture_output=True, text=True)
+    assert build.returncode == 0, build.stderr
+    out = subprocess.run([str(tmp_path / "prog")], capture_output=True, text=True, timeout=30)
+    assert out.returncode == 0, out.stderr
+    return out.stdout.splitlines()
+
+
+def _harmonics(cmap, i, j):
+    z = jnp.zeros(len(cmap.joints))
+    return chain.JointHarmonics(jnp.asarray(cmap.mean[i, j]), jnp.asarray(cmap.amplitude[i, j]),
+                                jnp.asarray(cmap.phase[i, j]), z, z)
+
+
+def test_the_drive_is_the_robots_joint_table_plus_the_bias(ev):
+    """The harmonics a candidate plays reproduce ``chain.preset_angles`` of the unbiased gait (what
+    ``export`` sends the servos) plus the bias on every joint, between the samples they were taken on."""
+    import dataclasses
+
+    base = commandmap._base(P)
+    t = jnp.asarray(np.linspace(0.0, 3.7, 101))
+    for k in (0, 14, 41):
+        assert TABLE[k, 3] != 0
+        gait = dataclasses.replace(commandmap._gait(P, base, jnp.asarray(TABLE[k])), bias=None)
+        want = np.asarray(chain.preset_angles(t, P, gait, "paper")) + TABLE[k, 3]
+        h = chain.JointHarmonics(jnp.asarray(ev.mean[k]), jnp.asarray(ev.amplitude[k]), jnp.asarray(ev.phase[k]),
+                                 None, None)
+        got = np.asarray(chain.harmonic_drive(t, h, TABLE[k, 0]))
+        np.testing.assert_allclose(got, want, atol=1e-9)
+        np.testing.assert_allclose(commandmap.drive_angles(t, ev.mean[k], ev.amplitude[k], ev.phase[k], TABLE[k, 0]),
+                                   want, atol=1e-9)
+
+
+def test_each_cell_holds_the_nearest_candidate_or_the_least_power_of_the_nearly_as_near(ev, cmap):
+    """Brute force over the candidates, cell by cell, and the boundary column by column."""
+    kept = ev.kept
+    (tu, tr), N, M = cmap.tolerance, *cmap.shape
+    assert N == 3 and M == 3 and 0 < cmap.kept < len(TABLE)
+    assert cmap.heading_rates[1] == 0 and cmap.heading_rates[2] == pytest.approx(np.max(np.abs(ev.heading_rate[kept])))
+    for j in range(M):
+        col = kept & (np.abs(ev.heading_rate - cmap.heading_rates[j]) <= tr * (1 + 1e-9))
+        assert cmap.speed_range[j] == pytest.approx([ev.speed[col].min(), ev.speed[col].max()])
+        for i in range(N):
+            d = np.maximum(np.abs(ev.speed - cmap.speeds[i]) / tu, np.abs(ev.heading_rate - cmap.heading_rates[j]) / tr)
+            cell = kept & (d <= 1 + 1e-9)
+            assert cmap.reachable[i, j] == cell.any()
+            if cell.any():
+                c = cmap.choice[i, j]
+                near = cell & (d <= d[cell].min() + commandmap.MATCH + 1e-9)
+                assert near[c] and cmap.power[i, j] == ev.power[near].min()
+                assert abs(cmap.speed[i, j] - cmap.speeds[i]) <= tu * (1 + 1e-9)
+            else:  # the gait of a reachable cell
+                assert any(cmap.choice[i, j] == cmap.choice[a, b] for a, b in zip(*np.nonzero(cmap.reachable)))
+    # the mirror pair (bias and m <-> 1/m) turns the other way at the same cost
+    np.testing.assert_array_equal(cmap.reachable, cmap.reachable[:, ::-1])
+    np.testing.assert_allclose(cmap.power, cmap.power[:, ::-1], rtol=1e-6)
+    assert cmap.heading_rate[1, 2] > 0.1 and cmap.gait[1, 2, 3] < 0  # left: a negative bend (multibody's rudder sign)
+
+
+def test_the_maps_gaits_are_within_every_servo_limit(cmap):
+    """numpy on 2048 instants a period (the map checked 64) for the angles and their rates, and
+    the free-swimming model run again, alone, for the torques."""
+    lim, speed_lim = cmap.limits, P.speed_limit
+    for i, j in zip(*np.nonzero(cmap.reachable)):
+        f = cmap.gait[i, j, 0]
+        t = np.arange(2048) / (2048 * f)
+        theta = commandmap.drive_angles(t, cmap.mean[i, j], cmap.amplitude[i, j], cmap.phase[i, j], f)
+        k = np.arange(1, cmap.amplitude.shape[-1] + 1)
+        rate = np.sum(cmap.amplitude[i, j][None] * 2 * np.pi * f * k * np.cos(
+            2 * np.pi * f * t[:, None, None] * k + cmap.phase[i, j][None]), axis=-1)
+        assert np.all(np.max(np.abs(theta), axis=0) <= lim), (i, j)
+        assert np.max(np.abs(rate)) <= speed_lim, (i, j)
+    i, j = np.unravel_index(np.argmin(np.where(cmap.reachable, cmap.margin, np.inf)), cmap.shape)
+    res = multibody.swim(multibody.preset_body(P), _harmonics(cmap, i, j), cmap.gait[i, j, 0],
+                         fluid=multibody.preset_fluid(P))
+    assert bool(res.ok) and float(jnp.max(res.torque_peak)) <= P.torque_limit
+    assert float(res.speed) == pytest.approx(cmap.speed[i, j], rel=1e-6)
+    assert float(res.power) == pytest.approx(cmap.power[i, j], rel=1e-6)
+
+
+MAIN_FIXED = r"""
+int main(void) {
+    diffgait_map_gen g; diffgait_map_real a[DIFFGAIT_MAP_N_JOINTS]; int n, q, c = -1;
+    int cell = diffgait_map_lookup(%r, %r, &c);
+    diffgait_map_init(&g, cell, %r, DIFFGAIT_MAP_TAU_S);
+    printf("%%d %%d\n", cell, c);
+    for (n = 0; n < 800; n++) {
+        diffgait_map_step(&g, a);
+        for (q = 0; q < DIFFGAIT_MAP_N_JOINTS; q++) printf("%%.12f ", a[q] * 57.29577951308232);
+        printf("\n");
+    }
+    return 0;
+}
+"""
+
+
+def test_the_c_generator_plays_a_cells_drive_to_1e_4_deg(cmap, tmp_path):
+    i, j = 1, 2
+    out = _compile(tmp_path, commandmap.to_c_header(cmap), MAIN_FIXED % (float(cmap.speeds[i]), float(cmap.heading_rates[j]), DT))
+    cell, clamped = (int(v) for v in out[0].split())
+    assert (cell, clamped) == (i * 3 + j, 0)
+    got = np.array([[float(v) for v in line.split()] for line in out[1:]])
+    t = jnp.asarray(np.arange(800) * DT)
+    want = np.degrees(np.asarray(chain.harmonic_drive(t, _harmonics(cmap, i, j), cmap.gait[i, j, 0])))
+    assert got.shape == want.shape
+    assert np.max(np.abs(got - want)) < 1e-4
+    single = _compile(tmp_path, commandmap.to_c_header(cmap), MAIN_FIXED % (float(cmap.speeds[i]),
+                      float(cmap.heading_rates[j]), DT), "-DDIFFGAIT_MAP_REAL=float")  # a microcontroller's float
+    err = np.max(np.abs(np.array([[float(v) for v in line.split()] for line in single[1:]]) - want))
+    assert 1e-6 < err < 1e-2  # float's rounding, no worse
+
+
+MAIN_SWITCH = r"""
+int main(void) {
+    diffgait_map_gen g; diffgait_map_real a[DIFFGAIT_MAP_N_JOINTS]; int n, q;
+    diffgait_map_init(&g, %d, %r, %r);
+    for (n = 0; n < 900; n++) {
+        if (n == 300) printf("# %%d\n", diffgait_map_command(&g, %r, %r));
+        diffgait_map_step(&g, a);
+        for (q = 0; q < DIFFGAIT_MAP_N_JOINTS; q++) printf("%%.15e ", a[q]);
+        printf("\n");
+    }
+    return 0;
+}
+"""
+
+
+def _coefficients(cmap, i, j):
+    a, p = cmap.amplitude[i, j], cmap.phase[i, j]
+    return np.concatenate([[cmap.gait[i, j, 0]], cmap.mean[i, j], (a * np.cos(p)).ravel(), (a * np.sin(p)).ravel()])
+
+
+def _replay(cmap, start, end, tau):
+    """The generator's recurrences in numpy: angles each tick, the command at tick 300."""
+    J, H = cmap.amplitude.shape[-2:]
+    now, target = _coefficients(cmap, *start), _coefficients(cmap, *start)
+    alpha = 1.0 - np.exp(-DT / tau) if tau > 0 else 1.0
+    psi, out = 0.0, []
+    k = np.arange(1, H + 1)
+    for n in range(900):
+        if n == 300:
+            target = _coefficients(cmap, *end)
+        mean, a, b = now[1:1 + J], now[1 + J:1 + J + J * H].reshape(J, H), now[1 + J + J * H:].reshape(J, H)
+        out.append(mean + np.sum(a * np.sin(k * psi) + b * np.cos(k * psi), axis=1))
+        psi += 2 * np.pi * now[0] * DT
+        if psi >= 2 * np.pi:
+            psi -= 2 * np.pi * np.floor(psi / (2 * np.pi))
+        now = now + alpha * (target - now)
+    return np.array(out)
+
+
+def test_a_command_change_blends_with_no_jump_in_angle(cmap, tmp_path):
+    """From a right turn at one speed to a left turn at another: the C generator's angles are the
+    numpy replay's, and no tick moves a joint more than the blend's bound (alpha times the change
+    of the coefficients, plus the faster drive's angular step); switching at once breaks it."""
+    start, end = (1, 0), (2, 2) if cmap.reachable[2, 2] else (1, 2)
+    assert cmap.reachable[start] and cmap.reachable[end] and cmap.choice[start] != cmap.choice[end]
+    header = commandmap.to_c_header(cmap)
+    u, r = float(cmap.speeds[end[0]]), float(cmap.heading_rates[end[1]])
+    steps = {}
+    for tau in (0.5, 0.0):
+        out = _compile(tmp_path, header, MAIN_SWITCH % (int(start[0] * 3 + start[1]), DT, tau, u, r))
+        assert out[300] == "# 0"  # a command inside the map: not clamped
+        got = np.array([[float(v) for v in line.split()] for line in out[:300] + out[301:]])
+        np.testing.assert_allclose(got, _replay(cmap, start, end, tau), atol=1e-9)
+        steps[tau] = np.max(np.abs(np.diff(got, axis=0)), axis=0)
+    J, H = cmap.amplitude.shape[-2:]
+    c0, c1 = _coefficients(cmap, *start), _coefficients(cmap, *end)
+    change = np.abs(c1 - c0)
+    per_joint = (change[1:1 + J] + change[1 + J:1 + J + J * H].reshape(J, H).sum(1)
+                 + change[1 + J + J * H:].reshape(J, H).sum(1))
+    spin = max(c0[0], c1[0]) * 2 * np.pi * DT * max(
+        np.sum(cmap.amplitude[ij] * np.arange(1, H + 1), axis=1).max() for ij in (start, end))
+    bound = (1 - np.exp(-DT / 0.5)) * per_joint + spin
+    assert np.all(steps[0.5] <= bound)
+    assert np.max(steps[0.0] - bound) > 0.05  # an instant switch jumps (tens of mrad): the bound means something
+
+
+MAIN_LOOKUP = r"""
+int main(void) {
+    static const double cmd[][2] = {%s};
+    unsigned k;
+    for (k = 0; k < sizeof cmd / sizeof cmd[0]; k++) {
+        int c = -1, cell = diffgait_map_lookup(cmd[k][0], cmd[k][1], &c);
+        printf("%%d %%d\n", cell, c);
+    }
+    return 0;
+}
+"""
+
+
+def test_a_command_outside_the_map_is_clamped_and_flagged_in_c_as_in_python(cmap, tmp_path):
+    (tu, tr), s, h = cmap.tolerance, cmap.speeds, cmap.heading_rates
+    commands = [(s[1], h[1]), (s[0] + 0.9 * tu, h[2] - 0.9 * tr), (s[-1] + 5 * tu, 0.0), (-1.0, h[0] - 3 * tr),
+                (s[1] + 0.4 * tu, h[0] + 1.1 * tr), (s[2], h[0]), (s[2], 1e3)]
+    out = _compile(tmp_path, commandmap.to_c_header(cmap),
+                   MAIN_LOOKUP % ", ".join(f"{{{float(u)!r}, {float(r)!r}}}" for u, r in commands))
+    for (u, r), line in zip(commands, out):
+        hit = commandmap.lookup(cmap, u, r)
+        assert [int(v) for v in line.split()] == [hit.index[0] * 3 + hit.index[1], int(hit.clamped)], (u, r)
+    assert not commandmap.lookup(cmap, s[1], h[1]).clamped
+    far = commandmap.lookup(cmap, s[-1] + 5 * tu, 0.0)
+    assert far.clamped and far.index == (2, 1) and "outside the map" in far.message
+    with pytest.raises(ValueError, match="finite"):
+        commandmap.lookup(cmap, float("nan"), 0.0)
+
+
+HOSTILE = ["j*/1 int x; /*", 'j"2\\', "\U0001F41F??/", "a\nint x;\n#error injected"]
+
+MAIN_NAMES = r"""
+int main(void) {
+    int j; const unsigned char *p;
+    for (j = 0; j < DIFFGAIT_MAP_N_JOINTS; j++) {
+        for (p = (const unsigned char *)diffgait_map_joint_names[j]; *p; p++) printf("%02x", *p);
+        printf("\n");
+    }
+    for (p = (const unsigned char *)diffgait_map_robot; *p; p++) printf("%02x", *p);
+    printf("\n");
+    return 0;
+}
+"""
+
+
+def test_a_header_with_hostile_names_compiles_and_holds_them_byte_for_byte(cmap, tmp_path):
+    import dataclasses
+
+    odd = dataclasses.replace(cmap, robot="fish */ int x; /*\n#error x", joints=tuple(HOSTILE), source="a*/b??/.toml")
+    out = _compile(tmp_path, commandmap.to_c_header(odd), MAIN_NAMES)
+    assert out == [n.encode("utf-8").hex() for n in HOSTILE + [odd.robot]]
+
+
+def test_a_fin_robot_maps_speed_only_and_its_drive_is_its_ray_table():
+    k8 = robots.resolve("knifefish8", None)
+    table = commandmap.candidate_table(k8, frequencies=2, scales=(1.0,), m_levels=(0.5, 1.0, 2.0))
+    fin = commandmap.command_map(k8, 3, 3, table=table)
+    assert fin.heading_rates.tolist() == [0.0] and fin.shape == (3, 1) and "speed only" in fin.note
+    assert np.all(fin.gait[..., 3] == 0) and fin.reachable[0, 0] and fin.reachable[-1, 0]
+    i = int(np.argmax(fin.gait[:, 0, 2] != 1.0))  # a non-harmonic gait: three harmonics
+    f, s, m, _ = fin.gait[i, 0]
+    g = commandmap._gait(k8, commandmap._base(k8), jnp.asarray(fin.gait[i, 0]))
+    t = np.linspace(0.0, 2.3, 77)
+    np.testing.assert_allclose(commandmap.drive_angles(t, fin.mean[i, 0], fin.amplitude[i, 0], fin.phase[i, 0], f),
+                               np.asarray(gaits.ray_angles(jnp.asarray(t), k8.rays(), g, "paper")), atol=1e-10)
+
+
+def test_the_command_writes_standard_json_and_says_a_clamped_query_once(tmp_path, capsys, monkeypatch, cmap):
+    for name, value in LEVELS.items():  # the tiny family above (its program is compiled already)
+        monkeypatch.setattr(commandmap, {"scales": "SCALES", "m_levels": "M_LEVELS", "bias_deg": "BIAS_LEVELS_DEG"}[name],
+                            value)
+    out = tmp_path / "map.json"
+    code, stdout, err = run(capsys, "command-map", "--preset", "carangiform4", "--speeds", "3", "--turn-rates", "3",
+                            "--frequencies", "3", "--out", str(out), "--json", "--query", "9,0")
+    assert code == 0, err
+    assert err.count("outside the map") == 1 and "clamped" in err
+    doc = json.loads(out.read_text(), parse_constant=lambda c: pytest.fail(f"non-standard JSON {c}"))
+    assert doc["robot"] == "carangiform4" and doc["speeds_m_s"] == pytest.approx(cmap.speeds.tolist())
+    assert doc["heading_rates_rad_s"] == pytest.approx(cmap.heading_rates.tolist())
+    assert doc["reachable"] == cmap.reachable.tolist() and len(doc["cells"]) == 9
+    c = doc["cells"][5]
+    assert (c["frequency_hz"], c["power_w"], c["bias_deg"]) == pytest.approx(
+        (cmap.gait[1, 2, 0], cmap.power[1, 2], np.degrees(cmap.gait[1, 2, 3])))
+    assert json.loads(stdout)["query"] == {"speed_m_s": 9.0, "heading_rate_rad_s": 0.0, "speed_index": 2,
+                                           "turn_index": 1, "clamped": True, "message": json.loads(stdout)["query"]["message"]}
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--speeds", "0", "--out", "m.json"], "--speeds 0 must be a whole number from 1 to 64"),
+    (["--turn-rates", "65", "--out", "m.h"], "--turn-rates 65"),
+    (["--out", "map.txt"], "--out map.txt: the suffix '.txt' is not .json"),
+    (["--out", "m.h", "--query", "fast,left"], "--query 'fast,left' must be SPEED_M_S,TURN_RAD_S"),
+])
+def test_bad_options_are_one_line_and_exit_2(argv, message, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, _, err = run(capsys, "command-map", "--preset", "carangiform4", *argv)
+    one_line(code, err, message)
+    assert not list(tmp_path.iterdir())  # refused before any work
