@@ -68,6 +68,7 @@ AXES: dict[str, str] = {
     "amplitude_mm": "largest envelope magnitude over the rays, mm (the preset's envelope, scaled)",
     "harmonics": "terms of the non-harmonic series (eq 11), whole numbers >= 1 (static: one group each)",
     "nodal_point_mm": "where two counter-propagating waves meet, mm from the first ray (on the fin)",
+    "bias_deg": "a constant offset of every ray or joint angle, deg (the turning control, docs/turning.md)",
 }
 """Sweepable parameters, by name (units in the names)."""
 
@@ -223,6 +224,8 @@ def make_space(preset: str | robots.Preset, grid=(), *, random: int | None = Non
             f"{preset.frequency_range[0]:g}-{preset.frequency_range[1]:g} Hz)")
     for v in axes.get("nodal_point_mm", ()):
         gaits.check_nodal_point(preset.rays(), np.asarray(v / 1000.0))
+    for v in axes.get("bias_deg", ()):
+        preset.check_bias(math.radians(v), "bias_deg", 180 / math.pi, "")
     if random is not None:
         if int(random) != random or random < 1:
             raise ValueError(f"random = {random} must be a whole number >= 1 of points")
@@ -331,6 +334,8 @@ def point_params(space: Space, row, harmonics: int | None) -> gaits.GaitParams:
         harmonics=harmonics,
         backward=space.backward,
         nodal_point=v["nodal_point_mm"] / 1000.0 if "nodal_point_mm" in v else None,
+        bias=(jnp.deg2rad(v["bias_deg"]) if "bias_deg" in v
+              else None if preset.bias is None else jnp.asarray(preset.bias, dtype)),
     )
 
 

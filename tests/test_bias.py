@@ -193,3 +193,14 @@ def test_every_gait_command_refuses_a_bad_bias_in_one_line(capsys, tmp_path, com
     one_line(code, err, message)
     if value == "50":
         assert "servo limit of +-60 deg" in err
+
+
+def test_a_sweep_has_a_bias_axis_and_refuses_a_bias_past_the_limit():
+    from diffgait import sweep
+
+    space = sweep.make_space(FISH, ["bias_deg=-4:4:3"])
+    p = sweep.point_params(space, np.array([-4.0]), None)
+    np.testing.assert_allclose(float(p.bias), math.radians(-4.0))
+    assert sweep.point_params(sweep.make_space(FISH, ["m=1:1.5:2"]), np.array([1.2]), 3).bias is None
+    with pytest.raises(ValueError, match="bias_deg -61 is beyond the servo limit of joint1, [+]-60 deg"):
+        sweep.make_space(FISH, ["bias_deg=-61:61:3"])

@@ -12,7 +12,7 @@ from diffgait.cli import _common
 
 __all__ = ["register", "run"]
 
-_AXES = ("m", "wavelength_mm", "frequency_hz", "amplitude_mm", "harmonics", "nodal_point_mm")  # = diffgait.sweep.AXES
+_AXES = ("m", "wavelength_mm", "frequency_hz", "amplitude_mm", "harmonics", "nodal_point_mm", "bias_deg")  # = sweep.AXES
 
 
 def register(sub) -> None:
