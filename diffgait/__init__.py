@@ -15,6 +15,7 @@ _EXPORTS = {
     "diffgait.chain": ("Chain", "JointHarmonics", "chain_angles", "chain_harmonics", "chain_joints", "check_chain",
                        "cycle_times", "forward_kinematics", "harmonic_drive", "joint_harmonics", "link_angles",
                        "preset_angles", "relative_angles"),
+    "diffgait.commandmap": ("CommandMap", "command_map"),
     "diffgait.data": ("DATA_ATTRIBUTION", "Recording", ("load_recording", "load")),
     "diffgait.export": ("ServoTable", "preset_export", "read_c_header", "servo_table"),
     "diffgait.fit": ("FitResult", "PresetGait", "WaveParams", "fit_midlines", "fit_report", "initial_guess",

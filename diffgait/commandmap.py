@@ -49,6 +49,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -113,7 +114,8 @@ class Evaluated:
 class CommandMap:
     """The map (module doc). Commands: ``speeds`` (N,) m/s, ``heading_rates`` (M,) rad/s;
     ``tolerance`` (speed m/s, heading rate rad/s): a cell's half width. Per cell (N, M):
-    ``reachable`` bool, ``choice`` the candidate index, ``gait`` (N, M, 4) its ``FAMILY`` row,
+    ``reachable`` bool, ``plays`` (N, M, 2) the reachable cell whose gait it plays (itself where
+    reachable), ``choice`` the candidate index, ``gait`` (N, M, 4) its ``FAMILY`` row,
     ``power`` W, ``speed`` and ``heading_rate`` the model's prediction for it, ``margin`` its
     worst servo margin (a fraction of the limit); ``mean`` (N, M, J), ``amplitude``, ``phase``
     (N, M, J, H) its joint drive, rad. ``speed_range`` (M, 2) m/s: the reachable boundary
@@ -132,6 +134,7 @@ class CommandMap:
     heading_rates: np.ndarray
     tolerance: tuple[float, float]
     reachable: np.ndarray
+    plays: np.ndarray
     choice: np.ndarray
     gait: np.ndarray
     power: np.ndarray
@@ -151,14 +154,13 @@ class CommandMap:
         return (len(self.speeds), len(self.heading_rates))
 
 
-class Lookup:
+class Lookup(NamedTuple):
     """The cell for a command: ``index`` (i, j), ``clamped`` (the command was outside the map, or
-    its cell not reachable: the gait is the nearest reachable one's), ``message`` saying why."""
+    its cell not reachable: the gait is the nearest reachable one's), ``message`` saying why ("")."""
 
-    __slots__ = ("index", "clamped", "message")
-
-    def __init__(self, index, clamped, message):
-        self.index, self.clamped, self.message = index, clamped, message
+    index: tuple[int, int]
+    clamped: bool
+    message: str
 
 
 def _model(preset) -> str:
@@ -259,7 +261,8 @@ def _program(preset, model: str):
         h = _drive(preset, p)
         drive = (lambda t, q: chain.harmonic_drive(t, h, q.frequency))
         m = losses.constraint_margins(rays, p, limits, samples=SAMPLES, joint_angles=drive)
-        scaled = [jnp.min(m["angle"] / jnp.asarray(limits.angle, dtype=row.dtype)), jnp.min(m["angular_velocity"]) / limits.speed]
+        scaled = [jnp.min(m["angle"] / jnp.asarray(limits.angle, dtype=row.dtype)),
+                  jnp.min(m["angular_velocity"]) / limits.speed]
         if m["reach"].size:
             scaled.append(jnp.min(m["reach"] / rays.lengths))
         worst = jnp.min(jnp.stack(scaled))
@@ -365,15 +368,20 @@ def command_map(preset, n_speeds: int = 5, n_turns: int = 5, *, table=None, freq
     if not reachable.any():
         raise ValueError(f"no cell of the {N} x {M} map holds a gait within the limits; use fewer grid points")
     ii, jj = np.nonzero(reachable)
-    for i, j in zip(*np.nonzero(~reachable)):  # the nearest reachable cell, in grid steps (ties: the slower, the straighter)
+    plays = np.stack(np.meshgrid(np.arange(N), np.arange(M), indexing="ij"), axis=-1)
+    for i, j in zip(*np.nonzero(~reachable)):  # the nearest reachable cell in grid steps (ties: slower, straighter)
         d = (ii - i) ** 2 + (jj - j) ** 2
         k = np.lexsort((np.abs(rates[jj]), speeds[ii], d))[0]
         choice[i, j] = choice[ii[k], jj[k]]
+        plays[i, j] = ii[k], jj[k]
     c = choice
-    return CommandMap(robot=preset.name, source=preset.source, model=model, joints=tuple(chain.preset_joint_names(preset)),
-                      limits=np.asarray(chain.preset_joint_limits(preset), float), speed_limit=float(preset.speed_limit),
+    return CommandMap(robot=preset.name, source=preset.source, model=model,
+                      joints=tuple(chain.preset_joint_names(preset)),
+                      limits=np.asarray(chain.preset_joint_limits(preset), float),
+                      speed_limit=float(preset.speed_limit),
                       wavelength=float(preset.wavelength), backward=False, speeds=speeds, heading_rates=rates,
-                      tolerance=(float(tol_u), float(tol_r)), reachable=reachable, choice=c, gait=ev.table[c],
+                      tolerance=(float(tol_u), float(tol_r)), reachable=reachable, plays=plays, choice=c,
+                      gait=ev.table[c],
                       power=ev.power[c], speed=ev.speed[c], heading_rate=ev.heading_rate[c], margin=ev.margin[c],
                       mean=ev.mean[c], amplitude=ev.amplitude[c], phase=ev.phase[c], speed_range=speed_range,
                       candidates=len(ev.table), kept=int(keep.size), note=note)
@@ -403,15 +411,17 @@ def lookup(cmap: CommandMap, speed: float, heading_rate: float) -> Lookup:
         why.append(f"speed {speed:g} m/s is outside the map's {cmap.speeds[0] - cmap.tolerance[0]:.4g} to "
                    f"{cmap.speeds[-1] + cmap.tolerance[0]:.4g} m/s")
     if out_r:
-        why.append(f"heading rate {heading_rate:g} rad/s is outside the map's {cmap.heading_rates[0] - cmap.tolerance[1]:.4g}"
+        why.append(f"heading rate {heading_rate:g} rad/s is outside the map's "
+                   f"{cmap.heading_rates[0] - cmap.tolerance[1]:.4g}"
                    f" to {cmap.heading_rates[-1] + cmap.tolerance[1]:.4g} rad/s")
     if not cmap.reachable[i, j]:
         why.append(f"cell ({cmap.speeds[i]:.4g} m/s, {cmap.heading_rates[j]:.4g} rad/s) is not reachable within the "
                    "servo limits")
     msg = ""
     if why:
-        msg = ("; ".join(why) + f": clamped to cell ({i}, {j}), playing {cmap.speed[i, j]:.4g} m/s, "
-               f"{cmap.heading_rate[i, j]:.4g} rad/s")
+        a, b = (int(v) for v in cmap.plays[i, j])
+        msg = ("; ".join(why) + f": clamped to cell ({a}, {b}), {cmap.speeds[a]:.4g} m/s, {cmap.heading_rates[b]:.4g} "
+               f"rad/s (its gait swims {cmap.speed[i, j]:.4g} m/s, {cmap.heading_rate[i, j]:.4g} rad/s)")
     return Lookup((i, j), bool(why), msg)
 
 
@@ -438,7 +448,7 @@ def to_json(cmap: CommandMap) -> dict:
             cells.append({
                 "speed_index": i, "turn_index": j,
                 "command_speed_m_s": float(cmap.speeds[i]), "command_heading_rate_rad_s": float(cmap.heading_rates[j]),
-                "reachable": bool(cmap.reachable[i, j]),
+                "reachable": bool(cmap.reachable[i, j]), "plays_cell": [int(v) for v in cmap.plays[i, j]],
                 "frequency_hz": f, "envelope_scale": s, "m": m, "harmonics": HARMONICS, "bias_deg": math.degrees(b),
                 "wavelength_mm": cmap.wavelength * 1e3,
                 "power_w": float(cmap.power[i, j]), "speed_m_s": float(cmap.speed[i, j]),
@@ -659,7 +669,8 @@ def to_c_header(cmap: CommandMap, prefix: str = "DIFFGAIT", tau_s: float = 0.5) 
         "#endif",
         "",
         f"static const char *const {p}_robot = {c_string(cmap.robot)};",
-        f"static const char *const {p}_joint_names[{P}_N_JOINTS] = {{" + ", ".join(c_string(j) for j in cmap.joints) + "};",
+        f"static const char *const {p}_joint_names[{P}_N_JOINTS] = {{"
+        + ", ".join(c_string(j) for j in cmap.joints) + "};",
         f"static const {p}_real {p}_limit_rad[{P}_N_JOINTS] = {{" + ", ".join(_c_real(v) for v in cmap.limits) + "};",
         f"static const {p}_real {p}_speeds_m_s[{P}_N_SPEEDS] = {{" + ", ".join(_c_real(v) for v in cmap.speeds) + "};",
         f"static const {p}_real {p}_turn_rates_rad_s[{P}_N_TURNS] = {{"
@@ -688,7 +699,8 @@ def to_c_header(cmap: CommandMap, prefix: str = "DIFFGAIT", tau_s: float = 0.5) 
             f, s, m, b = cmap.gait[i, j]
             vec = lambda a: "{" + ", ".join(_c_real(v) for v in a) + "}"  # noqa: E731
             mat = lambda a: "{" + ", ".join(vec(r) for r in a) + "}"  # noqa: E731
-            lines.append(f"        /* ({i}, {j}): f {f:.4g} Hz, envelope x{s:.4g}, m {m:.4g}, bias {math.degrees(b):.4g} deg */")
+            lines.append(f"        /* ({i}, {j}): f {f:.4g} Hz, envelope x{s:.4g}, m {m:.4g}, "
+                         f"bias {math.degrees(b):.4g} deg */")
             lines.append(f"        {{{_c_real(f)}, {_c_real(cmap.power[i, j])}, {_c_real(cmap.speed[i, j])}, "
                          f"{_c_real(cmap.heading_rate[i, j])}, {vec(cmap.mean[i, j])}, {mat(cmap.amplitude[i, j])}, "
                          f"{mat(cmap.phase[i, j])}}},")

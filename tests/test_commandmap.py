@@ -1,6 +1,7 @@
 """The command map and its C gait generator: the drive each cell plays is the robot's own joint
 table (plus the bias), every chosen gait is within every servo limit (numpy on a fine grid, and
-the free-swimming model's torques), each cell holds the nearest candidate, or the least-power of the nearly as near (brute force),
+the free-swimming model's torques), each cell holds the nearest candidate, or the least-power of
+the nearly as near (brute force),
 the compiled generator plays the drive to 1e-4 deg and blends a command change with no jump
 (against a numpy replay of its recurrences), a command outside the map is clamped and said once.
 
@@ -39,7 +40,8 @@ def _compile(tmp_path, header: str, main: str, *flags) -> list[str]:
     (tmp_path / "map.h").write_text(header, encoding="utf-8")
     (tmp_path / "main.c").write_text('#include <stdio.h>\n#include "map.h"\n' + main)
     build = subprocess.run([cc, "-std=c99", "-trigraphs", "-pedantic", "-Wall", "-Wextra", "-Werror", *flags,
-                            "-o", str(tmp_path / "prog"), str(tmp_path / "main.c"), "-lm"], capture_output=True, text=True)
+                            "-o", str(tmp_path / "prog"), str(tmp_path / "main.c"), "-lm"],
+                           capture_output=True, text=True)
     assert build.returncode == 0, build.stderr
     out = subprocess.run([str(tmp_path / "prog")], capture_output=True, text=True, timeout=30)
     assert out.returncode == 0, out.stderr
@@ -89,8 +91,11 @@ def test_each_cell_holds_the_nearest_candidate_or_the_least_power_of_the_nearly_
                 near = cell & (d <= d[cell].min() + commandmap.MATCH + 1e-9)
                 assert near[c] and cmap.power[i, j] == ev.power[near].min()
                 assert abs(cmap.speed[i, j] - cmap.speeds[i]) <= tu * (1 + 1e-9)
-            else:  # the gait of a reachable cell
-                assert any(cmap.choice[i, j] == cmap.choice[a, b] for a, b in zip(*np.nonzero(cmap.reachable)))
+            else:  # the gait of the nearest reachable cell
+                a, b = cmap.plays[i, j]
+                assert cmap.reachable[a, b] and cmap.choice[i, j] == cmap.choice[a, b]
+                steps = [(a2 - i) ** 2 + (b2 - j) ** 2 for a2, b2 in zip(*np.nonzero(cmap.reachable))]
+                assert (a - i) ** 2 + (b - j) ** 2 == min(steps)
     # the mirror pair (bias and m <-> 1/m) turns the other way at the same cost
     np.testing.assert_array_equal(cmap.reachable, cmap.reachable[:, ::-1])
     np.testing.assert_allclose(cmap.power, cmap.power[:, ::-1], rtol=1e-6)
@@ -136,7 +141,8 @@ int main(void) {
 
 def test_the_c_generator_plays_a_cells_drive_to_1e_4_deg(cmap, tmp_path):
     i, j = 1, 2
-    out = _compile(tmp_path, commandmap.to_c_header(cmap), MAIN_FIXED % (float(cmap.speeds[i]), float(cmap.heading_rates[j]), DT))
+    command = MAIN_FIXED % (float(cmap.speeds[i]), float(cmap.heading_rates[j]), DT)
+    out = _compile(tmp_path, commandmap.to_c_header(cmap), command)
     cell, clamped = (int(v) for v in out[0].split())
     assert (cell, clamped) == (i * 3 + j, 0)
     got = np.array([[float(v) for v in line.split()] for line in out[1:]])
@@ -144,8 +150,7 @@ def test_the_c_generator_plays_a_cells_drive_to_1e_4_deg(cmap, tmp_path):
     want = np.degrees(np.asarray(chain.harmonic_drive(t, _harmonics(cmap, i, j), cmap.gait[i, j, 0])))
     assert got.shape == want.shape
     assert np.max(np.abs(got - want)) < 1e-4
-    single = _compile(tmp_path, commandmap.to_c_header(cmap), MAIN_FIXED % (float(cmap.speeds[i]),
-                      float(cmap.heading_rates[j]), DT), "-DDIFFGAIT_MAP_REAL=float")  # a microcontroller's float
+    single = _compile(tmp_path, commandmap.to_c_header(cmap), command, "-DDIFFGAIT_MAP_REAL=float")  # an MCU's float
     err = np.max(np.abs(np.array([[float(v) for v in line.split()] for line in single[1:]]) - want))
     assert 1e-6 < err < 1e-2  # float's rounding, no worse
 
@@ -241,6 +246,11 @@ def test_a_command_outside_the_map_is_clamped_and_flagged_in_c_as_in_python(cmap
     assert not commandmap.lookup(cmap, s[1], h[1]).clamped
     far = commandmap.lookup(cmap, s[-1] + 5 * tu, 0.0)
     assert far.clamped and far.index == (2, 1) and "outside the map" in far.message
+    i, j = np.argwhere(~cmap.reachable)[0]
+    gap = commandmap.lookup(cmap, s[i], h[j])
+    a, b = cmap.plays[i, j]
+    assert gap.clamped and gap.index == (i, j)
+    assert f"not reachable within the servo limits: clamped to cell ({a}, {b})" in gap.message
     with pytest.raises(ValueError, match="finite"):
         commandmap.lookup(cmap, float("nan"), 0.0)
 
@@ -285,8 +295,8 @@ def test_a_fin_robot_maps_speed_only_and_its_drive_is_its_ray_table():
 
 def test_the_command_writes_standard_json_and_says_a_clamped_query_once(tmp_path, capsys, monkeypatch, cmap):
     for name, value in LEVELS.items():  # the tiny family above (its program is compiled already)
-        monkeypatch.setattr(commandmap, {"scales": "SCALES", "m_levels": "M_LEVELS", "bias_deg": "BIAS_LEVELS_DEG"}[name],
-                            value)
+        const = {"scales": "SCALES", "m_levels": "M_LEVELS", "bias_deg": "BIAS_LEVELS_DEG"}[name]
+        monkeypatch.setattr(commandmap, const, value)
     out = tmp_path / "map.json"
     code, stdout, err = run(capsys, "command-map", "--preset", "carangiform4", "--speeds", "3", "--turn-rates", "3",
                             "--frequencies", "3", "--out", str(out), "--json", "--query", "9,0")
@@ -299,8 +309,9 @@ def test_the_command_writes_standard_json_and_says_a_clamped_query_once(tmp_path
     c = doc["cells"][5]
     assert (c["frequency_hz"], c["power_w"], c["bias_deg"]) == pytest.approx(
         (cmap.gait[1, 2, 0], cmap.power[1, 2], np.degrees(cmap.gait[1, 2, 3])))
-    assert json.loads(stdout)["query"] == {"speed_m_s": 9.0, "heading_rate_rad_s": 0.0, "speed_index": 2,
-                                           "turn_index": 1, "clamped": True, "message": json.loads(stdout)["query"]["message"]}
+    query = json.loads(stdout)["query"]
+    assert query == {"speed_m_s": 9.0, "heading_rate_rad_s": 0.0, "speed_index": 2, "turn_index": 1, "clamped": True,
+                     "message": query["message"]} and "outside the map" in query["message"]
 
 
 @pytest.mark.parametrize("argv, message", [

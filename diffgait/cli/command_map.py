@@ -33,7 +33,8 @@ def register(sub) -> None:
                                    "first-order blending between cells). A fin robot maps speed only (its model "
                                    "predicts no heading rate yet).")
     _common.add_robot_options(p)
-    p.add_argument("--speeds", type=int, default=5, metavar="N", help=f"speeds on the grid, 1 to {MAX_GRID} (default 5)")
+    p.add_argument("--speeds", type=int, default=5, metavar="N",
+                   help=f"speeds on the grid, 1 to {MAX_GRID} (default 5)")
     p.add_argument("--turn-rates", type=int, default=5, metavar="M",
                    help=f"heading rates on the grid, 1 to {MAX_GRID} (default 5; a fin robot: 1)")
     p.add_argument("--frequencies", type=int, default=None, metavar="K",
