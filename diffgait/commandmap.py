@@ -24,7 +24,8 @@ servos' mean mechanical power, the peak joint torques, ``ok``), a fin robot in t
 map is over speed only, one column at heading rate 0, and says so in ``note``). A candidate is
 kept when the solve converged and every servo margin (angle, angular speed, a ray's reach, the
 stall torque where the model predicts a torque; ``losses.constraint_margins`` on the angles the
-drive plays) keeps ``HEADROOM`` of its limit to spare, and it swims forward.
+drive plays) keeps ``HEADROOM`` of its limit to spare (``RATE_RESERVE`` of the servos' speed, for
+the blends), and it swims forward.
 
 The grid and the choice (documented choices): the speeds are ``n_speeds`` points evenly from the
 slowest to the fastest kept candidate; the heading rates ``n_turns`` points evenly over
@@ -53,9 +54,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["FAMILY", "FREQUENCIES", "SCALES", "M_LEVELS", "BIAS_LEVELS_DEG", "HARMONICS", "HEADROOM", "MAX_GRID",
+__all__ = ["FAMILY", "FREQUENCIES", "SCALES", "M_LEVELS", "BIAS_LEVELS_DEG", "HARMONICS", "HEADROOM", "RATE_RESERVE", "MAX_GRID",
            "MATCH", "STRAIGHT_TOLERANCE", "SAMPLES", "Evaluated", "CommandMap", "Lookup", "candidate_table", "evaluate",
-           "command_map", "lookup", "to_json", "to_c_header", "drive_angles"]
+           "command_map", "lookup", "blend_peak_rate", "blend_time", "BLEND_STEPS", "MAX_BLEND_GAITS",
+           "BLEND_LADDER_S", "to_json", "to_c_header",
+           "drive_angles"]
 
 FAMILY = ("frequency", "envelope_scale", "m", "bias")
 """Columns of a candidate table (Hz, a multiplier, dimensionless, rad)."""
@@ -72,6 +75,9 @@ HARMONICS = 3
 HEADROOM = 0.01
 """A kept candidate keeps this fraction of every servo limit to spare (the maxima are taken on
 ``SAMPLES`` instants of a period; ``design.HEADROOM``)."""
+RATE_RESERVE = 0.1
+"""A kept candidate keeps this fraction of the servos' speed to spare, for the blends between
+cells (``blend_peak_rate``: what a blend adds to the gaits' own rates is of order change / tau)."""
 MAX_GRID = 64
 """Most points on either axis of the command grid."""
 MATCH = 0.25
@@ -90,7 +96,8 @@ class Evaluated:
     ``speed`` m/s, ``heading_rate`` rad/s (counter-clockwise seen from above, left, positive; 0 on
     a fin robot), ``power`` W, ``margin`` the worst servo margin as a fraction of its limit, ``ok``
     the solve converged, all (K,); ``mean`` (K, J), ``amplitude``, ``phase`` (K, J, H): the joint
-    drive ``theta_j = mean_j + sum_k A_jk sin(k 2 pi f t + phi_jk)``, rad."""
+    drive ``theta_j = mean_j + sum_k A_jk sin(k 2 pi f t + phi_jk)``, rad; ``rate_margin`` (K,) the
+    servos' speed margin alone, a fraction of it."""
 
     table: np.ndarray
     speed: np.ndarray
@@ -101,12 +108,15 @@ class Evaluated:
     mean: np.ndarray
     amplitude: np.ndarray
     phase: np.ndarray
+    rate_margin: np.ndarray
 
     @property
     def kept(self) -> np.ndarray:
-        """(K,) bool: converged, within every servo limit with ``HEADROOM``, swimming forward."""
+        """(K,) bool: converged, within every servo limit with ``HEADROOM`` (the servos' speed with
+        ``RATE_RESERVE``), swimming forward."""
         with np.errstate(invalid="ignore"):
-            return (self.ok & (self.margin >= HEADROOM) & np.isfinite(self.speed) & (self.speed > 0)
+            return (self.ok & (self.margin >= HEADROOM) & (self.rate_margin >= RATE_RESERVE)
+                    & np.isfinite(self.speed) & (self.speed > 0)
                     & np.isfinite(self.power) & np.isfinite(self.heading_rate))
 
 
@@ -275,7 +285,7 @@ def _program(preset, model: str):
             at = hydro.performance_fn(preset, p, model="fin")
             speed = hydro.self_propelled_speed_of(at, preset)
             power, rate, ok = at(speed).power, jnp.zeros_like(speed), jnp.isfinite(speed)
-        return speed, rate, power, worst, ok, h.mean, h.amplitude, h.phase
+        return speed, rate, power, worst, ok, h.mean, h.amplitude, h.phase, scaled[1]
 
     return jax.jit(jax.vmap(one))
 
@@ -425,6 +435,83 @@ def lookup(cmap: CommandMap, speed: float, heading_rate: float) -> Lookup:
     return Lookup((i, j), bool(why), msg)
 
 
+BLEND_STEPS = 33
+"""Instants of a blend (its fraction done, 0 to 1) at which ``blend_peak_rate`` takes the joint rate."""
+MAX_BLEND_GAITS = 256
+"""Up to this many distinct gaits in a map, ``blend_peak_rate`` takes every pair; above, neighbouring cells."""
+
+
+def blend_peak_rate(cmap: CommandMap, tau_s: float):
+    """The fastest joint rate (rad/s) of the generator's first-order blend from one cell's gait to
+    another's, and the two cells ``(i, j)``: ``(peak, from, to)``.
+
+    The generator blends the frequency and the frequency-weighted drive ``w = f theta``: with
+    ``a = e^(-s / tau)`` the fraction of A left, ``f = f_B + a (f_A - f_B)``, ``w = w_B + a (w_A -
+    w_B)``, ``theta = w / f``, the joint rate is exactly ``2 pi f d theta / d psi + (w' - theta f')
+    / f`` with ``w' = -(a / tau)(w_A - w_B)`` and ``f'`` likewise; it is taken at ``BLEND_STEPS``
+    fractions and ``SAMPLES`` phases, over every pair of the map's distinct gaits (up to
+    ``MAX_BLEND_GAITS``; above, each cell and its eight neighbours). Its first term is a convex
+    combination of the two gaits' own rates (``to_c_header``), so a slow blend keeps the servos'
+    speed; the angle is a convex combination of the two gaits' angles, so within the limits both
+    keep. ``tau_s = 0`` switches at once: a jump, reported as an infinite rate."""
+    if not (math.isfinite(tau_s) and tau_s >= 0):
+        raise ValueError(f"blend time {tau_s:g} s must be a finite number >= 0")
+    N, M = cmap.shape
+    cells = [(i, j) for i in range(N) for j in range(M)]
+    first = {}
+    for c in cells:
+        first.setdefault(int(cmap.choice[c]), c)
+    ids = sorted(first)
+    if len(ids) < 2:
+        return 0.0, first[ids[0]], first[ids[0]]
+    if tau_s == 0:
+        return math.inf, first[ids[0]], first[ids[1]]
+    H = cmap.amplitude.shape[-1]
+    k = np.arange(1, H + 1)
+    psi = 2 * np.pi * np.arange(SAMPLES) / SAMPLES
+    sin, cos = np.sin(k[:, None] * psi), np.cos(k[:, None] * psi)  # (H, S)
+    amp = np.array([cmap.amplitude[first[g]] for g in ids])  # (G, J, H)
+    ph = np.array([cmap.phase[first[g]] for g in ids])
+    a, b = amp * np.cos(ph), amp * np.sin(ph)
+    mean = np.array([cmap.mean[first[g]] for g in ids])  # (G, J)
+    f = np.array([cmap.gait[first[g]][0] for g in ids])  # (G,)
+    theta = mean[..., None] + a @ sin + b @ cos  # (G, J, S)
+    dtheta = (a * k) @ cos - (b * k) @ sin  # d theta / d psi
+    if len(ids) <= MAX_BLEND_GAITS:
+        pairs = [(p, q) for p in range(len(ids)) for q in range(len(ids)) if p != q]
+    else:
+        at = {g: n for n, g in enumerate(ids)}
+        gait_of = {c: at[int(cmap.choice[c])] for c in cells}
+        pairs = sorted({(gait_of[(i, j)], gait_of[(i + di, j + dj)]) for (i, j) in cells for di in (-1, 0, 1)
+                        for dj in (-1, 0, 1) if 0 <= i + di < N and 0 <= j + dj < M} - {(p, p) for p in range(len(ids))})
+    frac = np.linspace(0.0, 1.0, BLEND_STEPS)[:, None, None]  # the fraction of A's weighted drive left
+    best = (0.0, 0, 0)
+    for p, q in pairs:
+        fr = (f[q] + frac * (f[p] - f[q]))  # (T, 1, 1)
+        w_p, w_q = f[p] * theta[p], f[q] * theta[q]  # the weighted angles, (J, S)
+        th = (w_q + frac * (w_p - w_q)) / fr  # the blend's angle (T, J, S)
+        d = (f[q] * dtheta[q] + frac * (f[p] * dtheta[p] - f[q] * dtheta[q])) / fr
+        # d theta / dt = 2 pi f d theta / d psi + (w' - theta f') / f, w' = -(a / tau)(w_A - w_B), f' likewise
+        rate = 2 * np.pi * fr * d - frac / tau_s * ((w_p - w_q) - th * (f[p] - f[q])) / fr
+        peak = float(np.max(np.abs(rate)))
+        if peak > best[0]:
+            best = (peak, p, q)
+    return best[0], first[ids[best[1]]], first[ids[best[2]]]
+
+
+BLEND_LADDER_S = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
+"""Blend times ``blend_time`` tries, s."""
+
+
+def blend_time(cmap: CommandMap) -> float:
+    """The shortest blend time of ``BLEND_LADDER_S`` whose every blend keeps the servos' speed
+    (``blend_peak_rate``); the longest where none does (the caller says so)."""
+    for tau in BLEND_LADDER_S:
+        if blend_peak_rate(cmap, tau)[0] <= cmap.speed_limit:
+            return tau
+    return BLEND_LADDER_S[-1]
+
+
 def drive_angles(t, mean, amplitude, phase, frequency):
     """``theta_j(t) = mean_j + sum_k A_jk sin(2 pi k f t + phi_jk)`` in numpy float64 (rad), shape (len(t), J)."""
     t = np.asarray(t, float)
@@ -436,8 +523,9 @@ def drive_angles(t, mean, amplitude, phase, frequency):
 # ----------------------------------------------------------------------------- outputs
 
 
-def to_json(cmap: CommandMap) -> dict:
-    """The map as a JSON document (user units named in the keys; no NaN: ``_io.finite_json``)."""
+def to_json(cmap: CommandMap, tau_s: float | None = None) -> dict:
+    """The map as a JSON document (user units named in the keys; no NaN: ``_io.finite_json``);
+    with ``tau_s`` (s), the fastest joint rate of a blend between cells (``blend_peak_rate``)."""
     from diffgait._io import finite_json
 
     cells = []
@@ -473,7 +561,7 @@ def to_json(cmap: CommandMap) -> dict:
                   "plays the nearest reachable cell's gait",
         "candidates": cmap.candidates,
         "kept": cmap.kept,
-        "headroom": HEADROOM,
+        "headroom": HEADROOM, "speed_reserve": RATE_RESERVE,
         "reachable": cmap.reachable.tolist(),
         "boundary": [{"heading_rate_rad_s": float(r), "speed_min_m_s": float(lo), "speed_max_m_s": float(hi)}
                      for r, (lo, hi) in zip(cmap.heading_rates, cmap.speed_range)],
@@ -481,6 +569,13 @@ def to_json(cmap: CommandMap) -> dict:
         "limit_deg": np.degrees(cmap.limits).tolist(),
         "cells": cells,
     }
+    if tau_s is not None:
+        peak, a, b = blend_peak_rate(cmap, tau_s)
+        doc["blend"] = {"tau_s": tau_s, "peak_joint_speed_deg_s": math.degrees(peak),
+                        "speed_limit_deg_s": math.degrees(cmap.speed_limit), "from_cell": list(a), "to_cell": list(b),
+                        "within_speed_limit": bool(peak <= cmap.speed_limit),
+                        "how": "the exact joint rate of the first-order blend between every pair of the map's gaits, "
+                               "at 33 fractions and 64 phases; the angles stay within the limits by convexity"}
     return finite_json(doc)
 
 
@@ -493,14 +588,18 @@ def _c_real(x) -> str:
 
 
 _GENERATOR = r"""
-/* The drive of one cell as the generator blends it: theta_j = mean_j + sum_k (a_jk sin(k psi) +
- * b_jk cos(k psi)), with a_jk = A_jk cos(phi_jk), b_jk = A_jk sin(phi_jk). Blending a and b (not
- * amplitude and phase) has no wrap in it: a phase blended across +-pi would swing the wave. */
+/* The drive of one cell as the generator blends it: the frequency f and the frequency-weighted
+ * coefficients fm_j = f mean_j, fa_jk = f A_jk cos(phi_jk), fb_jk = f A_jk sin(phi_jk), so that
+ * theta_j = (fm_j + sum_k (fa_jk sin(k psi) + fb_jk cos(k psi))) / f. Blending sine and cosine
+ * parts (not amplitude and phase) has no wrap in it. Weighting them by f makes a blend's angle, at
+ * every phase, a convex combination of the two gaits' angles (within the limits both keep) and
+ * its phase-driven joint rate the same of the two gaits' rates (within the servos' speed both
+ * keep); what the blend adds is a rate of order (change) / tau. */
 typedef struct {
     @real frequency_hz;
-    @real mean[@P_N_JOINTS];
-    @real a[@P_N_JOINTS][@P_N_HARMONICS];
-    @real b[@P_N_JOINTS][@P_N_HARMONICS];
+    @real fm[@P_N_JOINTS];
+    @real fa[@P_N_JOINTS][@P_N_HARMONICS];
+    @real fb[@P_N_JOINTS][@P_N_HARMONICS];
 } @p_drive;
 
 /* A gait generator: the drive now, the drive it blends toward, the phase psi (rad, in [0, 2 pi)). */
@@ -519,12 +618,13 @@ static inline void @p_drive_of(int cell, @p_drive *d)
 {
     int i = cell / @P_N_TURNS, j = cell % @P_N_TURNS, q, k;
     const @p_cell *c = &@p_cells[i][j];
-    d->frequency_hz = c->frequency_hz;
+    @real f = c->frequency_hz;
+    d->frequency_hz = f;
     for (q = 0; q < @P_N_JOINTS; q++) {
-        d->mean[q] = c->mean_rad[q];
+        d->fm[q] = f * c->mean_rad[q];
         for (k = 0; k < @P_N_HARMONICS; k++) {
-            d->a[q][k] = c->amplitude_rad[q][k] * (@real)cos(c->phase_rad[q][k]);
-            d->b[q][k] = c->amplitude_rad[q][k] * (@real)sin(c->phase_rad[q][k]);
+            d->fa[q][k] = f * c->amplitude_rad[q][k] * (@real)cos(c->phase_rad[q][k]);
+            d->fb[q][k] = f * c->amplitude_rad[q][k] * (@real)sin(c->phase_rad[q][k]);
         }
     }
 }
@@ -594,21 +694,21 @@ static inline void @p_step(@p_gen *g, @real angles_rad[@P_N_JOINTS])
     const @real two_pi = (@real)6.283185307179586;
     int q, k;
     for (q = 0; q < @P_N_JOINTS; q++) {
-        @real th = g->now.mean[q];
+        @real th = g->now.fm[q];
         for (k = 0; k < @P_N_HARMONICS; k++) {
             @real x = (@real)(k + 1) * g->phase;
-            th += g->now.a[q][k] * (@real)sin(x) + g->now.b[q][k] * (@real)cos(x);
+            th += g->now.fa[q][k] * (@real)sin(x) + g->now.fb[q][k] * (@real)cos(x);
         }
-        angles_rad[q] = th;
+        angles_rad[q] = th / g->now.frequency_hz;
     }
     g->phase += two_pi * g->now.frequency_hz * g->dt_s;
     if (g->phase >= two_pi) g->phase -= two_pi * (@real)floor(g->phase / two_pi);
     g->now.frequency_hz += g->alpha * (g->target.frequency_hz - g->now.frequency_hz);
     for (q = 0; q < @P_N_JOINTS; q++) {
-        g->now.mean[q] += g->alpha * (g->target.mean[q] - g->now.mean[q]);
+        g->now.fm[q] += g->alpha * (g->target.fm[q] - g->now.fm[q]);
         for (k = 0; k < @P_N_HARMONICS; k++) {
-            g->now.a[q][k] += g->alpha * (g->target.a[q][k] - g->now.a[q][k]);
-            g->now.b[q][k] += g->alpha * (g->target.b[q][k] - g->now.b[q][k]);
+            g->now.fa[q][k] += g->alpha * (g->target.fa[q][k] - g->now.fa[q][k]);
+            g->now.fb[q][k] += g->alpha * (g->target.fb[q][k] - g->now.fb[q][k]);
         }
     }
 }

@@ -103,18 +103,15 @@ def test_each_cell_holds_the_nearest_candidate_or_the_least_power_of_the_nearly_
 
 
 def test_the_maps_gaits_are_within_every_servo_limit(cmap):
-    """numpy on 2048 instants a period (the map checked 64) for the angles and their rates, and
-    the free-swimming model run again, alone, for the torques."""
+    """numpy on 2048 instants a period (the map checked 64) for the angles and their rates (with
+    the reserve for blends), and the free-swimming model run again, alone, for the torques."""
     lim, speed_lim = cmap.limits, P.speed_limit
     for i, j in zip(*np.nonzero(cmap.reachable)):
         f = cmap.gait[i, j, 0]
-        t = np.arange(2048) / (2048 * f)
-        theta = commandmap.drive_angles(t, cmap.mean[i, j], cmap.amplitude[i, j], cmap.phase[i, j], f)
-        k = np.arange(1, cmap.amplitude.shape[-1] + 1)
-        rate = np.sum(cmap.amplitude[i, j][None] * 2 * np.pi * f * k * np.cos(
-            2 * np.pi * f * t[:, None, None] * k + cmap.phase[i, j][None]), axis=-1)
+        theta = commandmap.drive_angles(np.arange(2048) / (2048 * f), cmap.mean[i, j], cmap.amplitude[i, j],
+                                        cmap.phase[i, j], f)
         assert np.all(np.max(np.abs(theta), axis=0) <= lim), (i, j)
-        assert np.max(np.abs(rate)) <= speed_lim, (i, j)
+        assert _own_peak_rate(cmap, i, j) <= (1 - commandmap.RATE_RESERVE) * speed_lim * (1 + 1e-3), (i, j)
     i, j = np.unravel_index(np.argmin(np.where(cmap.reachable, cmap.margin, np.inf)), cmap.shape)
     res = multibody.swim(multibody.preset_body(P), _harmonics(cmap, i, j), cmap.gait[i, j, 0],
                          fluid=multibody.preset_fluid(P))
@@ -170,23 +167,24 @@ int main(void) {
 """
 
 
-def _coefficients(cmap, i, j):
-    a, p = cmap.amplitude[i, j], cmap.phase[i, j]
-    return np.concatenate([[cmap.gait[i, j, 0]], cmap.mean[i, j], (a * np.cos(p)).ravel(), (a * np.sin(p)).ravel()])
+def _weighted(cmap, i, j):
+    """The generator's state for a cell: f, then f mean, f A cos(phi), f A sin(phi)."""
+    f, a, p = cmap.gait[i, j, 0], cmap.amplitude[i, j], cmap.phase[i, j]
+    return np.concatenate([[f], f * cmap.mean[i, j], (f * a * np.cos(p)).ravel(), (f * a * np.sin(p)).ravel()])
 
 
 def _replay(cmap, start, end, tau):
     """The generator's recurrences in numpy: angles each tick, the command at tick 300."""
     J, H = cmap.amplitude.shape[-2:]
-    now, target = _coefficients(cmap, *start), _coefficients(cmap, *start)
+    now, target = _weighted(cmap, *start), _weighted(cmap, *start)
     alpha = 1.0 - np.exp(-DT / tau) if tau > 0 else 1.0
     psi, out = 0.0, []
     k = np.arange(1, H + 1)
     for n in range(900):
         if n == 300:
-            target = _coefficients(cmap, *end)
-        mean, a, b = now[1:1 + J], now[1 + J:1 + J + J * H].reshape(J, H), now[1 + J + J * H:].reshape(J, H)
-        out.append(mean + np.sum(a * np.sin(k * psi) + b * np.cos(k * psi), axis=1))
+            target = _weighted(cmap, *end)
+        fm, fa, fb = now[1:1 + J], now[1 + J:1 + J + J * H].reshape(J, H), now[1 + J + J * H:].reshape(J, H)
+        out.append((fm + np.sum(fa * np.sin(k * psi) + fb * np.cos(k * psi), axis=1)) / now[0])
         psi += 2 * np.pi * now[0] * DT
         if psi >= 2 * np.pi:
             psi -= 2 * np.pi * np.floor(psi / (2 * np.pi))
@@ -194,10 +192,18 @@ def _replay(cmap, start, end, tau):
     return np.array(out)
 
 
+def _own_peak_rate(cmap, i, j):
+    f = cmap.gait[i, j, 0]
+    t = np.arange(2048) / (2048 * f)
+    k = np.arange(1, cmap.amplitude.shape[-1] + 1)
+    return np.max(np.abs(np.sum(cmap.amplitude[i, j][None] * 2 * np.pi * f * k * np.cos(
+        2 * np.pi * f * t[:, None, None] * k + cmap.phase[i, j][None]), axis=-1)))
+
+
 def test_a_command_change_blends_with_no_jump_in_angle(cmap, tmp_path):
     """From a right turn at one speed to a left turn at another: the C generator's angles are the
-    numpy replay's, and no tick moves a joint more than the blend's bound (alpha times the change
-    of the coefficients, plus the faster drive's angular step); switching at once breaks it."""
+    numpy replay's; no tick moves a joint faster than ``blend_peak_rate`` says a blend can, and a
+    slow blend no faster than the faster gait's own rate (its convexity); switching at once jumps."""
     start, end = (1, 0), (2, 2) if cmap.reachable[2, 2] else (1, 2)
     assert cmap.reachable[start] and cmap.reachable[end] and cmap.choice[start] != cmap.choice[end]
     header = commandmap.to_c_header(cmap)
@@ -208,17 +214,15 @@ def test_a_command_change_blends_with_no_jump_in_angle(cmap, tmp_path):
         assert out[300] == "# 0"  # a command inside the map: not clamped
         got = np.array([[float(v) for v in line.split()] for line in out[:300] + out[301:]])
         np.testing.assert_allclose(got, _replay(cmap, start, end, tau), atol=1e-9)
-        steps[tau] = np.max(np.abs(np.diff(got, axis=0)), axis=0)
-    J, H = cmap.amplitude.shape[-2:]
-    c0, c1 = _coefficients(cmap, *start), _coefficients(cmap, *end)
-    change = np.abs(c1 - c0)
-    per_joint = (change[1:1 + J] + change[1 + J:1 + J + J * H].reshape(J, H).sum(1)
-                 + change[1 + J + J * H:].reshape(J, H).sum(1))
-    spin = max(c0[0], c1[0]) * 2 * np.pi * DT * max(
-        np.sum(cmap.amplitude[ij] * np.arange(1, H + 1), axis=1).max() for ij in (start, end))
-    bound = (1 - np.exp(-DT / 0.5)) * per_joint + spin
-    assert np.all(steps[0.5] <= bound)
-    assert np.max(steps[0.0] - bound) > 0.05  # an instant switch jumps (tens of mrad): the bound means something
+        assert np.all(np.abs(got) <= cmap.limits)  # convex in the two gaits' angles
+        steps[tau] = np.max(np.abs(np.diff(got, axis=0)))
+    peak = commandmap.blend_peak_rate(cmap, 0.5)[0]
+    assert steps[0.5] <= 1.02 * peak * DT
+    assert steps[0.0] > 10 * peak * DT  # an instant switch jumps: the bound means something
+    own = max(_own_peak_rate(cmap, i, j) for i, j in zip(*np.nonzero(cmap.reachable)))
+    assert commandmap.blend_peak_rate(cmap, 1e9)[0] <= own * (1 + 1e-9) <= P.speed_limit
+    tau = commandmap.blend_time(cmap)
+    assert commandmap.blend_peak_rate(cmap, tau)[0] <= P.speed_limit
 
 
 MAIN_LOOKUP = r"""

@@ -41,8 +41,9 @@ def register(sub) -> None:
                    help="frequency levels of the gait family over the robot's frequency range (default 6)")
     p.add_argument("--out", required=True, metavar="map.json|map.h",
                    help="write the map here: .json (the map) or .h (a C header with the gait generator)")
-    p.add_argument("--blend-s", type=float, default=0.5, metavar="TAU",
-                   help="the header's blend time constant between gaits, s (default 0.5; 0: switch at once)")
+    p.add_argument("--blend-s", type=float, default=None, metavar="TAU",
+                   help="the header's blend time constant between gaits, s (default: the shortest of 0.25, 0.5, 1, "
+                        "2, 4, 8 s whose every blend keeps the servos' speed; 0: switch at once)")
     p.add_argument("--query", default=None, metavar="SPEED_M_S,TURN_RAD_S",
                    help="also say which cell and gait a command picks (clamped to the map, said so)")
     p.add_argument("--json", action="store_true", help="print the map's JSON document on stdout")
@@ -72,7 +73,7 @@ def run(args) -> int:
                                      "command map)")
     if args.frequencies is not None and not 1 <= args.frequencies <= 64:
         raise _common.UsageError(f"--frequencies {args.frequencies} must be a whole number from 1 to 64")
-    if not (math.isfinite(args.blend_s) and 0 <= args.blend_s <= 60):
+    if args.blend_s is not None and not (math.isfinite(args.blend_s) and 0 <= args.blend_s <= 60):
         raise _common.UsageError(f"--blend-s {args.blend_s:g} must be from 0 to 60 s")
     suffix = Path(args.out).suffix.lower()
     if suffix not in SUFFIXES:
@@ -84,9 +85,10 @@ def run(args) -> int:
 
     preset = _common.robot_of(args)
     cmap = commandmap.command_map(preset, args.speeds, args.turn_rates, frequencies=args.frequencies)
-    doc = commandmap.to_json(cmap)
+    tau = commandmap.blend_time(cmap) if args.blend_s is None else args.blend_s
+    doc = commandmap.to_json(cmap, tau_s=tau)
     text = (json.dumps(doc, allow_nan=False, indent=1) + "\n" if suffix == ".json"
-            else commandmap.to_c_header(cmap, tau_s=args.blend_s))
+            else commandmap.to_c_header(cmap, tau_s=tau))
     from diffgait._io import atomic_write_text
 
     atomic_write_text(args.out, text)
@@ -96,7 +98,14 @@ def run(args) -> int:
     print(f"diffgait: command map of {preset.name}: {N} x {M} commands, {int(cmap.reachable.sum())} reachable; speeds "
           f"{cmap.speeds[0]:.4g} to {cmap.speeds[-1]:.4g} m/s, heading rates {cmap.heading_rates[0]:.4g} to "
           f"{cmap.heading_rates[-1]:.4g} rad/s; {cmap.kept} of {cmap.candidates} candidate gaits within the servo "
-          f"limits; wrote {args.out}", file=sys.stderr)
+          f"limits; blends (tau {tau:g} s) peak at {doc['blend']['peak_joint_speed_deg_s']:.4g} deg/s of the "
+          f"servos' {doc['blend']['speed_limit_deg_s']:.4g}; wrote {args.out}", file=sys.stderr)
+    blend = doc["blend"]
+    if not blend["within_speed_limit"]:
+        print(f"diffgait: warning: a blend from cell {tuple(blend['from_cell'])} to {tuple(blend['to_cell'])} with "
+              f"tau {tau:g} s moves a joint at up to {blend['peak_joint_speed_deg_s']:.4g} deg/s, above the "
+              f"servos' {blend['speed_limit_deg_s']:.4g} deg/s" + ("; raise --blend-s" if args.blend_s is not None and
+              args.blend_s < commandmap.BLEND_LADDER_S[-1] else " (the longest blend tried)"), file=sys.stderr)
     if query is not None:
         hit = commandmap.lookup(cmap, *query)
         i, j = hit.index
