@@ -1,5 +1,6 @@
 """A gait command map for the robot's firmware: for each (speed, heading rate) command on a grid,
-the least-power gait within every servo limit, and the joint drive that plays it.
+a gait within every servo limit that swims it (the nearest, the least power among the nearly as
+near), and the joint drive that plays it.
 
 Real robots switch gaits on board from speed and turn commands (Crespi and Ijspeert 2008). The
 map is what such a robot carries; ``to_c_header`` writes it with a small gait generator in C.
@@ -43,6 +44,17 @@ heading rate column, the slowest and fastest kept candidate in it.
 
 A command outside the map is clamped (``lookup``; the C generator's lookup does the same and
 sets a flag).
+
+The generator (``to_c_header``): ``theta_j = mean_j + sum_k A_jk sin(k psi + phi_jk)`` with a
+phase accumulator ``psi += 2 pi f dt`` (wrapped), so a change of frequency never jumps the angle,
+and a first-order blend (``alpha = 1 - exp(-dt / tau)`` a tick) of the frequency and the
+frequency-weighted sine and cosine parts ``f mean``, ``f A cos(phi)``, ``f A sin(phi)`` toward the
+commanded cell's. The weighting makes a blend's angle, at every phase, a convex combination of the
+two gaits' angles, and its phase-driven joint rate the same of their rates, so what a blend can
+add to the servos' speed is its own rate of change, of order change / tau: ``blend_peak_rate``
+takes it exactly, ``blend_time`` picks the shortest ``tau`` that keeps the servos' speed (the
+kept gaits leave ``RATE_RESERVE`` of it for this). Torques during a blend are not predicted
+(the multibody model's solve is periodic).
 """
 
 from __future__ import annotations
@@ -54,11 +66,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["FAMILY", "FREQUENCIES", "SCALES", "M_LEVELS", "BIAS_LEVELS_DEG", "HARMONICS", "HEADROOM", "RATE_RESERVE", "MAX_GRID",
-           "MATCH", "STRAIGHT_TOLERANCE", "SAMPLES", "Evaluated", "CommandMap", "Lookup", "candidate_table", "evaluate",
-           "command_map", "lookup", "blend_peak_rate", "blend_time", "BLEND_STEPS", "MAX_BLEND_GAITS",
-           "BLEND_LADDER_S", "to_json", "to_c_header",
-           "drive_angles"]
+__all__ = ["FAMILY", "FREQUENCIES", "SCALES", "M_LEVELS", "BIAS_LEVELS_DEG", "HARMONICS", "HEADROOM", "RATE_RESERVE",
+           "MAX_GRID", "MATCH", "STRAIGHT_TOLERANCE", "SAMPLES", "BLEND_STEPS", "MAX_BLEND_GAITS", "BLEND_LADDER_S",
+           "Evaluated", "CommandMap", "Lookup", "candidate_table", "evaluate", "command_map", "lookup",
+           "blend_peak_rate", "blend_time", "drive_angles", "to_json", "to_c_header"]
 
 FAMILY = ("frequency", "envelope_scale", "m", "bias")
 """Columns of a candidate table (Hz, a multiplier, dimensionless, rad)."""
@@ -482,8 +493,9 @@ def blend_peak_rate(cmap: CommandMap, tau_s: float):
     else:
         at = {g: n for n, g in enumerate(ids)}
         gait_of = {c: at[int(cmap.choice[c])] for c in cells}
-        pairs = sorted({(gait_of[(i, j)], gait_of[(i + di, j + dj)]) for (i, j) in cells for di in (-1, 0, 1)
-                        for dj in (-1, 0, 1) if 0 <= i + di < N and 0 <= j + dj < M} - {(p, p) for p in range(len(ids))})
+        near = {(gait_of[(i, j)], gait_of[(i + di, j + dj)]) for (i, j) in cells for di in (-1, 0, 1)
+                for dj in (-1, 0, 1) if 0 <= i + di < N and 0 <= j + dj < M}
+        pairs = sorted(pq for pq in near if pq[0] != pq[1])
     frac = np.linspace(0.0, 1.0, BLEND_STEPS)[:, None, None]  # the fraction of A's weighted drive left
     best = (0.0, 0, 0)
     for p, q in pairs:
