@@ -120,6 +120,8 @@ __all__ = [
     "joint_targets",
     "simulate",
     "run_trials",
+    "Played",
+    "play_table",
 ]
 
 FLUIDCOEF = (0.5, 0.02, 1.5, 1.0, 1.0)
@@ -703,6 +705,77 @@ def simulate(body, harmonics, frequency, *, seconds: float | None = None, min_cy
                                         "com_m": com, "segment_com_m": xipos[:k + 1], "target_rad": target[:k + 1],
                                         "actuator_force": force[:k + 1]})
     return result
+
+
+class Played(NamedTuple):
+    """A joint table played from rest (``play_table``): ``times`` (S,) s at every step's start,
+    the robot's centre of mass ``com`` (S, 2) m and the head's ``heading`` (S,) rad (the
+    ``rootz`` hinge: the body's +x axis from the world's, the body swimming toward its -x), in
+    MuJoCo's world frame, and the ``joints``' angles (S, J) rad."""
+
+    times: np.ndarray
+    com: np.ndarray
+    heading: np.ndarray
+    joints: np.ndarray
+
+
+def play_table(body, times, angles, *, timestep: float | None = None, **model) -> Played:
+    """Swim ``body`` from rest in MuJoCo, its position servos following a joint table (a
+    schedule's servo table: ``times`` (T,) s from 0, evenly spaced, ``angles`` (T, J) rad,
+    linearly interpolated between the samples, held at the last) until its last time.
+
+    ``timestep``: s, the most per step (default ``simulate``'s); ``**model``: ``mjcf``'s
+    options (density, viscosity, fluidcoef, kp, kv, servo_hz, damping_ratio, torque_limit,
+    added_mass). A state that turns non-finite is a one-line ``ValueError``."""
+    mujoco = check_available()
+    times = np.asarray(times, dtype=float)
+    angles = np.asarray(angles, dtype=float)
+    lengths, widths, heights, _ = _geometry(body)
+    n_joints = lengths.size - 1
+    if times.ndim != 1 or times.size < 2 or angles.shape != (times.size, n_joints):
+        raise ValueError(f"the table must be (T,) times and (T, {n_joints}) angles with T >= 2, got "
+                         f"{times.shape} and {angles.shape}")
+    if not (np.all(np.isfinite(times)) and np.all(np.isfinite(angles)) and np.all(np.diff(times) > 0)):
+        raise ValueError("the table's times must increase and every time and angle be finite")
+    if timestep is None:
+        timestep = min(MAX_TIMESTEP, 1 / (50 * _check_number("servo_hz", model.get("servo_hz", SERVO_HZ), "Hz")))
+    dt = _check_number("timestep", timestep, "s")
+    steps = int(math.ceil(float(times[-1]) / dt - 1e-9))
+    if steps > MAX_STEPS:
+        raise ValueError(f"{float(times[-1]):g} s at {dt:g} s steps is {steps:,} steps; at most {MAX_STEPS:,} fit: "
+                         "shorten the plan")
+    xml = mjcf(body, timestep=dt, **model)
+    m = _load(mujoco, xml)
+    d = mujoco.MjData(m)
+    seg = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "head")]
+    seg += [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"link{i}") for i in range(1, n_joints + 1)]
+    share = _geometry(body)[3] / float(body.mass)
+    complete = model.get("added_mass", "complete") == "complete"
+    am = _added(lengths, widths, heights, float(model.get("density", DENSITY)))[0] if complete else None
+    push = _AddedMassForces(lengths, am, seg, dt) if complete else None
+    t_all = np.arange(steps + 1) * dt
+    target = np.stack([np.interp(t_all, times, angles[:, j]) for j in range(n_joints)], axis=-1)
+    com = np.empty((steps + 1, 2))
+    heading = np.empty(steps + 1)
+    joints = np.empty((steps + 1, n_joints))
+    bad = [getattr(mujoco.mjtWarning, f"mjWARN_BAD{w}") for w in ("QPOS", "QVEL", "QACC", "CTRL")]
+    mujoco.mj_forward(m, d)
+    for k in range(steps + 1):
+        com[k] = share @ d.xipos[seg, :2]
+        heading[k] = d.qpos[2]
+        joints[k] = d.qpos[3:3 + n_joints]
+        if k == steps:
+            break
+        d.ctrl[:] = target[k]
+        if push is not None:
+            push(d.qpos.copy(), d.qvel.copy(), d.xfrc_applied)
+        mujoco.mj_step(m, d)
+        if k % 1000 == 999 and (any(d.warning[w].number > 0 for w in bad) or not np.all(np.isfinite(d.qpos))):
+            raise ValueError(f"the MuJoCo state became non-finite or unstable by t = {t_all[k]:.4g} s; lower the "
+                             "timestep or the servo gains, or check the body's sizes and mass")
+    if not (np.all(np.isfinite(com)) and np.all(np.isfinite(heading))):
+        raise ValueError("the MuJoCo state became non-finite; lower the timestep or the servo gains")
+    return Played(t_all, com, heading, joints)
 
 
 def _run_one(job):

@@ -279,6 +279,8 @@ __all__ = [
     "swim",
     "periodic_state",
     "trajectory",
+    "Transient",
+    "transient",
     "preset_body",
     "gait_harmonics",
     "swim_gait",
@@ -1369,6 +1371,66 @@ def trajectory(body: SerialBody, harmonics: chain.JointHarmonics, frequency, *, 
     c_, s_ = jnp.cos(ys[:, 2]), jnp.sin(ys[:, 2])
     vel = jnp.stack([c_ * ys[:, 3] - s_ * ys[:, 4], s_ * ys[:, 3] + c_ * ys[:, 4]], axis=-1)
     return Trajectory(pts, times, State(ys[:, 0:2], ys[:, 2], vel, ys[:, 5]), torque, power)
+
+
+class Transient(NamedTuple):
+    """A run from rest driven by a joint table (``transient``): at every step's start, ``times``
+    (S,) s, the ``states`` (``State``, leaves with a leading S axis) and the robot's centre of
+    mass ``com`` (S, 2) m, world frame (the body's own: ``State``'s frame, swimming toward
+    ``heading + pi``)."""
+
+    times: jax.Array
+    states: State
+    com: jax.Array
+
+
+def _transient_core(body, fluid, q, qd, qdd, dt):
+    dtype = _dtype(body)
+    g = _geometry(body, fluid, dtype)
+    main, aux = jax.vmap(lambda a, b, c: _table_row(g, a, b, c))(q, qd, qdd)  # (2S + 1, K): every half step
+    even, odd = main[0:-1:2], main[1::2]
+    main4 = jnp.stack([even, odd, odd, main[2::2]], axis=1).reshape(-1, main.shape[-1])
+    start = _impulse_free_start(g, main[0], dtype)
+    y0 = jnp.concatenate([start.position, start.heading[None], _head_velocity(start, dtype)])
+    _, ys = _integrate(g, dt, main4, y0, record=True)  # (S, 6) at each step's start
+    layout = _layout(g.length.shape[0])[1]
+    off = jax.vmap(lambda row: _unpack(row, layout)["rcom"])(aux[0:-1:2])  # the centre of mass from the nose, head frame
+    c, s_ = jnp.cos(ys[:, 2]), jnp.sin(ys[:, 2])
+    com = ys[:, 0:2] + jnp.stack([c * off[:, 0] - s_ * off[:, 1], s_ * off[:, 0] + c * off[:, 1]], axis=-1)
+    vel = jnp.stack([c * ys[:, 3] - s_ * ys[:, 4], s_ * ys[:, 3] + c * ys[:, 4]], axis=-1)
+    return State(ys[:, 0:2], ys[:, 2], vel, ys[:, 5]), com
+
+
+_transient_jit = jax.jit(_transient_core)
+
+
+def transient(body: SerialBody, q, qd, qdd, dt, *, fluid: Fluid = Fluid()) -> Transient:
+    """The body swimming from rest while its joints follow a given table, for S = (len(q) - 1)
+    / 2 RK4 steps of ``dt`` s: a schedule's transient (``diffgait.transient``), not a periodic
+    state.
+
+    ``q``, ``qd``, ``qdd``: (2S + 1, J) joint angles (rad), rates and accelerations at every half
+    step ``k dt / 2`` (the RK4 stages). The run starts at the impulse-free state of the first
+    row (at rest in still water when the joints start at rest). Differentiable in the table,
+    the body and the fluid (one ``lax.scan``).
+    """
+    check_body(body)
+    _check_fluid(fluid)
+    dtype = _dtype(body)
+    q, qd, qdd = (jnp.asarray(x, dtype) for x in (q, qd, qdd))
+    J = body.lengths.shape[0] - 1
+    if q.ndim != 2 or q.shape[1] != J or q.shape != qd.shape or q.shape != qdd.shape or q.shape[0] < 3 \
+            or q.shape[0] % 2 != 1:
+        raise ValueError(f"the joint table must be (2S + 1, {J}) angles, rates and accelerations (S >= 1 steps), "
+                         f"got {tuple(q.shape)}, {tuple(qd.shape)}, {tuple(qdd.shape)}")
+    if not (math.isfinite(float(dt)) and float(dt) > 0):
+        raise ValueError(f"dt = {float(dt):g} s must be a finite number > 0")
+    fl = Fluid(**{f.name: jnp.asarray(getattr(fluid, f.name), dtype) for f in dataclasses.fields(Fluid)})
+    body = dataclasses.replace(body, **{k: jnp.asarray(getattr(body, k), dtype)
+                                        for k in ("lengths", "widths", "heights", "mass")})
+    states, com = _transient_jit(body, fl, q, qd, qdd, jnp.asarray(dt, dtype))
+    times = jnp.asarray(dt, dtype) * jnp.arange(states.heading.shape[0], dtype=dtype)
+    return Transient(times, states, com)
 
 
 # ---- loads for a given motion ----------------------------------------------------------------
