@@ -99,7 +99,7 @@ OPTIMIZERS = ("adam", "adamw", "adabelief", "adamax", "amsgrad", "nadam", "radam
               "yogi", "rmsprop", "adagrad", "novograd", "sgd")
 CHECKPOINT_NAME = "checkpoint.npz"
 _CHECKPOINT_FORMAT = "diffgait-optimize-checkpoint"
-_CHECKPOINT_VERSION = 2  # 2: RawParams gained the nodal point
+_CHECKPOINT_VERSION = 3  # 2: RawParams gained the nodal point; 3: the bias
 _GATE_STRETCH = (-0.1, 1.1)
 
 
@@ -157,7 +157,8 @@ class RawParams:
 
     ``envelope`` (n_rays,), ``wavelength`` (), ``frequency`` (), ``m`` (),
     ``gates`` (harmonics - 1,) for ``waveform="gated"``, else (0,); ``nodal`` (1,) when the
-    space tunes a nodal point (``GaitSpace.nodal_range``), else (0,). Dimensionless.
+    space tunes a nodal point (``GaitSpace.nodal_range``), else (0,); ``bias`` (1,) when it tunes
+    a bias (``GaitSpace.bias_range``), else (0,). Dimensionless.
     """
 
     envelope: jax.Array
@@ -166,6 +167,7 @@ class RawParams:
     m: jax.Array
     gates: jax.Array
     nodal: jax.Array = dataclasses.field(default_factory=lambda: np.zeros(0))
+    bias: jax.Array = dataclasses.field(default_factory=lambda: np.zeros(0))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -182,6 +184,10 @@ class GaitSpace:
     ``nodal_range``: tune a nodal point of counter-propagating waves within ``(low, high)`` m,
     ``x_n = low + (high - low) sigmoid(u)`` (``None``: not tuned). ``nodal_fixed``: a nodal point
     held at this value, m, when it is not tuned (``None``: one travelling wave).
+    ``bias_range``: tune one offset of every joint angle (``GaitParams.bias``, the turning control)
+    within ``(-bias_range, bias_range)`` rad, ``b = bias_range tanh(u)`` (``None``: not tuned; the
+    servo penalty keeps the offset plus the wave within the limits). ``bias_fixed``: a bias held
+    at this value (rad, one or one per joint) when it is not tuned (``None``: no offset).
     """
 
     positions: tuple[float, ...]
@@ -196,6 +202,8 @@ class GaitSpace:
     m_fixed: float | None = None
     nodal_range: tuple[float, float] | None = None
     nodal_fixed: float | None = None
+    bias_range: float | None = None
+    bias_fixed: float | tuple[float, ...] | None = None
 
     def __post_init__(self):
         if self.waveform not in WAVEFORMS:
@@ -215,11 +223,14 @@ class GaitSpace:
     @classmethod
     def from_preset(cls, preset, *, waveform: str = "gated", harmonics: int = 5, reach_margin: float = 0.1,
                     backward: bool = False, frequency_range=None, wavelength_range=None, m_fixed=None,
-                    nodal_point: bool = False, nodal_fixed: float | None = None) -> "GaitSpace":
+                    nodal_point: bool = False, nodal_fixed: float | None = None, bias: bool = False,
+                    bias_fixed=None) -> "GaitSpace":
         """The space of a robot's envelope (``envelope_knots``), with its ``frequency_range`` and
         ``wavelength_bounds``; ``nodal_point``: also tune where counter-propagating waves meet
         (anywhere between the first and the last ray; the start is the gait's own,
-        ``from_gait``); ``nodal_fixed``: else hold them meeting there, m."""
+        ``from_gait``); ``nodal_fixed``: else hold them meeting there, m. ``bias``: also tune one
+        offset of every joint, within half the smallest angle limit; ``bias_fixed`` (rad): else
+        hold it there (default the robot file's ``bias_deg``)."""
         positions, caps, are_rays = envelope_knots(preset)
         if nodal_point and not are_rays:
             raise ValueError(f"robot {preset.name!r}: a nodal point is tuned on fin rays only")
@@ -227,6 +238,8 @@ class GaitSpace:
             m_fixed=None if m_fixed is None else float(m_fixed),
             nodal_range=(positions[0], positions[-1]) if nodal_point else None,
             nodal_fixed=None if nodal_point or nodal_fixed is None else float(nodal_fixed),
+            bias_range=0.5 * _smallest_limit(preset) if bias else None,
+            bias_fixed=None if bias else _bias_value(preset.bias if bias_fixed is None else bias_fixed),
             positions=positions,
             lengths=caps,
             knots_are_rays=are_rays,
@@ -268,12 +281,22 @@ class GaitSpace:
         lo, hi = self.nodal_range
         return lo + (hi - lo) * jax.nn.sigmoid(raw.nodal[0])
 
+    @property
+    def n_bias(self) -> int:
+        return 0 if self.bias_range is None else 1
+
+    def bias(self, raw: RawParams):
+        """The bias (rad) of a raw point (``bias_fixed`` when not tuned), or None."""
+        if self.bias_range is None:
+            return None if self.bias_fixed is None else jnp.asarray(self.bias_fixed, dtype=raw.frequency.dtype)
+        return self.bias_range * jnp.tanh(raw.bias[0])
+
     def to_gait(self, raw: RawParams) -> gaits.GaitParams:
         """The gait of a raw point (traceable). Waveform per ``self.waveform``."""
         envelope = waves.ControlPointEnvelope(self.envelope_values(raw), self.positions)
         common = dict(envelope=envelope, wavelength=bounded(raw.wavelength, *self.wavelength_range),
                       frequency=bounded(raw.frequency, *self.frequency_range), backward=self.backward,
-                      nodal_point=self.nodal_point(raw))
+                      nodal_point=self.nodal_point(raw), bias=self.bias(raw))
         if self.waveform == "harmonic":
             return gaits.GaitParams(**common)
         if self.waveform == "nonharmonic":
@@ -297,7 +320,14 @@ class GaitSpace:
             m=jnp.asarray(unbounded(m, *nonharmonic.M_RANGE)),
             gates=jnp.asarray(np.full(self.n_gates, float(_inverse_stretched(gate)))),
             nodal=jnp.asarray(self._nodal_raw(params)),
+            bias=jnp.asarray(self._bias_raw(params)),
         )
+
+    def _bias_raw(self, params) -> np.ndarray:
+        if self.bias_range is None:
+            return np.zeros(0)
+        b = 0.0 if params.bias is None else float(np.mean(np.asarray(params.bias, dtype=float)))
+        return np.asarray([np.arctanh(np.clip(b / self.bias_range, -1 + 1e-6, 1 - 1e-6))])
 
     def _nodal_raw(self, params) -> np.ndarray:
         if self.nodal_range is None:
@@ -314,6 +344,21 @@ class GaitSpace:
         return jnp.asarray(1.0 if self.waveform == "harmonic" else float(self.harmonics))
 
 
+def _smallest_limit(preset) -> float:
+    """The smallest angle limit over the robot's joint-table columns, rad."""
+    from diffgait import chain
+
+    return float(np.min(chain.preset_joint_limits(preset)))
+
+
+def _bias_value(bias):
+    """A bias as the space holds it: a float, a tuple of floats, or None."""
+    if bias is None:
+        return None
+    b = np.asarray(bias, dtype=float)
+    return float(b) if b.ndim == 0 else tuple(float(v) for v in b)
+
+
 def rounded_gait(space: GaitSpace, raw: RawParams) -> gaits.GaitParams:
     """The discrete gait of a raw point (eager): gated harmonics with ``g_j >= 1/2`` kept, full b_j."""
     p = space.to_gait(raw)
@@ -321,7 +366,8 @@ def rounded_gait(space: GaitSpace, raw: RawParams) -> gaits.GaitParams:
         return p
     n = int(np.sum(np.asarray(p.gates) >= 0.5))
     return gaits.GaitParams(envelope=p.envelope, wavelength=p.wavelength, frequency=p.frequency,
-                            m=p.m, harmonics=max(n, 1), backward=p.backward, nodal_point=p.nodal_point)
+                            m=p.m, harmonics=max(n, 1), backward=p.backward, nodal_point=p.nodal_point,
+                            bias=p.bias)
 
 
 def fixed_count(problem: "Problem", harmonics: int) -> "Problem":

@@ -134,6 +134,8 @@ class JobConfig:
     target_vertical_n: float | None = None
     power_weight: float = 0.01
     m_fixed: float | None = None
+    bias: bool | None = None  # tune one offset of every joint (default: for a turn)
+    bias_fixed_deg: float | None = None  # else hold it there (default the robot file's bias_deg)
     nodal_point: bool | None = None
     nodal_point_mm: float | None = None
     compare_m1: bool = True
@@ -162,6 +164,10 @@ class JobConfig:
             raise ValueError(f"nodal_point_mm = {self.nodal_point_mm} must be a finite number (mm from the first ray)")
         if self.m_fixed is not None:
             nonharmonic.check_m(self.m_fixed)
+        if self.bias_fixed_deg is not None and not math.isfinite(self.bias_fixed_deg):
+            raise ValueError(f"bias_fixed_deg = {self.bias_fixed_deg} must be a finite number (deg)")
+        if self.bias and self.bias_fixed_deg is not None:
+            raise ValueError(f"bias = true tunes the bias; bias_fixed_deg = {self.bias_fixed_deg:g} holds it: drop one")
         if self.model is not None and self.model not in hydro.MODELS:
             raise ValueError(f"unknown hydrodynamic model {self.model!r}; known: {', '.join(hydro.MODELS)}")
         if self.optimizer not in optimize.OPTIMIZERS:
@@ -262,6 +268,13 @@ def load_config(path) -> JobConfig:
 # ----------------------------------------------------------------------------- problem
 
 
+def tunes_bias(config: JobConfig) -> bool:
+    """Whether the job tunes a bias (``bias``; by default a turn does, unless ``bias_fixed_deg``)."""
+    if config.bias is not None:
+        return bool(config.bias)
+    return config.objective == "turn" and config.bias_fixed_deg is None
+
+
 def resolved_waveform(config: JobConfig) -> str:
     """``config.waveform``, or by default ``"gated"`` for parallel rays and ``"nonharmonic"`` for a
     preset with a chain (whose wave takes the full series, not the gates; ``diffgait.optimize``)."""
@@ -351,9 +364,11 @@ def _build_problem(config: JobConfig):
         preset, waveform=resolved_waveform(config), harmonics=resolved_harmonics(config), reach_margin=config.reach_margin,
         backward=config.backward, frequency_range=config.frequency_range_hz,
         wavelength_range=None if config.wavelength_range_mm is None else tuple(v / 1000 for v in config.wavelength_range_mm),
-        m_fixed=config.m_fixed, nodal_point=nodal, nodal_fixed=xn)
+        m_fixed=config.m_fixed, nodal_point=nodal, nodal_fixed=xn, bias=tunes_bias(config),
+        bias_fixed=None if config.bias_fixed_deg is None else math.radians(config.bias_fixed_deg))
     name, model, speed = config.objective, config.model, config.speed_m_s
-    baseline = preset.gait_params(backward=config.backward, nodal_point=xn)
+    baseline = preset.gait_params(backward=config.backward, nodal_point=xn,
+                                  bias=None if config.bias_fixed_deg is None else math.radians(config.bias_fixed_deg))
     free = (model or hydro.default_model(preset)) == "multibody"  # a serial body swimming free
     if free:
         from diffgait import multibody
@@ -600,6 +615,7 @@ def params_json(preset, params: gaits.GaitParams, angle: str) -> dict:
         "joints": chain.preset_joint_names(preset),
         "envelope": waves.describe_envelope(params.envelope),
         "nodal_point_mm": None if params.nodal_point is None else float(params.nodal_point) * 1e3,
+        "bias_deg": None if params.bias is None else np.degrees(np.asarray(params.bias, dtype=float)).tolist(),
     }
     if preset.kind == "serial":
         doc["waves_on_body"] = knots[-1] / float(params.wavelength)  # x from the nose
@@ -751,6 +767,9 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
         doc["robust"] = robust_report(config, problem, final, nominal["final"])
         doc["robust"]["nominal_run"] = {"objective": nominal["json"]["optimised"]["objective"],
                                         "params": nominal["json"]["optimised"]["params"]}
+    if doc["model"] == "multibody":  # a free body: its turning, in the user's frame (docs/turning.md)
+        for key, gait in (("baseline", baseline), ("optimised", final)):
+            doc[key].update(_turning(preset, gait, config.angle))
     man = config.manoeuvre()
     if man is not None:
         model = config.model
@@ -767,8 +786,39 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
             share, note = _share_of_m(j, j1, problem.objective_scale, config.objective in MINIMISED)
             doc["from_m"] = {"objective_m_free": j, "objective_m_1": j1, "gain": j - j1, "share": share,
                              "share_note": note, "m": doc["optimised"]["params"]["m"]}
+        if config.compare_m1 and man.name == "turn" and tunes_bias(config):
+            # the same job with the bias held at 0: what the bias adds (m held at 1 above: what m adds)
+            held = run_job(dataclasses.replace(config, bias=None, bias_fixed_deg=0.0, compare_m1=False),
+                           progress=False)
+            h_doc = held["json"]
+            doc["bias_fixed_0"] = {"objective": h_doc["optimised"]["objective"], "params": h_doc["optimised"]["params"],
+                                   "loads": h_doc["manoeuvre"]["optimised_loads"]}
+            parts = {"both": (value, final)}
+            if "m_fixed_1" in doc:
+                parts["bias_alone"] = (doc["m_fixed_1"]["objective"], fixed["final"])
+            parts["m_alone"] = (h_doc["optimised"]["objective"], held["final"])
+            doc["contributions"] = {"unit": doc["objective_unit"]}
+            for key, (j, gait) in parts.items():
+                row = {"objective": j, "m": None if gait.m is None else float(gait.m),
+                       "bias_deg": None if gait.bias is None else np.degrees(np.asarray(gait.bias, dtype=float)).tolist()}
+                if doc["model"] == "multibody":
+                    row.update(_turning(preset, gait, config.angle))
+                doc["contributions"][key] = row
     return {"json": doc, "preset": preset, "problem": problem, "baseline": baseline, "final": final,
             "result": result}
+
+
+def _turning(preset, params, angle: str) -> dict:
+    """A free body's steady turning: ``heading_rate_rad_s`` (+ counter-clockwise seen from above, a
+    left turn), ``speed_m_s`` and the turning radius in body lengths, ``U / |heading rate| / L``
+    (None for a straight course, a radius beyond 1e6 L)."""
+    from diffgait import multibody
+
+    res = multibody.swim_gait(preset, params, angle)
+    rate, u = float(res.heading_rate), float(res.speed)
+    L = max(preset.body_length, 1e-9)
+    radius = abs(u) / abs(rate) / L if abs(rate) * 1e6 * L > abs(u) else None
+    return {"heading_rate_rad_s": rate, "speed_m_s": u, "turning_radius_body_lengths": radius}
 
 
 def objective_label(config: JobConfig, preset, free: bool) -> str:
@@ -858,6 +908,19 @@ def summary_table(doc: dict) -> str:
                  else f" ({100 * fm['share']:.0f} % of the manoeuvre)")
         lines.append(f"with m held at 1: {sign * fm['objective_m_1']:.5g}; m = {fm['m']:.3f} adds "
                      f"{fm['gain']:+.5g}{share}")
+    if "contributions" in doc:
+        c = doc["contributions"]
+        lines.append(f"turn, side by side ({c['unit']}):")
+        for key, label in (("both", "bias and m"), ("bias_alone", "bias, m held at 1"), ("m_alone", "m, bias held at 0")):
+            if key not in c:
+                continue
+            row = c[key]
+            bias = "none" if row["bias_deg"] is None else f"{np.mean(row['bias_deg']):+.3g} deg"
+            m = "none" if row["m"] is None else f"{row['m']:.3f}"
+            radius = row.get("turning_radius_body_lengths")
+            extra = "" if "heading_rate_rad_s" not in row else (
+                "; straight" if radius is None else f"; turning radius {radius:.3g} body lengths")
+            lines.append(f"  {label:18s} {row['objective']:11.5g}  (bias {bias}, m {m}{extra})")
     return "\n".join(lines) + "\n"
 
 

@@ -3,6 +3,7 @@ angle, the rudder control of docs/turning.md. Oracles: the unbiased table plus t
 (numpy), finite differences (``check_grads``), the mirror symmetry of a turn (a bias of -b turns
 the other way at the same speed), and MuJoCo as an independent engine for the sign."""
 
+import dataclasses
 import math
 
 import jax.numpy as jnp
@@ -204,3 +205,56 @@ def test_a_sweep_has_a_bias_axis_and_refuses_a_bias_past_the_limit():
     assert sweep.point_params(sweep.make_space(FISH, ["m=1:1.5:2"]), np.array([1.2]), 3).bias is None
     with pytest.raises(ValueError, match="bias_deg -61 is beyond the servo limit of joint1, [+]-60 deg"):
         sweep.make_space(FISH, ["bias_deg=-61:61:3"])
+
+
+def test_the_gait_space_tunes_a_bounded_bias_and_holds_a_robot_files_bias():
+    from diffgait import optimize
+
+    space = optimize.GaitSpace.from_preset(FISH, waveform="nonharmonic", harmonics=3, bias=True)
+    assert space.bias_range == pytest.approx(0.5 * math.radians(60)) and space.n_bias == 1
+    start = space.from_gait(FISH.gait_params(bias=0.1, m=1.2, harmonics=3))
+    assert float(space.to_gait(start).bias) == pytest.approx(0.1, rel=1e-9)  # the map's inverse
+    for u in (-50.0, 0.3, 50.0):  # any raw value stays within the range
+        b = float(space.to_gait(dataclasses.replace(start, bias=jnp.asarray([u]))).bias)
+        assert abs(b) <= space.bias_range and b == pytest.approx(space.bias_range * math.tanh(u))
+    assert optimize.rounded_gait(space, start).bias is not None
+    held = optimize.GaitSpace.from_preset(dataclasses.replace(FISH, bias=(0.01, 0.02, 0.03, 0.04)))
+    assert held.bias_range is None and held.n_bias == 0
+    np.testing.assert_allclose(np.asarray(held.to_gait(held.from_gait(FISH.gait_params())).bias),
+                               [0.01, 0.02, 0.03, 0.04])
+    assert optimize.GaitSpace.from_preset(FISH).to_gait(start).bias is None  # no bias: the gait as before
+
+
+def test_a_turn_job_tunes_the_bias_unless_it_is_held():
+    from diffgait import optimize_job
+
+    assert optimize_job.tunes_bias(optimize_job.JobConfig(objective="turn"))
+    assert not optimize_job.tunes_bias(optimize_job.JobConfig(objective="turn", bias_fixed_deg=0.0))
+    assert not optimize_job.tunes_bias(optimize_job.JobConfig(objective="speed"))
+    with pytest.raises(ValueError, match="bias = true tunes the bias; bias_fixed_deg = 2 holds it"):
+        optimize_job.JobConfig(objective="turn", bias=True, bias_fixed_deg=2.0)
+    t = optimize_job._turning(FISH, FISH.gait_params(bias=-math.radians(5)), "paper")
+    assert t["heading_rate_rad_s"] > 0  # a left turn
+    L = FISH.body_length
+    assert t["turning_radius_body_lengths"] == pytest.approx(t["speed_m_s"] / t["heading_rate_rad_s"] / L)
+    assert optimize_job._turning(FISH, FISH.gait_params(), "paper")["turning_radius_body_lengths"] is None
+
+
+@pytest.mark.slow
+def test_optimize_turn_left_on_a_chain_reports_heading_rates_and_each_controls_share(capsys):
+    import json
+
+    code, out, err = run(capsys, "optimize", "--preset", "carangiform4", "--objective", "turn", "--turn", "left",
+                         "--steps", "6", "--starts", "1", "--json")
+    assert code == 0, err
+    doc = json.loads(out)
+    assert abs(doc["baseline"]["heading_rate_rad_s"]) < 1e-9 and doc["baseline"]["turning_radius_body_lengths"] is None
+    assert doc["optimised"]["heading_rate_rad_s"] > 0.05  # left: counter-clockwise
+    c = doc["contributions"]
+    assert c["bias_alone"]["m"] == 1.0 and c["m_alone"]["bias_deg"] == 0.0
+    for row in (c["both"], c["bias_alone"], c["m_alone"]):
+        assert row["objective"] <= row["heading_rate_rad_s"] + 1e-9  # the speed hinge only subtracts
+    assert np.mean(c["both"]["bias_deg"]) < 0  # bent to its left
+    r = c["both"]
+    assert r["turning_radius_body_lengths"] == pytest.approx(r["speed_m_s"] / r["heading_rate_rad_s"]
+                                                            / FISH.body_length)
