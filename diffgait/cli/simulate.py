@@ -116,7 +116,7 @@ def run(args) -> int:
 
 _GAIT_OPTIONS = (("--m", "m"), ("--harmonics", "harmonics"), ("--frequency", "frequency"),
                  ("--wavelength", "wavelength"), ("--nodal-point-mm", "nodal_point_mm"),
-                 ("--envelope-scale", "envelope_scale"))
+                 ("--envelope-scale", "envelope_scale"), ("--bias-deg", "bias_deg"))
 
 
 def _rehearse(args) -> int:
