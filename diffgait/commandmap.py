@@ -33,7 +33,8 @@ slowest to the fastest kept candidate; the heading rates ``n_turns`` points even
 ``[-R, R]``, R the largest turning rate of a kept candidate (one column: heading rate 0). Each
 command is a cell of half a grid step either side (``tolerance``; one point on an axis: half the
 range, and ``STRAIGHT_TOLERANCE`` of R for a single heading-rate column, so a map with one
-column holds straight-swimming gaits). A kept candidate's distance from a command is
+column holds straight-swimming gaits; a map whose gaits all swim one speed, or none turns
+faster than ``MIN_TURN``, is refused more than one point on that axis). A kept candidate's distance from a command is
 ``max(|du| / tol_u, |dr| / tol_r)`` (the cell: distance <= 1). The cell's gait is the nearest kept
 candidate in the cell, or of those within ``MATCH`` of being as near, the least power: the least
 power alone would take the cell's slow edge, up to half a grid step short of the command.
@@ -67,9 +68,9 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = ["FAMILY", "FREQUENCIES", "SCALES", "M_LEVELS", "BIAS_LEVELS_DEG", "HARMONICS", "HEADROOM", "RATE_RESERVE",
-           "MAX_GRID", "MATCH", "STRAIGHT_TOLERANCE", "SAMPLES", "BLEND_STEPS", "MAX_BLEND_GAITS", "BLEND_LADDER_S",
-           "Evaluated", "CommandMap", "Lookup", "candidate_table", "evaluate", "command_map", "lookup",
-           "blend_peak_rate", "blend_time", "drive_angles", "to_json", "to_c_header"]
+           "MAX_GRID", "MATCH", "STRAIGHT_TOLERANCE", "MIN_TURN", "SAMPLES", "BLEND_STEPS", "MAX_BLEND_GAITS",
+           "BLEND_LADDER_S", "Evaluated", "CommandMap", "Lookup", "candidate_table", "evaluate", "command_map",
+           "lookup", "blend_peak_rate", "blend_time", "drive_angles", "to_json", "to_c_header"]
 
 FAMILY = ("frequency", "envelope_scale", "m", "bias")
 """Columns of a candidate table (Hz, a multiplier, dimensionless, rad)."""
@@ -96,7 +97,11 @@ MATCH = 0.25
 width) of being as near the command as the nearest (module doc)."""
 STRAIGHT_TOLERANCE = 0.05
 """With one heading-rate column, the cell holds gaits turning at most this fraction of the
-largest turning rate (straight swimming)."""
+largest turning rate (straight swimming), or as little as the straightest kept gait turns, or
+``MIN_TURN``."""
+MIN_TURN = 1e-6
+"""rad/s: a map with several heading-rate columns needs a kept gait turning faster (below it the
+heading rate is the model's round-off, which a map must not rank)."""
 SAMPLES = 64
 """Instants per period for the servo margins and a fin's harmonics (FFT)."""
 
@@ -366,10 +371,16 @@ def command_map(preset, n_speeds: int = 5, n_turns: int = 5, *, table=None, freq
         raise ValueError(f"none of the {len(ev.table)} candidate gaits of {preset.name} is within every servo limit "
                          "and swims forward: the map is empty")
     u, r, w = ev.speed[keep], ev.heading_rate[keep], ev.power[keep]
+    if n_speeds > 1 and not np.ptp(u) > 1e-9 * float(np.max(np.abs(u))):
+        raise ValueError(f"--speeds {n_speeds}: the {keep.size} gait(s) within the limits all swim one speed; use "
+                         "--speeds 1")
+    if n_turns > 1 and not np.max(np.abs(r)) > MIN_TURN:
+        raise ValueError(f"--turn-rates {n_turns}: the gaits within the limits turn at most "
+                         f"{np.max(np.abs(r)):.3g} rad/s (round-off: none turns); use --turn-rates 1")
     speeds, tol_u = _axis(float(u.min()), float(u.max()), n_speeds)
     big = float(np.max(np.abs(r)))
     if n_turns == 1:
-        rates, tol_r = np.zeros(1), STRAIGHT_TOLERANCE * big
+        rates, tol_r = np.zeros(1), max(STRAIGHT_TOLERANCE * big, float(np.min(np.abs(r))), MIN_TURN)
     else:
         rates, tol_r = _axis(-big, big, n_turns)
     N, M = len(speeds), len(rates)

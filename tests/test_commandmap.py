@@ -318,6 +318,19 @@ def test_the_command_writes_standard_json_and_says_a_clamped_query_once(tmp_path
                      "message": query["message"]} and "outside the map" in query["message"]
 
 
+def test_a_map_of_gaits_that_do_not_turn_or_swim_one_speed_is_refused_more_points_than_that():
+    """Symmetric gaits alone (m = 1, no bias) turn by round-off: several heading-rate columns
+    would rank it. (The tiny family's rows repeated: its compiled program.)"""
+    straight = TABLE[(TABLE[:, 2] == 1.0) & (TABLE[:, 3] == 0.0)]
+    tiled = np.resize(straight, TABLE.shape)
+    with pytest.raises(ValueError, match=r"--turn-rates 3: .* \(round-off: none turns\); use --turn-rates 1"):
+        commandmap.command_map(P, 3, 3, table=tiled)
+    one = commandmap.command_map(P, 3, 1, table=tiled)
+    assert one.heading_rates.tolist() == [0.0] and one.reachable[[0, -1], 0].all()
+    with pytest.raises(ValueError, match="all swim one speed; use --speeds 1"):
+        commandmap.command_map(P, 3, 1, table=np.resize(straight[3], TABLE.shape))
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--speeds", "0", "--out", "m.json"], "--speeds 0 must be a whole number from 1 to 64"),
     (["--turn-rates", "65", "--out", "m.h"], "--turn-rates 65"),
