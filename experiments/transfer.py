@@ -32,11 +32,14 @@ the model was not fitted to. Per robot and engine:
     envelope's shape is free, the sweep only scales it), so a negative regret means the optimum
     beat every swept gait.
 (c) **Coverage.** Synthetic trials made by diffgait at known coefficients (the robot file's
-    times ``TRUTH_FACTORS``) on ``COVERAGE_TRIALS`` playable gaits, speed and power with 5 %
-    log-normal noise and the heading rate with 0.01 rad/s, one draw per seed (``COVERAGE_SEEDS``
-    seeds); each calibrated as a user's trials are; the fraction of the 95 % intervals that hold
-    the truth, per coefficient (target about 0.95; with 100 seeds a binomial 95 % band of
-    0.91-0.99). (c) does not involve MuJoCo and runs once per robot.
+    times ``TRUTH_FACTORS``) on ``COVERAGE_TRIALS`` suggested gaits, speed and power with 5 %
+    log-normal noise and the heading rate with 0.01 rad/s, one draw per seed; each calibrated
+    as a user's trials are; the fraction of the 95 % intervals that hold the truth, per
+    coefficient (target about 0.95; with 100 seeds a binomial 95 % band of 0.91-0.99). Two
+    versions: the Laplace intervals over ``COVERAGE_SEEDS`` seeds (``bootstrap=0``: a fit in
+    seconds), and the intervals as ``calibrate`` reports them (a parametric bootstrap where the
+    Laplace one is poor, 40 refits: a minute a fit on two cores) over the first
+    ``bootstrap_seeds``. (c) involves no MuJoCo and runs on ``carangiform4``.
 
 Targets (issue): calibrated median error <= 15 %, Spearman >= 0.85, regret <= 10 %; the JSON's
 ``targets`` says which were met, per robot and engine.
@@ -122,11 +125,12 @@ class Settings:
     coverage_trials: int = COVERAGE_TRIALS
     coverage_seeds: int = COVERAGE_SEEDS
     coverage_robots: tuple[str, ...] = ("carangiform4",)
+    bootstrap_seeds: int = 20
     seconds: float | None = None  # MuJoCo's longest run (None: simulate's default)
 
 
 QUICK = Settings(robots=("carangiform4",), engines=("complete",), trials=6, sweep=8, opt_steps=10, opt_starts=1,
-                 robust_samples=2, coverage_trials=8, coverage_seeds=3, seconds=30.0)
+                 robust_samples=2, coverage_trials=8, coverage_seeds=3, bootstrap_seeds=1, seconds=30.0)
 
 
 class Parts:
@@ -331,7 +335,7 @@ def coverage(preset, settings: Settings, parts: Parts) -> dict:
     names = calibrate.DEFAULTS["multibody"]
     truth = {n: getattr(preset, calibrate.FIELDS[n][0]) * calibrate.FIELDS[n][1] * TRUTH_FACTORS[n] for n in names}
     key = {"robot": preset.fingerprint, "trials": settings.coverage_trials, "seeds": settings.coverage_seeds,
-           "truth": truth, "noise": [NOISE_LOG, NOISE_RATE]}
+           "truth": truth, "noise": [NOISE_LOG, NOISE_RATE], "bootstrap_seeds": settings.bootstrap_seeds}
 
     def make():
         sug = design.suggest(preset, settings.coverage_trials)
@@ -341,30 +345,38 @@ def coverage(preset, settings: Settings, parts: Parts) -> dict:
         gaits = calibrate.check_trials(preset, trials.Trials(tuple(rows), "synthetic", ""), "multibody")
         ev = calibrate._evaluator(preset, "multibody", names, quantities, "paper", gaits)
         logs = np.asarray(ev(np.log([truth[n] / calibrate.FIELDS[n][1] for n in names]))[0])
-        inside = np.zeros(len(names))
-        fits, refused, bootstrapped, t0 = 0, [], 0, time.time()
-        for seed in range(settings.coverage_seeds):
-            rng = np.random.default_rng(seed)
-            y = logs + rng.normal(size=logs.shape) * np.array([NOISE_LOG, NOISE_RATE, NOISE_LOG])
-            out = [dataclasses.replace(r, measured=(("speed", float(np.exp(y[i, 0]))), ("heading_rate", float(y[i, 1])),
-                                                    ("power", float(np.exp(y[i, 2])))))
-                   for i, r in enumerate(rows)]
-            try:
-                f = calibrate.fit(preset, trials.Trials(tuple(out), f"synthetic seed {seed}", "0" * 64), names=names,
-                                  leave_one_out=False)
-            except ValueError as e:
-                refused.append(f"seed {seed}: {e}")
-                continue
-            fits += 1
-            bootstrapped += int("bootstrap" in f.method)
-            t = np.array([truth[n] for n in names])
-            inside += (f.low <= t) & (t <= f.high)
-            if (seed + 1) % 10 == 0:
-                print(f"transfer: {preset.name} coverage: {seed + 1}/{settings.coverage_seeds} seeds, "
-                      f"{time.time() - t0:.0f} s", file=sys.stderr)
-        return {"truth": truth, "seeds": settings.coverage_seeds, "fits": fits, "refused": refused,
-                "bootstrapped_fits": bootstrapped, "trials": len(rows),
-                "coverage": {n: (float(inside[i] / fits) if fits else None) for i, n in enumerate(names)}}
+        t = np.array([truth[n] for n in names])
+        out = {"truth": truth, "seeds": settings.coverage_seeds, "trials": len(rows)}
+        t0 = time.time()
+        # Laplace intervals (bootstrap=0) over every seed; the intervals as calibrate reports them
+        # (a bootstrap where the Laplace one is poor) over the first bootstrap_seeds
+        for label, seeds, bootstrap in (("laplace", settings.coverage_seeds, 0),
+                                        ("as_reported", settings.bootstrap_seeds, calibrate.BOOTSTRAP)):
+            inside = np.zeros(len(names))
+            fits, refused, bootstrapped = 0, [], 0
+            for seed in range(seeds):
+                rng = np.random.default_rng(seed)
+                y = logs + rng.normal(size=logs.shape) * np.array([NOISE_LOG, NOISE_RATE, NOISE_LOG])
+                data = [dataclasses.replace(r, measured=(("speed", float(np.exp(y[i, 0]))),
+                                                         ("heading_rate", float(y[i, 1])),
+                                                         ("power", float(np.exp(y[i, 2])))))
+                        for i, r in enumerate(rows)]
+                try:
+                    f = calibrate.fit(preset, trials.Trials(tuple(data), f"synthetic seed {seed}", "0" * 64),
+                                      names=names, leave_one_out=False, bootstrap=bootstrap)
+                except ValueError as e:
+                    refused.append(f"seed {seed}: {e}")
+                    continue
+                fits += 1
+                bootstrapped += int("bootstrap" in f.method)
+                inside += (f.low <= t) & (t <= f.high)
+                if (seed + 1) % 10 == 0:
+                    print(f"transfer: {preset.name} coverage ({label}): {seed + 1}/{seeds} seeds, "
+                          f"{time.time() - t0:.0f} s", file=sys.stderr)
+            out[label] = {"seeds": seeds, "fits": fits, "refused": refused, "bootstrapped_fits": bootstrapped,
+                          "coverage": {n: (float(inside[i] / fits) if fits else None) for i, n in enumerate(names)}}
+        out["fits"], out["coverage"] = out["laplace"]["fits"], out["laplace"]["coverage"]
+        return out
 
     return parts.get(f"{preset.name}_coverage", key, make)
 

@@ -23,7 +23,8 @@ def register(sub) -> None:
                        description="Builds an MJCF model of the robot (ellipsoid segments in MuJoCo's fluid model, "
                                    "position servos on the joints), plays the gait's joint table and reports what "
                                    "the simulation measured. Needs pip install 'diffgait[mujoco]'.")
-    _common.add_gait_options(p)
+    _common.add_robot_options(p, required=False)  # --schedule: the plan names the robot
+    _common.add_gait_options(p, robot=False)
     p.add_argument("--engine", choices=ENGINES, default="mujoco",
                    help="mujoco (default; the independent check) or multibody (diffgait's own model)")
     p.add_argument("--mjcf", default=None, metavar="FILE.xml", help="also write the MJCF model (MuJoCo's viewer opens it)")
@@ -37,6 +38,12 @@ def register(sub) -> None:
                         "writes one) and write the measured columns to --out (MuJoCo only)")
     p.add_argument("--out", default=None, metavar="TRIALS.csv",
                    help="with --trials: the trials file to write (speed_m_s, heading_rate_rad_s, power_w filled in)")
+    p.add_argument("--schedule", default=None, metavar="PLAN.toml",
+                   help="swim a gait schedule ('diffgait schedule' plans) from rest and report its path: the pose "
+                        "(x, y mm; heading deg, counter-clockwise from the start's swimming direction) at each "
+                        "segment's end, the final pose and the distance swum")
+    p.add_argument("--figure", default=None, metavar="PATH.png",
+                   help="with --schedule: draw the path, the body's outline each beat")
     add_animate_option(p, "the robot swimming (multibody engine: its path and recoil)")
     p.set_defaults(run=run)
 
@@ -48,6 +55,10 @@ def run(args) -> int:
 
     if args.trials is not None or args.out is not None:
         return _rehearse(args)
+    if args.schedule is not None:
+        return _schedule(args)
+    if args.figure is not None:
+        raise _common.UsageError("--figure draws a schedule's path: give --schedule PLAN.toml too")
     _common.check_writable(args.mjcf, "--mjcf")
     if args.animate:
         from diffgait import plot
@@ -111,6 +122,78 @@ def run(args) -> int:
                   + ("" if doc["converged"] else " (not settled)"))]
     width = max(len(k) for k, _ in rows)
     sys.stdout.write("".join(f"{k:<{width}}  {v}\n" for k, v in rows))
+    return 0
+
+
+def _schedule(args) -> int:
+    """``simulate --schedule PLAN``: the plan swum from rest (``diffgait.transient``)."""
+    import math
+
+    import numpy as np
+
+    given = [o for o, k in _GAIT_OPTIONS if getattr(args, k) is not None] + (["--backward"] if args.backward else [])
+    given += [o for o, v in (("--mjcf", args.mjcf), ("--trials", args.trials), ("--preset", args.preset),
+                             ("--robot", args.robot), ("--seconds", args.seconds)) if v]
+    if getattr(args, "bias_deg", None) is not None:
+        given.append("--bias-deg")
+    if given:
+        raise _common.UsageError(f"--schedule takes the robot and every gait from the plan; it takes no "
+                                 f"{', '.join(given)}")
+    for flag, value in (("--figure", args.figure), ("--animate", args.animate)):
+        _common.check_writable(value, flag)
+    if args.figure:
+        from diffgait import plot
+
+        plot.check_figure_path(args.figure)
+    if args.animate:
+        from diffgait import plot
+
+        plot.check_animation_path(args.animate)
+    check_distinct(("--figure", args.figure), ("--animate", args.animate))
+    from diffgait import schedule, transient
+
+    plan = schedule.load_plan(args.schedule)
+    if args.engine == "mujoco":
+        from diffgait import mujoco_sim
+
+        mujoco_sim.check_available()
+    run = transient.run(plan, args.engine, angle=args.angle)
+    names = [s.name for s in plan.segments]
+    beat = max(1, run.times.size // 400)  # at most about 400 samples of the path
+    doc = {"engine": run.engine, "plan": str(args.schedule), "robot": plan.preset.name,
+           "frame": "start at the origin swimming toward +x, +y to the robot's left, heading_deg counter-clockwise "
+                    "seen from above",
+           "segments": [{"segment": n, **p.as_json()} for n, p in zip(names, run.segments)],
+           "final_pose": run.final.as_json(), "distance_mm": 1e3 * run.distance,
+           "displacement_mm": 1e3 * run.displacement,
+           "path": [{"time_s": float(t), "x_mm": 1e3 * float(x), "y_mm": 1e3 * float(y),
+                     "heading_deg": math.degrees(float(h))}
+                    for t, x, y, h in zip(run.times[::beat], run.x[::beat], run.y[::beat], run.heading[::beat])]}
+    if args.figure:
+        from diffgait import plot
+
+        plot.path_figure(run, plan, args.figure, title=f"{plan.preset.name}: {args.schedule}")
+    if args.animate:
+        from diffgait import plot
+
+        plot.animate_swim(plan.preset, run, args.animate, title=f"{plan.preset.name} playing {args.schedule} "
+                                                                 f"({run.engine}; x toward the start's heading)")
+    if args.json:
+        sys.stdout.write(json.dumps(_common.finite_json(doc), allow_nan=False) + "\n")
+        return 0
+    width = max(len(n) for n in names + ["end"])
+    lines = [f"{plan.preset.name} playing {args.schedule} from rest ({run.engine}); x toward the start's swimming "
+             "direction, y to its left",
+             f"{'segment':<{width}}  {'ends s':>7}  {'x mm':>9}  {'y mm':>9}  {'heading deg':>11}"]
+    for n, p in zip(names, run.segments):
+        lines.append(f"{n:<{width}}  {p.time:>7.3g}  {1e3 * p.x:>9.1f}  {1e3 * p.y:>9.1f}  {math.degrees(p.heading):>11.2f}")
+    lines.append(f"swum {1e3 * run.distance:.0f} mm ({1e3 * run.displacement:.0f} mm from the start); final heading "
+                 f"{math.degrees(run.final.heading):.1f} deg ({'left' if run.final.heading > 0 else 'right'} of the "
+                 "start's)" + ("" if np.isfinite(run.distance) else ""))
+    for flag, value in (("figure", args.figure), ("animation", args.animate)):
+        if value:
+            lines.append(f"wrote {value} ({flag})")
+    sys.stdout.write("\n".join(lines) + "\n")
     return 0
 
 

@@ -11,7 +11,7 @@ import numpy as np
 from diffgait.plot._base import _pyplot, check_animation_path, check_fps, check_figure_path, save_figure, write_animation
 from diffgait.plot.gaits import _gait_images
 
-__all__ = ["schedule_figure", "animate_table"]
+__all__ = ["schedule_figure", "animate_table", "path_figure"]
 
 
 def schedule_figure(table, plan, path) -> Path:
@@ -78,3 +78,40 @@ def animate_table(preset, t, angles, path, *, title: str = "", fps: float = 12.0
         data = {"t": t[ks], "kind": "rays", "theta": th, "x": np.asarray(preset.ray_positions),
                 "r": np.asarray(preset.ray_lengths)}
     return write_animation(_gait_images(data, title or preset.name), path, fps)
+
+
+def path_figure(path_run, plan, path, *, title: str = "") -> Path:
+    """A transient run's path from above (``transient.run``), user frame (mm): the centre of
+    mass's path, the body's outline once per beat, each segment's end marked and named."""
+    check_figure_path(path)
+    plt = _pyplot()
+    pts = np.asarray(path_run.points) * 1e3
+    t = np.asarray(path_run.times)
+    fig, ax = plt.subplots(figsize=(8, 6))
+    ax.plot(path_run.x * 1e3, path_run.y * 1e3, "-", color="C0", lw=1.2, label="centre of mass")
+    from diffgait import schedule
+
+    table = schedule.play(plan, check=False)
+    psi = np.maximum.accumulate(table.phase)
+    ends = np.interp(2 * math.pi * np.arange(1, int(psi[-1] // (2 * math.pi)) + 1), psi, table.time_s)
+    for te in np.concatenate([[0.0], ends]):
+        k = min(int(np.searchsorted(t, te)), t.size - 1)
+        ax.plot(pts[k, :, 0], pts[k, :, 1], "-", color="0.45", lw=0.8)
+        ax.plot(pts[k, 0, 0], pts[k, 0, 1], ".", color="C3", ms=3)
+    for seg, pose in zip(plan.segments, path_run.segments):
+        ax.plot(pose.x * 1e3, pose.y * 1e3, "o", color="C1", ms=5)
+        ax.annotate(seg.name, (pose.x * 1e3, pose.y * 1e3), textcoords="offset points", xytext=(4, 6), fontsize=8)
+    ax.plot([0], [0], "k+", ms=10)
+    lo, hi = pts.reshape(-1, 2).min(axis=0), pts.reshape(-1, 2).max(axis=0)
+    span = max(float(np.max(hi - lo)), 1e-3)
+    mid = 0.5 * (lo + hi)
+    half = 0.5 * np.maximum(hi - lo, 0.35 * span) + 0.05 * span  # a straight path keeps some height
+    ax.set(xlim=(mid[0] - half[0], mid[0] + half[0]), ylim=(mid[1] - half[1], mid[1] + half[1]))
+    ax.set_aspect("equal", adjustable="box")
+    ax.set(xlabel="x (mm; the robot starts swimming toward +x)", ylabel="y (mm; + is its left)")
+    fin = path_run.final
+    ax.set_title((title + "\n" if title else "") + f"{path_run.engine}: ends at ({fin.x * 1e3:.0f}, {fin.y * 1e3:.0f}) mm, "
+                 f"heading {math.degrees(fin.heading):.1f} deg; body outline each beat (red: the nose)", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return save_figure(fig, path)
