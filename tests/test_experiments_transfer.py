@@ -40,8 +40,10 @@ def test_transfer_quick_writes_its_json_figures_and_calibrated_robot(tmp_path):
         assert o["regret"] == pytest.approx(1 - o["mujoco"]["speed"] / e["sweep_best_speed"])
     assert "robust_optimum" in e["optima"]["robust"]["robust"]
     cov = doc["robots"]["carangiform4"]["coverage"]
-    assert cov["fits"] + len(cov["refused"]) == cov["seeds"] == 3
-    assert all(v is None or 0 <= v <= 1 for v in cov["coverage"].values())
+    assert cov["laplace"]["fits"] + len(cov["laplace"]["refused"]) == cov["seeds"] == 3
+    assert cov["as_reported"]["seeds"] == 1
+    for version in ("laplace", "as_reported"):
+        assert all(v is None or 0 <= v <= 1 for v in cov[version]["coverage"].values()), version
     cal = robots.load(tmp_path / "carangiform4_complete_calibrated.toml")
     assert cal.calibration is not None and cal.calibration.trials == e["trials"] == 6
     for png in ("transfer_prediction.png", "transfer_regret.png", "transfer_coverage.png"):
