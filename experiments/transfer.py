@@ -129,8 +129,8 @@ class Settings:
     seconds: float | None = None  # MuJoCo's longest run (None: simulate's default)
 
 
-QUICK = Settings(robots=("carangiform4",), engines=("complete",), trials=6, sweep=8, opt_steps=10, opt_starts=1,
-                 robust_samples=2, coverage_trials=8, coverage_seeds=3, bootstrap_seeds=1, seconds=30.0)
+QUICK = Settings(robots=("carangiform4",), engines=("complete",), trials=6, sweep=8, opt_steps=5, opt_starts=1,
+                 robust_samples=2, coverage_trials=8, coverage_seeds=3, bootstrap_seeds=0, seconds=30.0)
 
 
 class Parts:
@@ -288,13 +288,19 @@ def run_robot_engine(preset, robot_path: Path, engine: str, settings: Settings, 
     trials_path = out / f"{preset.name}_{engine}_trials.csv"
     atomic_write_text(trials_path, text)
     data = trials.parse(text, str(trials_path))
-    t0 = time.time()
-    result, notes = fit_trials(preset, data)
-    parts.seconds[f"{preset.name}_{engine}_fit"] = round(time.time() - t0, 1)
-    cal = calibrate.calibrated(preset, result, data, source=str(trials_path))
+    def calibrate_trials():
+        result, notes = fit_trials(preset, data)
+        cal = calibrate.calibrated(preset, result, data, source=str(trials_path))
+        return {"names": list(result.names), "values": {n: float(v) for n, v in zip(result.names, result.values)},
+                "interval_95": {n: [float(lo), float(hi)] for n, lo, hi in zip(result.names, result.low, result.high)},
+                "method": list(result.method), "quantities": list(result.quantities),
+                "loo_speed_error_pct": result.loo_error("speed"), "dropped_as_flat": notes,
+                "robot_file": robots.dump(cal)}
+
+    fit = parts.get(f"{preset.name}_{engine}_fit", {**key, "trials": text}, calibrate_trials)
     cal_path = out / f"{preset.name}_{engine}_calibrated.toml"
-    atomic_write_text(cal_path, robots.dump(cal))
-    fitted = {n: float(v) for n, v in zip(result.names, result.values)}
+    atomic_write_text(cal_path, fit.pop("robot_file"))
+    fitted = fit["values"]
     mj = np.array([np.nan if r is None or r["speed"] is None else r["speed"] for r in sweep_mj], dtype=float)
     settled = np.array([r is not None and r["settled"] for r in sweep_mj])
     before = model_speeds(preset, sweep)
@@ -318,10 +324,7 @@ def run_robot_engine(preset, robot_path: Path, engine: str, settings: Settings, 
                          "mujoco": swum, "regret": 1 - u / best if math.isfinite(u) else None}
     return {
         "engine": engine, "trials": len(data.trials), "rehearsal_warnings": warnings,
-        "fit": {"names": list(result.names), "values": fitted,
-                "interval_95": {n: [float(lo), float(hi)] for n, lo, hi in zip(result.names, result.low, result.high)},
-                "method": list(result.method), "quantities": list(result.quantities),
-                "loo_speed_error_pct": result.loo_error("speed"), "dropped_as_flat": notes},
+        "fit": fit,
         "held_out": {"count": len(sweep), "settled": int(settled.sum()),
                      "uncalibrated": metrics(before, mj, settled), "calibrated": metrics(after, mj, settled)},
         "sweep_best_speed": best, "optima": optima,

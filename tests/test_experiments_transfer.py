@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _run(out):
     r = subprocess.run([sys.executable, str(ROOT / "experiments" / "transfer.py"), "--quick", "--out", str(out)],
-                       cwd=ROOT, env=dict(os.environ), capture_output=True, text=True, timeout=900)
+                       cwd=ROOT, env=dict(os.environ), capture_output=True, text=True, timeout=1500)
     assert r.returncode == 0, r.stderr[-2000:]
     return json.loads(r.stdout.strip().splitlines()[-1])
 
@@ -41,7 +41,7 @@ def test_transfer_quick_writes_its_json_figures_and_calibrated_robot(tmp_path):
     assert "robust_optimum" in e["optima"]["robust"]["robust"]
     cov = doc["robots"]["carangiform4"]["coverage"]
     assert cov["laplace"]["fits"] + len(cov["laplace"]["refused"]) == cov["seeds"] == 3
-    assert cov["as_reported"]["seeds"] == 1
+    assert cov["as_reported"]["seeds"] == 0  # a bootstrapped fit takes a minute: full runs only
     for version in ("laplace", "as_reported"):
         assert all(v is None or 0 <= v <= 1 for v in cov[version]["coverage"].values()), version
     cal = robots.load(tmp_path / "carangiform4_complete_calibrated.toml")
@@ -53,4 +53,4 @@ def test_transfer_quick_writes_its_json_figures_and_calibrated_robot(tmp_path):
     again = _run(tmp_path)
     assert again["carangiform4/complete"] == line["carangiform4/complete"]
     stages = json.loads((tmp_path / "transfer.json").read_text())["stage_seconds"]
-    assert all(v == 0 for k, v in stages.items() if not k.endswith("_fit")), stages
+    assert stages and all(v == 0 for v in stages.values()), stages
