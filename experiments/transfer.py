@@ -125,7 +125,7 @@ class Settings:
     coverage_trials: int = COVERAGE_TRIALS
     coverage_seeds: int = COVERAGE_SEEDS
     coverage_robots: tuple[str, ...] = ("carangiform4",)
-    bootstrap_seeds: int = 20
+    bootstrap_seeds: int = 10
     seconds: float | None = None  # MuJoCo's longest run (None: simulate's default)
 
 
