@@ -275,7 +275,7 @@ def optimised(preset, robot_path: Path, settings: Settings, parts: Parts, robust
 
 def run_robot_engine(preset, robot_path: Path, engine: str, settings: Settings, parts: Parts, out: Path,
                      workers: int, sweep: list[dict], sweep_mj: list) -> dict:
-    key = {"robot": preset.fingerprint, "engine": engine, "settings": dataclasses.asdict(settings)}
+    key = {"robot": preset.fingerprint, "engine": engine, "trials": settings.trials, "seconds": settings.seconds}
     sug = design.suggest(preset, settings.trials)
     plan_text = design.plan_csv(preset, sug, "transfer.py")
     plan = design.parse_plan(plan_text, f"{preset.name} plan")
