@@ -219,7 +219,9 @@ def check_speed(speed) -> None:
                          f"robot; give at most {MAX_SPEED:g} m/s either way")
 
 
-_UNITS = {"water_density": "kg/m^3", "drag_area": "m^2", "tail_span": "m", "nominal_speed": "m/s", "mass": "kg"}
+_UNITS = {"water_density": "kg/m^3", "drag_area": "m^2", "tail_span": "m", "nominal_speed": "m/s", "mass": "kg",
+          "hull_added_mass_surge": "kg", "hull_added_mass_sway": "kg", "hull_inertia_yaw": "kg m^2",
+          "hull_added_inertia_yaw": "kg m^2", "hull_sway_drag_area": "m^2", "hull_yaw_drag_arm": "m"}
 
 
 def check_hydro(preset) -> None:
@@ -228,6 +230,8 @@ def check_hydro(preset) -> None:
     ``dataclasses.replace``); one read from a robot file already passed it."""
     for field, bound in robots.HYDRO_BOUNDS.items():
         name, value, unit = f"preset {preset.name!r} {field}", getattr(preset, field), _UNITS.get(field, "")
+        if value is None:  # a fin robot's hull coefficient left to its default (diffgait.finbody)
+            continue
         if bound == "pos":
             waves.check_positive(name, value, unit)
         elif bound == "nonneg":

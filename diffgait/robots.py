@@ -57,6 +57,12 @@ built-in presets are such files in ``diffgait/presets/``, read by the same loade
     multibody_tangential_drag = 0.01   # (``multibody.Fluid``: C_n, C_t, C_a, the edge flux; the
     multibody_added_mass = 1.0         # model's defaults unless calibrated)
     multibody_edge_flux = 1.0
+    hull_added_mass_surge_kg = 0.063   # a rays robot only: its hull swimming free (``diffgait.finbody``;
+    hull_added_mass_sway_kg = 0.64     # defaults from an ellipsoid the fin's length long whose
+    hull_inertia_yaw_kg_m2 = 0.0063    # cross-section is the drag area's circle, Tuckerman 1925;
+    hull_added_inertia_yaw_kg_m2 = 0.0019  # the robot's own yaw inertia that of a solid ellipsoid
+    hull_sway_drag_area_mm2 = 15700    # of its mass; the side area under C_D, and the yaw drag's
+    hull_yaw_drag_arm_mm = 77.5        # lever: -(1/2) rho C_D S_v arm^3 r |r|)
 
     [calibration]                      # written by ``diffgait calibrate`` (``diffgait.trials``): the
                                        # fit behind [hydro], refused where they no longer match
@@ -204,6 +210,14 @@ class Preset:
     multibody_tangential_drag: float = 0.01  # C_t on the wetted area
     multibody_added_mass: float = 1.0  # C_a on the strip added mass
     multibody_edge_flux: float = 1.0  # Lighthill's flux term where the flow leaves (1: the theory)
+    # A fin robot's hull swimming free (``diffgait.finbody``); None: the default of the hull's
+    # ellipsoid (``finbody.hull_defaults``: the fin's length by the drag area's circle)
+    hull_added_mass_surge: float | None = None  # kg, along the heading
+    hull_added_mass_sway: float | None = None  # kg, sideways
+    hull_inertia_yaw: float | None = None  # kg m^2, the robot's own about the reference point and z
+    hull_added_inertia_yaw: float | None = None  # kg m^2, the water's about z
+    hull_sway_drag_area: float | None = None  # m^2, side area under C_D (sway drag)
+    hull_yaw_drag_arm: float | None = None  # m, the yaw drag's lever: -(1/2) rho C_D S_v arm^3 r |r|
     bias: float | tuple[float, ...] | None = None  # rad, [wave] bias_deg: one offset, or one per table column
     calibration: object | None = None  # ``trials.Calibration``: the fit behind [hydro] (``diffgait calibrate``)
     source: str = "built-in"  # where it was read from (a path or "built-in"; not part of its identity)
@@ -475,6 +489,13 @@ _HYDRO = {
     "multibody_tangential_drag": ("multibody_tangential_drag", _same, "nonneg"),
     "multibody_added_mass": ("multibody_added_mass", _same, "pos"),
     "multibody_edge_flux": ("multibody_edge_flux", _same, "nonneg"),
+    # a fin robot's hull swimming free (``diffgait.finbody``; a rays robot only; defaults: ``finbody.hull_defaults``)
+    "hull_added_mass_surge_kg": ("hull_added_mass_surge", _same, "nonneg"),
+    "hull_added_mass_sway_kg": ("hull_added_mass_sway", _same, "nonneg"),
+    "hull_inertia_yaw_kg_m2": ("hull_inertia_yaw", _same, "pos"),
+    "hull_added_inertia_yaw_kg_m2": ("hull_added_inertia_yaw", _same, "nonneg"),
+    "hull_sway_drag_area_mm2": ("hull_sway_drag_area", _mm2, "nonneg"),
+    "hull_yaw_drag_arm_mm": ("hull_yaw_drag_arm", _mm, "nonneg"),
 }
 HYDRO_BOUNDS = {field: bound for field, _, bound in _HYDRO.values()} | {"mass": "pos"}
 """The one rule for each hydrodynamic field of a ``Preset`` (and its mass): the loader and
@@ -751,6 +772,9 @@ def loads(text: str, where: str = "robot file", *, source: str | None = None) ->
         if key.startswith("multibody_") and kind != "chain":
             raise ValueError(f"{where}: [hydro] {key} is a coefficient of a serial body's free-swimming model; "
                              "this robot is kind = \"rays\"")
+        if key.startswith("hull_") and kind == "chain":
+            raise ValueError(f"{where}: [hydro] {key} is a coefficient of a fin robot's hull (diffgait.finbody); "
+                             "this robot is kind = \"chain\"")
         if bound == "speed":
             if abs(value) > MAX_SPEED:
                 raise ValueError(f"{where}: [hydro] {key} = {value:g} is beyond any swimming robot; give at most "
@@ -981,8 +1005,15 @@ def dump(preset: Preset) -> str:
     for key, (field, conv, _) in _HYDRO.items():
         if key.startswith("multibody_") and preset.kind != "serial":
             continue
+        if key.startswith("hull_") and preset.kind == "serial":
+            continue
+        value = getattr(preset, field)
+        if value is None:  # a fin robot's hull: its ellipsoid's default, written out
+            from diffgait import finbody
+
+            value = finbody.hull_defaults(preset)[field]
         inverse = {_same: _same, _mm: mm[0], _mm2: lambda v: v * 1e6}[conv]
-        out.append(f"{key} = {_number(getattr(preset, field), inverse, conv)}")
+        out.append(f"{key} = {_number(value, inverse, conv)}")
     if preset.reference_point is not None:
         out.append(f"reference_point_mm = {_list(preset.reference_point, *mm)}   # moments about this point: x, y, z")
     if preset.calibration is not None:

@@ -1,0 +1,477 @@
+"""A fin robot swimming free: a rigid hull carrying the fin, moving in the plane (surge, sway, yaw).
+
+The fin model of ``diffgait.hydro`` gives the loads of a fin whose base is held still in a
+uniform stream; its self-propelled speed is a force balance of their means. Here the base is
+a rigid hull that the fin's instantaneous loads push and turn, and the water resists by the
+hull's added mass and quadratic drag, so a gait has a speed and a heading rate of its own (the
+m-steering of ``diffgait.manoeuvre`` becomes a turning rate).
+
+Frames and signs. The state is written in the user frame carried by the hull (as
+``diffgait.multibody`` and ``docs/turning.md``): ``u`` the surge velocity along the heading
+(m/s, > 0 forward), ``v`` the sway velocity to the robot's left (m/s), ``r`` the yaw rate
+(rad/s, counter-clockwise seen from above, > 0 turning left), ``psi`` the heading. The fin's own
+frame (``hydro``, ``manoeuvre``: x from the first ray toward the tail, y to the side the rays'
+tips sweep at rest, z = x cross y the rays' rest direction, the robot heading toward -x) is
+that frame turned half a turn about z: forward = -x, left = -y, and both share +z. So the fin's
+thrust pushes the hull forward, its lateral force ``F_y`` pushes it by ``-F_y`` to its left,
+and its yaw moment ``N`` about +z through the reference point (``Preset.reference``) turns it
+by ``+N``. The hull's centre of mass, centre of drag and the point its added mass refers to
+are all taken at that reference point (a hull symmetric about it, fore and aft, left and right).
+
+Fin loads at an instant (``instant_loads``). The fin model's normal-force law on the membrane
+(``hydro`` module doc, fin model) taken at one instant instead of averaged, with the hull's
+motion in the relative flow: the axial flow is ``U = u - r Y`` (Y: the reference point's
+lateral offset in the fin's frame; the yaw rate's axial flow over the span, ``r s sin theta``,
+is neglected: second order in the angle), and the base line's lateral velocity relative to the
+water, ``w(x) = -v + r (x - X)`` in the fin's +y, enters by a simple quasi-steady correction:
+the element's normal velocity ``(s g + w cos theta) / q`` is replaced by ``s g_e / q`` with the
+equivalent rate ``g_e = theta_t + U theta_x + w cos theta / s_e``, ``s_e = 2 r_i / 3`` (r_i the
+local ray length), which is exact where a ray's side force and yaw moment are linear in w
+(they weight the span by s^2, whose mean lever is 2 r / 3) and keeps the span integrals in
+closed form (``hydro.span_integrals``). With ``v = r = 0`` the loads are the fin model's own
+at the speed u, instant by instant; their mean over a beat is ``hydro.fin_loads``. The
+actuators' power is ``(1/2) rho C_N |g_e| g_e theta_t I3`` (the work on the water at the
+rays' own rate). The optional tangential term (C_T) is the fin model's at the axial flow U.
+Like the fin model: quasi-steady (no fin added mass, no wake memory), rigid rays, no fin-hull
+interaction.
+
+Hull (``Hull``, ``preset_hull``; the robot file's ``[hydro]`` ``hull_*`` keys, else
+``hull_defaults``). Kirchhoff's equations for a body of mass m with added masses a_u (surge),
+a_v (sway), yaw inertia I and added yaw inertia a_r, ``M1 = m + a_u``, ``M2 = m + a_v``,
+``J = I + a_r`` (Newman 1977, Marine Hydrodynamics, sec. 4.13; Fossen 2011, Handbook of
+Marine Craft Hydrodynamics, ch. 6)::
+
+    M1 du/dt = X + M2 v r - D_u,       D_u = (1/2) rho C_D S u |u|
+    M2 dv/dt = Y - M1 u r - D_v,       D_v = (1/2) rho C_D S_v v |v|
+    J  dr/dt = N + (M1 - M2) u v - D_r, D_r = (1/2) rho C_D S_v l^3 r |r|
+    dpsi/dt = r
+
+(X, Y, N: the fin's surge force, sway force and yaw moment above; ``(M1 - M2) u v`` is Munk's
+moment, which turns a slender hull broadside). Defaults (``hull_defaults``), chosen: a prolate
+ellipsoid as long as the fin (first to last ray; at least as long as it is wide) whose circular
+cross-section has the file's frontal ``drag_area`` S, so its diameter is ``d = sqrt(4 S / pi)``.
+Its added masses and added yaw inertia are Tuckerman's (1925) potential-flow values
+(``mujoco_sim.ellipsoid_added_mass``), the robot's own yaw inertia that of a solid ellipsoid of
+the robot's mass, ``m (L^2 + d^2) / 20``; the sway drag acts on its side area
+``S_v = pi L d / 4`` with the file's ``drag_coefficient`` C_D, and the yaw drag on the same
+area spread along the length as the ellipse's depth (strip theory: ``int h |xi|^3 dxi =
+d L^4 / 60``), so ``l^3 = L^3 / (15 pi)``. The fin itself resists sway and yaw too, through
+the correction above (the larger part on the presets). For knifefish8 (280 mm long, 71 mm
+across): a_u 0.063 kg, a_v 0.64 kg, I 0.0063 kg m^2, a_r 0.0019 kg m^2, S_v 15,700 mm^2,
+l 77.5 mm.
+
+Periodic steady state (``swim_gait``). The water is uniform, so the hull's dynamics do not
+depend on where it is or which way it points, and the beat map ``(u, v, r)(0) -> (u, v, r)(T)``
+has the steady swimming as its fixed point, the heading drifting at the mean yaw rate. RK4
+with ``steps_per_beat`` (default 32) fixed steps per beat; the fin's kinematics are tabulated
+at the half steps (``2 steps_per_beat`` instants, ``fin_tables``), so every Runge-Kutta stage
+falls on a tabulated instant. The start is the force balance's speed
+(``hydro.self_propelled_speed``) with no sway or yaw; ``relax`` (default 2) plain beats, then
+``newton`` (default 8) Newton steps on ``R(y) = y(T) - y`` with the 3x3 Jacobian by forward
+mode (one linearised beat), each step capped at half the surge plus 0.1 f L (a far guess
+cannot throw it away). ``ok``: the state finite and the reported beat periodic to within
+``rtol (|U| + 0.1 f L)`` (``RTOL`` 1e-8; the yaw rate in units of 1/L). Derivatives come from
+the implicit function theorem (``jax.lax.custom_root``), so the Newton iterations are not
+differentiated; the result is jit-able and vmaps.
+
+Mirror symmetry, by construction. ``W_{1/m}(t) = -W_m(t + T/2)`` exactly (the hump of eq 9
+reversed in time is its own odd extension shifted by half a period, ``nonharmonic``), so the
+gait 1/m is the gait m mirrored left to right and shifted by half a beat; so is the m = 1 gait
+of itself. A solver started at one phase breaks that symmetry by however far it stops short
+of the periodic state, so the solve is done twice, started at phase 0 and at half a beat (the
+tables rolled by ``steps_per_beat`` instants, exactly), and the two reports averaged. The
+mirror maps one start onto the other, so the gait 1/m gives the gait m's speed and power and
+the opposite heading rate and sway to round-off, converged or not, and m = 1 a heading rate of
+round-off (``tests/test_finbody.py``). It costs two solves. The mirror symmetry holds for a
+fin and hull symmetric about the x-z plane (``Y = 0``, no bias; a bias is an asymmetry of the
+gait and turns the robot).
+
+What ``swim_gait`` reports (``FinSwim``), over the reported beat from the periodic state:
+``heading_rate`` ``Omega = (psi(T) - psi(0)) / T``; ``speed`` the mean velocity along the
+heading's trend ``phi(t) = phi_0 + Omega t`` (``phi_0`` the mean of ``psi - Omega t``):
+``mean(u cos delta - v sin delta)``, ``delta = psi - phi``, the speed along the mean circular
+path; ``sway`` the mean of ``u sin delta + v cos delta`` (side-slip, + left); ``yaw_recoil`` half
+the peak-to-peak of delta (rad); ``power`` the mean actuator power (W, the energy integrated
+with the state); ``efficiency`` the towed hull's drag times U over P (0 where U <= 0 or P <= 0);
+``cost_of_transport`` ``P / (m g |U|)``.
+
+Locked sway and yaw (``locked=True``): the hull surges only (v = r = 0), the loads still
+instantaneous. Its mean speed differs from the force balance (thrust of the mean loads at a
+constant speed = drag) only by the loads' variation over the beat and the surge's oscillation
+under a quadratic drag (measured: within 1 % on knifefish8 and the manta).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from diffgait import gaits, hydro, nonharmonic
+
+__all__ = ["Hull", "FinTables", "FinSwim", "STEPS_PER_BEAT", "NEWTON", "RELAX", "RTOL", "hull_defaults",
+           "preset_hull", "check_fin_robot", "fin_tables", "instant_loads", "rhs", "swim_gait", "gait_objective",
+           "UNCONVERGED"]
+
+STEPS_PER_BEAT = 32
+"""Default RK4 steps per beat (the fin's kinematics tabulated at twice as many instants)."""
+NEWTON = 8
+"""Default Newton steps on the beat map (module doc)."""
+RELAX = 2
+"""Default plain beats from the force balance's speed before Newton."""
+RTOL = 1e-8
+"""Default relative tolerance behind ``FinSwim.ok``."""
+UNCONVERGED = ("the hull's periodic steady state was not reached to the solver's tolerance for this gait; its numbers "
+               "are approximate")
+"""The one line the command line prints for a fin gait whose ``FinSwim.ok`` is False."""
+
+_FIELDS = ("hull_added_mass_surge", "hull_added_mass_sway", "hull_inertia_yaw", "hull_added_inertia_yaw",
+           "hull_sway_drag_area", "hull_yaw_drag_arm")
+
+
+class Hull(NamedTuple):
+    """The hull's rigid-body and water coefficients, SI (module doc, "Hull").
+
+    mass kg; added_surge, added_sway kg; inertia, added_inertia kg m^2 about z through the
+    reference point; drag_factor, sway_drag_factor kg/m and yaw_drag_factor kg m^2: the
+    ``(1/2) rho C_D S``, ``(1/2) rho C_D S_v`` and ``(1/2) rho C_D S_v l^3`` of the three drags.
+    """
+
+    mass: float
+    added_surge: float
+    added_sway: float
+    inertia: float
+    added_inertia: float
+    drag_factor: float
+    sway_drag_factor: float
+    yaw_drag_factor: float
+
+
+class FinTables(NamedTuple):
+    """The fin's kinematics at ``n = 2 steps_per_beat`` uniform instants over a beat, at the
+    quadrature nodes along the fin (``hydro.fin_kinematics``, membrane "rays").
+
+    theta, theta_t, theta_x: (n, n_q) rad, rad/s, rad/m; i3, j2, k4: the span integrals there
+    (m^4, m^3, m^5, ``hydro.span_integrals``); span, weights, dx: (n_q,) m (the nodes' local
+    ray length, quadrature weight, and x minus the reference point's x).
+    """
+
+    theta: jax.Array
+    theta_t: jax.Array
+    theta_x: jax.Array
+    i3: jax.Array
+    j2: jax.Array
+    k4: jax.Array
+    span: jax.Array
+    weights: jax.Array
+    dx: jax.Array
+
+
+class FinSwim(NamedTuple):
+    """Steady free swimming of a fin robot's hull (module doc, "What swim_gait reports").
+
+    speed m/s (> 0 forward, along the mean path); heading_rate rad/s (> 0 counter-clockwise
+    seen from above: left); sway m/s (mean side-slip, + left); yaw_recoil rad; power W;
+    efficiency; cost_of_transport; residual (the reported beat's largest scaled periodicity
+    error); ok (finite and periodic within ``RTOL``); multiplier (the largest modulus of the
+    beat map's Floquet multipliers there: above 1 the steady swimming is unstable, module doc).
+    """
+
+    speed: jax.Array
+    heading_rate: jax.Array
+    sway: jax.Array
+    yaw_recoil: jax.Array
+    power: jax.Array
+    efficiency: jax.Array
+    cost_of_transport: jax.Array
+    residual: jax.Array
+    ok: jax.Array
+    multiplier: jax.Array
+
+
+# ---- the hull ---------------------------------------------------------------------------------
+
+
+def check_fin_robot(preset) -> None:
+    """``ValueError`` unless the robot has a fin of at least two parallel rays (a rays robot)."""
+    if len(preset.ray_positions) < 2:
+        raise ValueError(f"robot {preset.name!r} has {len(preset.ray_positions)} parallel ray(s): the free-swimming "
+                         "hull carries a fin of at least 2 rays (a serial robot swims in diffgait.multibody)")
+
+
+def _ellipsoid(preset):
+    d = math.sqrt(4 * float(preset.drag_area) / math.pi)
+    length = max(float(preset.body_length), d)
+    return length, d
+
+
+def hull_defaults(preset) -> dict:
+    """The default hull coefficients of a fin robot (module doc, "Hull"), by ``Preset`` field:
+    ``hull_added_mass_surge``, ``hull_added_mass_sway`` (kg), ``hull_inertia_yaw``,
+    ``hull_added_inertia_yaw`` (kg m^2), ``hull_sway_drag_area`` (m^2), ``hull_yaw_drag_arm`` (m).
+    Plain floats (numpy), from the fin's length, the drag area, the mass and the water density."""
+    from diffgait import mujoco_sim
+
+    length, d = _ellipsoid(preset)
+    added, added_inertia = mujoco_sim.ellipsoid_added_mass([length / 2, d / 2, d / 2], float(preset.water_density))
+    return {"hull_added_mass_surge": float(added[0]), "hull_added_mass_sway": float(added[1]),
+            "hull_inertia_yaw": float(preset.mass) * (length**2 + d**2) / 20,
+            "hull_added_inertia_yaw": float(added_inertia[2]),
+            "hull_sway_drag_area": math.pi * length * d / 4,
+            "hull_yaw_drag_arm": length / (15 * math.pi) ** (1 / 3)}
+
+
+def preset_hull(preset) -> Hull:
+    """The robot's ``Hull``: its file's ``[hydro]`` ``hull_*`` values, the defaults elsewhere."""
+    check_fin_robot(preset)
+    hydro.check_hydro(preset)
+    given = {f: getattr(preset, f) for f in _FIELDS}
+    values = hull_defaults(preset) if any(v is None for v in given.values()) else {}
+    values.update({f: float(v) for f, v in given.items() if v is not None})
+    half_rho_cd = 0.5 * float(preset.water_density) * float(preset.drag_coefficient)
+    return Hull(mass=float(preset.mass), added_surge=values["hull_added_mass_surge"],
+                added_sway=values["hull_added_mass_sway"], inertia=values["hull_inertia_yaw"],
+                added_inertia=values["hull_added_inertia_yaw"],
+                drag_factor=half_rho_cd * float(preset.drag_area),
+                sway_drag_factor=half_rho_cd * values["hull_sway_drag_area"],
+                yaw_drag_factor=half_rho_cd * values["hull_sway_drag_area"] * values["hull_yaw_drag_arm"] ** 3)
+
+
+# ---- the fin's loads at an instant ------------------------------------------------------------
+
+
+def _check_steps(steps) -> int:
+    if isinstance(steps, bool) or int(steps) != steps or steps < 4 or steps % 2:
+        raise ValueError(f"steps_per_beat = {steps} must be an even whole number >= 4")
+    return int(steps)
+
+
+def fin_tables(preset, params: gaits.GaitParams, *, angle: str = "paper", steps_per_beat: int = STEPS_PER_BEAT,
+               subdivisions: int = hydro.SUBDIVISIONS) -> FinTables:
+    """The fin's kinematics at the ``2 steps_per_beat`` instants of a beat (``FinTables``)."""
+    check_fin_robot(preset)
+    n = 2 * _check_steps(steps_per_beat)
+    rays = preset.rays()
+    th, th_t, th_x, span, w = hydro.fin_kinematics(rays, params, angle=angle, membrane="rays", time_samples=n,
+                                                   subdivisions=subdivisions)
+    nodes = hydro._cell_nodes(rays.positions, subdivisions)[1]
+    i3, j2 = hydro.span_integrals(span, th_x)
+    k4 = hydro.span_moment_integral(span, th_x)
+    return FinTables(th, th_t, th_x, i3, j2, k4, span, w, nodes - preset.reference[0])
+
+
+def instant_loads(tables: FinTables, k, state, preset):
+    """The fin's loads on the hull at the tabulated instant ``k`` for the hull state ``state``
+    ``(u, v, r, ...)`` (m/s, m/s, rad/s; module doc, "Fin loads at an instant").
+
+    Returns ``(X, Y, N, P)``: surge force (N, forward), sway force (N, to the left), yaw moment
+    (N m, counter-clockwise seen from above, about the reference point) and actuator power (W).
+    """
+    th, tt, tx = tables.theta[k], tables.theta_t[k], tables.theta_x[k]
+    i3, j2, k4 = tables.i3[k], tables.j2[k], tables.k4[k]
+    u, v, r = state[0], state[1], state[2]
+    _, Y, _ = preset.reference
+    rho, c_n = float(preset.water_density), float(preset.fin_normal_coefficient)
+    flow = u - r * Y  # the axial flow past the fin (its +x), m/s
+    lateral_velocity = -v + r * tables.dx  # the base line's velocity along the fin's +y, m/s
+    sin, cos = jnp.sin(th), jnp.cos(th)
+    g = tt + flow * tx + lateral_velocity * cos / (2 * tables.span / 3)
+    fq = 0.5 * rho * c_n * jnp.abs(g) * g
+    thrust = -fq * tx * i3
+    lateral = -fq * cos * j2
+    yaw = -fq * (tables.dx * cos * j2 + tx * sin * k4 - Y * tx * i3)
+    power = fq * tt * i3
+    c_t = float(preset.fin_tangential_coefficient)
+    if c_t != 0.0:  # the fin model's skin friction at the axial flow (hydro.fin_loads)
+        node, wt = np.polynomial.legendre.leggauss(hydro.SPAN_NODES)
+        s = tables.span[:, None] * jnp.asarray((node + 1) / 2, dtype=th.dtype)
+        ds = tables.span[:, None] * jnp.asarray(wt / 2, dtype=th.dtype)
+        txs, tts = tx[:, None], tt[:, None]
+        vt = (s * s * tts * txs - flow) / jnp.sqrt(1 + (s * txs) ** 2)
+        ft = 0.5 * rho * c_t * jnp.abs(vt) * vt * ds
+        thrust = thrust + jnp.sum(ft, axis=-1)
+        power = power + jnp.sum(ft * s * s * tts * txs, axis=-1)
+        lateral = lateral - jnp.sum(ft * s * txs * cos[:, None], axis=-1)
+        yaw = yaw + jnp.sum(-ft * s * txs * cos[:, None] * tables.dx[:, None] + ft * (s * sin[:, None] - Y), axis=-1)
+    w = tables.weights
+    return jnp.sum(thrust * w), -jnp.sum(lateral * w), jnp.sum(yaw * w), jnp.sum(power * w)
+
+
+def rhs(tables: FinTables, k, state, preset, hull: Hull, locked: bool = False):
+    """``d/dt (u, v, r, psi, E)`` at the tabulated instant ``k`` (module doc, "Hull"): E the
+    actuators' work (J). ``locked``: sway and yaw held at zero (their rates 0)."""
+    u, v, r = state[0], state[1], state[2]
+    X, Y, N, P = instant_loads(tables, k, state, preset)
+    M1, M2 = hull.mass + hull.added_surge, hull.mass + hull.added_sway
+    J = hull.inertia + hull.added_inertia
+    du = (X + M2 * v * r - hull.drag_factor * u * jnp.abs(u)) / M1
+    dv = (Y - M1 * u * r - hull.sway_drag_factor * v * jnp.abs(v)) / M2
+    dr = (N + (M1 - M2) * u * v - hull.yaw_drag_factor * r * jnp.abs(r)) / J
+    if locked:
+        dv, dr = jnp.zeros_like(dv), jnp.zeros_like(dr)
+    return jnp.stack([du, dv, dr, r, P])
+
+
+# ---- the beat map and its fixed point -----------------------------------------------------------
+
+
+def _beat(tables, preset, hull, locked, dt, y0, record=False):
+    """One beat of RK4 from the 5-state ``y0``; with ``record`` the states at the step starts too."""
+    steps = tables.theta.shape[0] // 2
+    n = 2 * steps
+
+    def f(k, y):
+        return rhs(tables, k % n, y, preset, hull, locked)
+
+    def step(y, i):
+        k = 2 * i
+        k1 = f(k, y)
+        k2 = f(k + 1, y + 0.5 * dt * k1)
+        k3 = f(k + 1, y + 0.5 * dt * k2)
+        k4 = f(k + 2, y + dt * k3)
+        return y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4), (y if record else None)
+
+    return jax.lax.scan(step, y0, jnp.arange(steps))
+
+
+def _full(x, like):
+    return jnp.concatenate([x, jnp.zeros(2, like.dtype)])
+
+
+def _solve_one(tables, preset, hull, locked, dt, u0, scale, relax, newton):
+    """The periodic state ``(u, v, r)`` at the tables' phase 0 (module doc), IFT-differentiable."""
+
+    def residual(x):
+        yT, _ = _beat(tables, preset, hull, locked, dt, _full(x, x))
+        R = yT[:3] - x
+        if locked:
+            R = R.at[1:].set(-x[1:])
+        return R
+
+    def solve(res, x0):
+        x = x0
+        for _ in range(int(relax)):  # plain beats: the fast sway and yaw settle
+            x = x + res(x)
+
+        def body(_, x):
+            R, J = res(x), jax.jacfwd(res)(x)
+            ok = jnp.all(jnp.isfinite(J)) & (jnp.abs(jnp.linalg.det(J)) > 0)
+            dx = -jnp.linalg.solve(jnp.where(ok, J, -jnp.eye(3, dtype=x.dtype)), R)
+            cap = 0.5 * jnp.abs(x[0]) + scale
+            size = jnp.max(jnp.abs(dx * weights))  # m/s, the yaw rate times L
+            dx = dx * jnp.minimum(1.0, cap / jnp.where(size > 0, size, 1.0))
+            x_new = x + dx
+            return jnp.where(jnp.all(jnp.isfinite(x_new)), x_new, x)
+
+        return jax.lax.fori_loop(0, int(newton), body, x)
+
+    def tangent_solve(lin, y):
+        J = jax.jacfwd(lin)(y)
+        return jnp.linalg.solve(J, y)
+
+    weights = jnp.asarray([1.0, 1.0, _length(preset)], dtype=u0.dtype)
+    x0 = jnp.stack([u0, jnp.zeros_like(u0), jnp.zeros_like(u0)])
+    return jax.lax.custom_root(residual, x0, solve, tangent_solve)
+
+
+def _length(preset) -> float:
+    return max(float(preset.body_length), 1e-3)
+
+
+def _report(tables, preset, hull, locked, dt, x):
+    """The reported beat from the periodic state x (module doc): speed, heading rate, ..."""
+    y0 = _full(x, x)
+    yT, ys = _beat(tables, preset, hull, locked, dt, y0, record=True)
+    steps = ys.shape[0]
+    T = dt * steps
+    t = dt * jnp.arange(steps, dtype=x.dtype)
+    omega = yT[3] / T
+    trend = ys[:, 3] - omega * t
+    delta = trend - jnp.mean(trend)
+    u, v = ys[:, 0], ys[:, 1]
+    speed = jnp.mean(u * jnp.cos(delta) - v * jnp.sin(delta))
+    sway = jnp.mean(u * jnp.sin(delta) + v * jnp.cos(delta))
+    recoil = 0.5 * (jnp.max(delta) - jnp.min(delta))
+    power = yT[4] / T
+    L = _length(preset)
+    err = (yT[:3] - x) * jnp.asarray([1.0, 1.0, L], dtype=x.dtype)
+    # the Floquet multipliers: the beat map's Jacobian at the fixed point (one linearised beat)
+    jac = jax.jacfwd(lambda z: _beat(tables, preset, hull, locked, dt, _full(z, z))[0][:3])(jax.lax.stop_gradient(x))
+    if locked:
+        jac = jac[:1, :1]
+    multiplier = jnp.max(jnp.abs(jnp.linalg.eigvals(jax.lax.stop_gradient(jac))))
+    return speed, omega, sway, recoil, power, jnp.max(jnp.abs(err)), multiplier
+
+
+@functools.partial(jax.jit, static_argnums=(0, 3, 4, 5, 6, 7, 8, 9))
+def _swim(preset, params, hull, angle, steps, newton, relax, subdivisions, locked, rtol):
+    tables = fin_tables(preset, params, angle=angle, steps_per_beat=steps, subdivisions=subdivisions)
+    f = params.frequency
+    dt = 1.0 / (steps * f)
+    # the start: the fin model's force balance (its mean loads at a constant speed)
+    at = hydro.performance_fn(preset, params, model="fin", angle=angle, subdivisions=subdivisions)
+    u0 = jax.lax.stop_gradient(hydro.self_propelled_speed_of(at, preset))
+    scale = 0.1 * f * _length(preset)
+
+    def one(tb):
+        x = _solve_one(tb, preset, hull, locked, dt, u0, jax.lax.stop_gradient(scale), relax, newton)
+        return _report(tb, preset, hull, locked, dt, x)
+
+    rolled = jax.tree_util.tree_map(lambda a: jnp.roll(a, -steps, axis=0) if a.ndim == 2 else a, tables)
+    both = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), tables, rolled)
+    speed, omega, sway, recoil, power, err, multiplier = jax.vmap(one)(both)
+    speed, omega, sway, recoil, power = (jnp.mean(q) for q in (speed, omega, sway, recoil, power))
+    err, multiplier = jnp.max(err), jnp.max(multiplier)
+    ok = jnp.isfinite(err) & (err <= rtol * (jnp.abs(speed) + scale))
+    drag = hull.drag_factor * speed * jnp.abs(speed)
+    good = (speed > 0) & (power > 0)
+    eff = jnp.where(good, drag * speed / jnp.where(good, power, 1.0), 0.0)
+    moving = jnp.abs(speed) > 0
+    cot = jnp.where(moving, power / (hull.mass * hydro.GRAVITY * jnp.where(moving, jnp.abs(speed), 1.0)), jnp.inf)
+    return FinSwim(speed, omega, sway, recoil, power, eff, cot, err, ok, multiplier)
+
+
+def swim_gait(preset, params: gaits.GaitParams, *, angle: str = "paper", steps_per_beat: int = STEPS_PER_BEAT,
+              newton: int = NEWTON, relax: int = RELAX, subdivisions: int = hydro.SUBDIVISIONS, locked: bool = False,
+              hull: Hull | None = None, rtol: float = RTOL) -> FinSwim:
+    """Steady free swimming of a fin robot's hull playing a gait (module doc): ``FinSwim``.
+
+    ``preset``: a rays robot (static); ``params``: its gait (leaves may be traced: jit, vmap,
+    grad). ``hull``: the coefficients (default ``preset_hull``). ``locked``: sway and yaw held
+    at zero (surge only). The counts are static; ``ok`` says whether the solve converged.
+    """
+    check_fin_robot(preset)
+    hydro.check_hydro(preset)
+    gaits.check_gait(preset.rays(), params, angle)
+    steps = _check_steps(steps_per_beat)
+    for name, value in (("newton", newton), ("relax", relax)):
+        if isinstance(value, bool) or int(value) != value or value < 0:
+            raise ValueError(f"{name} = {value} must be a whole number >= 0")
+    if not (isinstance(rtol, (int, float)) and rtol > 0 and math.isfinite(rtol)):
+        raise ValueError(f"rtol = {rtol} must be a finite number > 0")
+    f = nonharmonic._concrete(params.frequency)
+    if f is not None and not (np.all(np.isfinite(f)) and np.all(f > 0)):
+        raise ValueError(f"frequency = {float(np.ravel(f)[0]):g} Hz must be a finite number > 0")
+    hull = preset_hull(preset) if hull is None else hull
+    return _swim(preset, params, hull, angle, steps, int(newton), int(relax), int(subdivisions), bool(locked),
+                 float(rtol))
+
+
+OBJECTIVES = ("speed", "efficiency", "cost_of_transport", "turn")
+
+
+def gait_objective(name: str, preset, params, *, unconverged=None):
+    """A figure of merit of a fin robot's gait swimming free (larger is better): ``speed`` (m/s),
+    ``efficiency``, ``cost_of_transport`` (minus P / (m g U), U floored at 1 mm/s) or ``turn``
+    (the heading rate, rad/s, counter-clockwise). ``unconverged``: the value where ``ok`` is
+    False (None keeps the figure)."""
+    if name not in OBJECTIVES:
+        raise ValueError(f"unknown objective {name!r} for the free-swimming fin; known: {', '.join(OBJECTIVES)}")
+    res = swim_gait(preset, params)
+    value = {"speed": res.speed, "efficiency": res.efficiency, "turn": res.heading_rate,
+             "cost_of_transport": -res.power / (preset.mass * hydro.GRAVITY * jnp.maximum(res.speed, 1e-3))}[name]
+    return value if unconverged is None else jnp.where(res.ok, value, jnp.asarray(unconverged, value.dtype))
