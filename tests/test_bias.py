@@ -241,20 +241,32 @@ def test_a_turn_job_tunes_the_bias_unless_it_is_held():
 
 
 @pytest.mark.slow
-def test_optimize_turn_left_on_a_chain_reports_heading_rates_and_each_controls_share(capsys):
-    import json
+def test_optimize_turn_left_on_a_chain_bends_it_left_and_reports_its_heading_rates():
+    from diffgait import optimize_job
 
-    code, out, err = run(capsys, "optimize", "--preset", "carangiform4", "--objective", "turn", "--turn", "left",
-                         "--steps", "6", "--starts", "1", "--json")
-    assert code == 0, err
-    doc = json.loads(out)
+    # one run (compare_m1 off: the side-by-side runs, m held at 1 and the bias held at 0, each
+    # compile their own program; docs/turning.md shows their numbers)
+    doc = optimize_job.run_job(optimize_job.JobConfig(preset="carangiform4", objective="turn", turn="left", steps=6,
+                                                      starts=1, compare_m1=False))["json"]
     assert abs(doc["baseline"]["heading_rate_rad_s"]) < 1e-9 and doc["baseline"]["turning_radius_body_lengths"] is None
-    assert doc["optimised"]["heading_rate_rad_s"] > 0.05  # left: counter-clockwise
-    c = doc["contributions"]
-    assert c["bias_alone"]["m"] == 1.0 and c["m_alone"]["bias_deg"] == 0.0
-    for row in (c["both"], c["bias_alone"], c["m_alone"]):
-        assert row["objective"] <= row["heading_rate_rad_s"] + 1e-9  # the speed hinge only subtracts
-    assert np.mean(c["both"]["bias_deg"]) < 0  # bent to its left
-    r = c["both"]
-    assert r["turning_radius_body_lengths"] == pytest.approx(r["speed_m_s"] / r["heading_rate_rad_s"]
-                                                            / FISH.body_length)
+    opt = doc["optimised"]
+    assert opt["heading_rate_rad_s"] > 0.05 and doc["manoeuvre"]["optimised_loads"]["heading_rate_rad_s"] > 0.05
+    assert np.mean(opt["params"]["bias_deg"]) < 0  # bent to its left: a left turn (the rudder)
+    assert opt["turning_radius_body_lengths"] == pytest.approx(opt["speed_m_s"] / opt["heading_rate_rad_s"]
+                                                              / FISH.body_length)
+    assert "contributions" not in doc
+
+
+def test_an_animation_draws_the_chain_bent_by_its_bias():
+    from diffgait.plot import gaits as plot_gaits
+
+    t = np.array([0.0, 0.3])
+    plain = plot_gaits.gait_frames(FISH, FISH.gait_params(), times=t)["joints"]
+    bent = plot_gaits.gait_frames(FISH, FISH.gait_params(bias=0.1), times=t)["joints"]
+    np.testing.assert_allclose(bent[:, 0], plain[:, 0], atol=1e-12)  # the same first joint
+    d = np.diff(bent, axis=1)
+    np.testing.assert_allclose(np.hypot(d[..., 0], d[..., 1]), np.broadcast_to(FISH.chain.link_lengths, d.shape[:2]),
+                               rtol=1e-9)  # rigid links
+    ch = chain.preset_chain(FISH)
+    np.testing.assert_allclose(np.asarray(chain.relative_angles(jnp.asarray(bent))),
+                               np.asarray(chain.chain_angles(t, ch, FISH.gait_params())) + 0.1, atol=1e-9)

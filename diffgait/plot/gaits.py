@@ -27,6 +27,9 @@ __all__ = ["gait_frames", "animate_gait", "gait_still", "animate_swim", "check_f
 def _label(preset, params) -> str:
     wave = "sine" if params.m is None else f"m = {float(params.m):.3g}, {params.harmonics} harmonics"
     way = "backward" if params.backward else "forward"
+    if params.bias is not None:
+        b = np.degrees(np.asarray(params.bias, dtype=float))
+        way += f", bias {float(b):.3g} deg" if b.ndim == 0 else ", bias " + "/".join(f"{v:.3g}" for v in b) + " deg"
     return (f"{preset.name}: {float(params.frequency):.3g} Hz, wavelength {float(params.wavelength) * 1e3:.4g} mm, "
             f"{wave}, {way}")
 
@@ -43,7 +46,8 @@ def gait_frames(preset, params, *, angle: str = "paper", frames: int = 36, cycle
     """What every frame of a gait shows, computed at once (numpy, SI): times and geometry.
 
     Returns ``{"t": (F,), "kind": "rays"|"chain", ...}``: for rays ``"theta"`` (F, n) rad,
-    ``"x"``, ``"r"`` (n,) m; for chains ``"joints"`` (F, n + 1, 2) m on the wave, ``"wave_x"``
+    ``"x"``, ``"r"`` (n,) m; for chains ``"joints"`` (F, n + 1, 2) m on the wave (a bias bends them
+    off it, from the same first joint), ``"wave_x"``
     (W,) and ``"wave_y"`` (F, W) m, ``"head"`` m, ``"widths"`` (segments,) m or None.
     """
     import jax.numpy as jnp
@@ -58,6 +62,9 @@ def gait_frames(preset, params, *, angle: str = "paper", frames: int = 36, cycle
         cp = chain.chain_params(preset, params)
         chain.check_chain(ch, cp)
         joints = np.asarray(chain.chain_joints(jnp.asarray(t), ch, cp))
+        if cp.bias is not None:  # the joints bent by the bias off the wave, from the same first joint
+            q = np.asarray(chain.chain_angles(jnp.asarray(t), ch, cp))
+            joints = np.asarray(chain.forward_kinematics(q, np.asarray(ch.link_lengths), joints[:, 0]))
         L = preset.chain.joint_positions[-1]
         wx = np.linspace(0.0, L, 160)
         wy = np.asarray(waves.body_wave(wx[None, :], t[:, None], cp.envelope, cp.wavelength, cp.frequency,
