@@ -270,3 +270,12 @@ def test_an_animation_draws_the_chain_bent_by_its_bias():
     ch = chain.preset_chain(FISH)
     np.testing.assert_allclose(np.asarray(chain.relative_angles(jnp.asarray(bent))),
                                np.asarray(chain.chain_angles(t, ch, FISH.gait_params())) + 0.1, atol=1e-9)
+
+
+def test_turn_left_means_a_positive_yaw_moment_on_a_fin():
+    p = MANTA.gait_params(bias=math.radians(5.0))  # leaning to its right (+y): the thrust yaws it left
+    for turn, met in (("left", True), ("right", False)):
+        _, got = manoeuvre.reached(manoeuvre.Manoeuvre("turn", turn=turn), MANTA, p)
+        req = {r["what"]: r for r in got["requirements"]}
+        assert req[f"yaw moment to the {turn}"]["met"] is met
+    assert got["yaw_moment_N_m"] > 1e-4
