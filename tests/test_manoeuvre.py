@@ -111,7 +111,8 @@ def test_nodal_point_gradient_and_bad_values(capsys):
 
 @pytest.mark.slow
 def test_turn_optimum_uses_m_and_beats_the_best_m_one_gait():
-    job = optimize_job.run_job(optimize_job.JobConfig(objective="turn", steps=80, starts=2, harmonics=3))
+    # the bias held at 0 (a turn tunes it too, docs/turning.md): what m alone steers
+    job = optimize_job.run_job(optimize_job.JobConfig(objective="turn", steps=80, starts=2, harmonics=3, bias=False))
     doc = job["json"]
     m = doc["optimised"]["params"]["m"]
     assert abs(np.log(m)) > 0.1  # m moved away from 1
