@@ -20,6 +20,7 @@ _EXPORTS = {
     "diffgait.export": ("ServoTable", "preset_export", "read_c_header", "servo_table"),
     "diffgait.fit": ("FitResult", "PresetGait", "WaveParams", "fit_midlines", "fit_report", "initial_guess",
                      "m_from_u", "to_preset"),
+    "diffgait.follow": ("Route", "Followed", "follow_route", "load_route"),
     "diffgait.gaits": ("ANGLE_FORMS", "GaitParams", "Rays", "check_gait", "phase_lags", "ray_amplitudes",
                        "ray_angles", "ray_tips", "safe_arcsin", "sample_times"),
     "diffgait.hydro": ("OBJECTIVES", "Performance", "body_drag", "cost_of_transport", "fin_loads", "lighthill",

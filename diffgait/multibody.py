@@ -1384,13 +1384,13 @@ class Transient(NamedTuple):
     com: jax.Array
 
 
-def _transient_core(body, fluid, q, qd, qdd, dt):
+def _transient_core(body, fluid, q, qd, qdd, dt, initial=None):
     dtype = _dtype(body)
     g = _geometry(body, fluid, dtype)
     main, aux = jax.vmap(lambda a, b, c: _table_row(g, a, b, c))(q, qd, qdd)  # (2S + 1, K): every half step
     even, odd = main[0:-1:2], main[1::2]
     main4 = jnp.stack([even, odd, odd, main[2::2]], axis=1).reshape(-1, main.shape[-1])
-    start = _impulse_free_start(g, main[0], dtype)
+    start = _impulse_free_start(g, main[0], dtype) if initial is None else initial
     y0 = jnp.concatenate([start.position, start.heading[None], _head_velocity(start, dtype)])
     _, ys = _integrate(g, dt, main4, y0, record=True)  # (S, 6) at each step's start
     layout = _layout(g.length.shape[0])[1]
@@ -1404,15 +1404,16 @@ def _transient_core(body, fluid, q, qd, qdd, dt):
 _transient_jit = jax.jit(_transient_core)
 
 
-def transient(body: SerialBody, q, qd, qdd, dt, *, fluid: Fluid = Fluid()) -> Transient:
+def transient(body: SerialBody, q, qd, qdd, dt, *, fluid: Fluid = Fluid(), initial: State | None = None) -> Transient:
     """The body swimming from rest while its joints follow a given table, for S = (len(q) - 1)
     / 2 RK4 steps of ``dt`` s: a schedule's transient (``diffgait.transient``), not a periodic
     state.
 
     ``q``, ``qd``, ``qdd``: (2S + 1, J) joint angles (rad), rates and accelerations at every half
     step ``k dt / 2`` (the RK4 stages). The run starts at the impulse-free state of the first
-    row (at rest in still water when the joints start at rest). Differentiable in the table,
-    the body and the fluid (one ``lax.scan``).
+    row (at rest in still water when the joints start at rest), or at ``initial`` (a ``State``,
+    world frame: a run continued from an earlier one's state, ``diffgait.follow``).
+    Differentiable in the table, the body and the fluid (one ``lax.scan``).
     """
     check_body(body)
     _check_fluid(fluid)
@@ -1428,7 +1429,12 @@ def transient(body: SerialBody, q, qd, qdd, dt, *, fluid: Fluid = Fluid()) -> Tr
     fl = Fluid(**{f.name: jnp.asarray(getattr(fluid, f.name), dtype) for f in dataclasses.fields(Fluid)})
     body = dataclasses.replace(body, **{k: jnp.asarray(getattr(body, k), dtype)
                                         for k in ("lengths", "widths", "heights", "mass")})
-    states, com = _transient_jit(body, fl, q, qd, qdd, jnp.asarray(dt, dtype))
+    if initial is not None:
+        initial = State(*(jnp.asarray(x, dtype) for x in initial))
+        if initial.position.shape != (2,) or initial.velocity.shape != (2,) or initial.heading.shape != () \
+                or initial.heading_rate.shape != ():
+            raise ValueError("initial must be a State of a (2,) position, a heading, a (2,) velocity and a heading rate")
+    states, com = _transient_jit(body, fl, q, qd, qdd, jnp.asarray(dt, dtype), initial)
     times = jnp.asarray(dt, dtype) * jnp.arange(states.heading.shape[0], dtype=dtype)
     return Transient(times, states, com)
 

@@ -42,8 +42,16 @@ def register(sub) -> None:
                    help="swim a gait schedule ('diffgait schedule' plans) from rest and report its path: the pose "
                         "(x, y mm; heading deg, counter-clockwise from the start's swimming direction) at each "
                         "segment's end, the final pose and the distance swum")
+    p.add_argument("--follow", default=None, metavar="ROUTE.toml",
+                   help="follow a route of waypoints in closed loop (line-of-sight guidance and a PI heading "
+                        "controller picking commands from the robot's command map every beat) and report each "
+                        "waypoint's miss and time, and the cross-track error")
+    p.add_argument("--map", default=None, metavar="MAP.json",
+                   help="with --follow: the command map ('diffgait command-map --out MAP.json'; default: built for "
+                        "the route's robot on a 5 x 7 grid)")
     p.add_argument("--figure", default=None, metavar="PATH.png",
-                   help="with --schedule: draw the path, the body's outline each beat")
+                   help="with --schedule: draw the path, the body's outline each beat; with --follow: the route, "
+                        "the path and the waypoints' radii")
     add_animate_option(p, "the robot swimming (multibody engine: its path and recoil)")
     p.set_defaults(run=run)
 
@@ -55,10 +63,15 @@ def run(args) -> int:
 
     if args.trials is not None or args.out is not None:
         return _rehearse(args)
+    if args.follow is not None:
+        return _follow(args)
+    if args.map is not None:
+        raise _common.UsageError("--map is the command map a route is followed with: give --follow ROUTE.toml too")
     if args.schedule is not None:
         return _schedule(args)
     if args.figure is not None:
-        raise _common.UsageError("--figure draws a schedule's path: give --schedule PLAN.toml too")
+        raise _common.UsageError("--figure draws a schedule's path (or a route's): give --schedule PLAN.toml or "
+                                 "--follow ROUTE.toml too")
     _common.check_writable(args.mjcf, "--mjcf")
     if args.animate:
         from diffgait import plot
@@ -193,6 +206,87 @@ def _schedule(args) -> int:
     for flag, value in (("figure", args.figure), ("animation", args.animate)):
         if value:
             lines.append(f"wrote {value} ({flag})")
+    sys.stdout.write("\n".join(lines) + "\n")
+    return 0
+
+
+def _follow(args) -> int:
+    """``simulate --follow ROUTE``: the route followed in closed loop (``diffgait.follow``)."""
+    import math
+    from pathlib import Path
+
+    given = [o for o, k in _GAIT_OPTIONS if getattr(args, k) is not None] + (["--backward"] if args.backward else [])
+    given += [o for o, v in (("--mjcf", args.mjcf), ("--trials", args.trials), ("--preset", args.preset),
+                             ("--robot", args.robot), ("--schedule", args.schedule), ("--animate", args.animate),
+                             ("--strict", args.strict)) if v]
+    if given:
+        raise _common.UsageError(f"--follow takes the robot from the route and every gait from its command map; it "
+                                 f"takes no {', '.join(given)}")
+    if args.seconds is not None and not (math.isfinite(args.seconds) and 0 < args.seconds <= 3600):
+        raise _common.UsageError(f"--seconds {args.seconds:g} must lie in (0, 3600] s")
+    _common.check_writable(args.figure, "--figure")
+    if args.figure:
+        from diffgait import plot
+
+        plot.check_figure_path(args.figure)
+    from diffgait import commandmap, follow
+
+    route = follow.load_route(args.follow)
+    preset = route.preset
+    if args.engine == "mujoco":
+        from diffgait import mujoco_sim
+
+        mujoco_sim.check_available()
+    if args.map is not None:
+        try:
+            doc = json.loads(Path(args.map).read_text(encoding="utf-8"))
+        except OSError as e:
+            raise _common.UsageError(f"--map {args.map}: {e.strerror or e}") from None
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            raise _common.UsageError(f"--map {args.map}: not a JSON file ('diffgait command-map --out MAP.json' "
+                                     "writes one)") from None
+        if not isinstance(doc, dict):
+            raise _common.UsageError(f"--map {args.map}: not a command map written by 'diffgait command-map'")
+        cmap = follow.map_from_json(doc, float(preset.speed_limit), f"--map {args.map}")
+    else:
+        print(f"diffgait: building the command map of {preset.name} ({follow.MAP_GRID[0]} x {follow.MAP_GRID[1]}; "
+              "--map MAP.json skips this)", file=sys.stderr)
+        cmap = commandmap.command_map(preset, *follow.MAP_GRID,
+                                      table=commandmap.candidate_table(preset, frequencies=follow.MAP_FREQUENCIES))
+    run = follow.follow_route(route, cmap, args.engine, seconds=args.seconds)
+    if run.clamped:
+        print(f"diffgait: warning: {run.clamped} beat(s) asked a command outside the map; the first: {run.message}",
+              file=sys.stderr)
+    beat = max(1, run.times.size // 400)
+    wps = [{"x_mm": 1e3 * float(p[0]), "y_mm": 1e3 * float(p[1]), "radius_mm": 1e3 * float(r),
+            "miss_mm": 1e3 * float(m), "reached_s": None if not math.isfinite(t) else float(t)}
+           for p, r, m, t in zip(run.points[1:], run.radii, run.miss, run.reached)]
+    doc = {"engine": run.engine, "route": str(args.follow), "robot": preset.name,
+           "frame": "start at the origin swimming toward +x, +y to the robot's left, heading_deg counter-clockwise "
+                    "seen from above",
+           "body_length_mm": 1e3 * run.body_length, "lookahead_mm": 1e3 * run.lookahead, "blend_s": run.tau,
+           "waypoints": wps, "cross_track_rms_mm": 1e3 * run.cross_track_rms, "seconds": float(run.times[-1]),
+           "beats": int(run.commands.shape[0]), "clamped": int(run.clamped), "clamped_first": run.message,
+           "path": [{"time_s": float(t), "x_mm": 1e3 * float(x), "y_mm": 1e3 * float(y),
+                     "heading_deg": math.degrees(float(h))}
+                    for t, x, y, h in zip(run.times[::beat], run.x[::beat], run.y[::beat], run.heading[::beat])]}
+    if args.figure:
+        from diffgait import plot
+
+        plot.route_figure(run, args.figure, title=f"{preset.name} following {args.follow}")
+    if args.json:
+        sys.stdout.write(json.dumps(_common.finite_json(doc), allow_nan=False) + "\n")
+        return 0
+    lines = [f"{preset.name} following {args.follow} in closed loop ({run.engine}, {doc['beats']} beats, "
+             f"{doc['seconds']:.3g} s); x toward the start's swimming direction, y to its left",
+             f"{'waypoint':>8}  {'x mm':>8}  {'y mm':>8}  {'radius mm':>9}  {'miss mm':>8}  reached"]
+    for k, w in enumerate(wps, 1):
+        lines.append(f"{k:>8}  {w['x_mm']:>8.0f}  {w['y_mm']:>8.0f}  {w['radius_mm']:>9.0f}  {w['miss_mm']:>8.1f}  "
+                     + ("no" if w["reached_s"] is None else f"{w['reached_s']:.3g} s"))
+    lines.append(f"cross-track error {doc['cross_track_rms_mm']:.1f} mm RMS (body length {doc['body_length_mm']:.0f} mm)"
+                 + (f"; {run.clamped} beat(s) clamped to the map" if run.clamped else ""))
+    if args.figure:
+        lines.append(f"wrote {args.figure} (figure)")
     sys.stdout.write("\n".join(lines) + "\n")
     return 0
 

@@ -10,6 +10,7 @@
 * ``sweeps``: ``sweep_map`` (an objective map);
 * ``schedules``: ``schedule_figure`` (a plan's joint angles and speeds), ``path_figure`` (a schedule's
   transient path, ``diffgait.transient``) and ``animate_table``;
+* ``routes``: ``route_figure`` (a route followed in closed loop, ``diffgait.follow``);
 * ``_base``: pyplot, writing a figure in the format its suffix names (``save_figure``),
   the path, frame-rate checks and ``write_animation``.
 
@@ -29,10 +30,11 @@ from diffgait.plot._base import (_COLOURS, ANIMATION_FORMATS, DPI, FIGURE_FORMAT
 from diffgait.plot.fits import animate_fit, fit_figure
 from diffgait.plot.gaits import animate_gait, animate_swim, check_frames, gait_frames, gait_still
 from diffgait.plot.optimisation import animate_comparison, optimisation_figures
+from diffgait.plot.routes import route_figure
 from diffgait.plot.schedules import animate_table, path_figure, schedule_figure
 from diffgait.plot.sweeps import sweep_map
 
-__all__ = ["animate_swim", "schedule_figure", "path_figure", "animate_table", "fit_figure", "optimisation_figures", "sweep_map",
+__all__ = ["animate_swim", "schedule_figure", "path_figure", "route_figure", "animate_table", "fit_figure", "optimisation_figures", "sweep_map",
            "gait_frames", "animate_gait", "gait_still", "animate_comparison", "animate_fit", "write_animation",
            "save_figure", "save_image", "check_animation_path", "check_figure_path", "check_still_path", "check_fps",
            "check_frames", "FRAME_SIZE", "DPI", "MAX_FRAMES", "MIN_FPS", "MAX_FPS", "ANIMATION_FORMATS",

@@ -1,0 +1,620 @@
+"""Closed loop in simulation: a robot following a route of waypoints, its commands picked from
+its command map every beat by line-of-sight guidance and a PI heading controller.
+
+A route (TOML, ``load_route``)::
+
+    robot = "carangiform4"      # a preset name or a robot file (relative to the route)
+    lookahead_mm = 300          # optional: the line-of-sight lookahead (default 1.5 body lengths)
+    [[waypoint]]
+    x_mm = 600                  # user frame: the start is the origin, swimming toward +x
+    y_mm = 0
+    radius_mm = 90              # optional: the acceptance radius (default half a body length)
+    speed_m_s = 0.3             # optional: the cruise command on the leg to it (default the map's middle speed)
+    [[waypoint]]
+    x_mm = 600
+    y_mm = 400                  # +y is the robot's left
+
+The start (the origin) is the route's first point, so a route is the origin and at least one
+``[[waypoint]]``; a route with one point (no waypoint) is refused, as is a waypoint on top of
+the point before it (a leg shorter than 1 mm).
+
+The loop, once per beat (a beat: one period of the generator's frequency when it starts):
+
+1. **Measure** the pose in the user frame (``diffgait.transient``'s: the centre of mass, and
+   the heading averaged over the beat just swum; the engines' body swims toward its -x).
+2. **Guidance** (line of sight, Fossen 2011 ch. 10): on the leg from the previous point to the
+   active waypoint, with ``e`` the cross-track distance (positive to the leg's left) and
+   ``Delta`` the lookahead, the desired heading is ``chi_d = leg + atan(-e / Delta)``. The
+   waypoint is reached when the centre of mass comes within its radius (``reached_s``); it is
+   given up (missed) when the robot has passed the end of its leg; either way the next leg
+   begins. ``miss_mm`` is the closest approach over the whole run.
+3. **Control**: ``r = Kp err + Ki integral(err)``, ``err`` the heading error wrapped to
+   (-pi, pi], the integral held while the command saturates (anti-windup); the speed command is
+   the leg's cruise speed, lowered to what the map reaches at that heading rate (its
+   ``speed_range``). ``commandmap.lookup`` picks the cell; a command outside the map (a turn
+   sharper than the map's, a cruise speed it does not reach) is clamped, counted (``clamped``
+   beats) and said once per run (``message``).
+4. **Drive**: the gait generator of ``commandmap.to_c_header`` blends toward the cell's drive:
+   the phase accumulator and the first-order blend of the frequency and the frequency-weighted
+   harmonic parts, taken in continuous time (``generator``: the limit of the header's
+   recurrences as the tick shrinks; the tests compare the two). The engine swims one beat of
+   those joint angles.
+
+Engines: ``multibody`` (``multibody.transient`` continued from the last beat's state: one RK4
+``lax.scan`` of ``STEPS_PER_BEAT`` steps per beat, the joint rates and accelerations of the
+generator exact, compiled once since every beat has the same shape) and ``mujoco`` (MuJoCo's
+position servos, the generator's angles their targets at every step, one ``MjData`` kept
+between beats; ``diffgait.mujoco_sim``'s model).
+
+Reported (``Followed``): per waypoint ``reached_s`` (None when never within its radius) and
+``miss`` (closest approach, m), ``cross_track_rms`` (m; the RMS distance of the beat-end
+positions from the route's polyline), the path at every step and the beats' commands.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+__all__ = ["ENGINES", "STEPS_PER_BEAT", "MAP_GRID", "MAP_FREQUENCIES", "LOOKAHEAD_L", "RADIUS_L", "KP", "KI", "Waypoint", "Route", "Gains",
+           "Followed", "route_from_dict", "load_route", "los", "guidance", "unicycle", "GenState", "cell_drive",
+           "generator", "choose", "follow_route", "cross_track", "map_from_json", "body_length", "Controller"]
+
+ENGINES = ("multibody", "mujoco")
+STEPS_PER_BEAT = 24
+"""RK4 steps of the multibody engine per beat (``transient.STEPS_PER_BEAT``)."""
+LOOKAHEAD_L = 1.5
+"""Default line-of-sight lookahead, body lengths."""
+RADIUS_L = 0.5
+"""Default acceptance radius, body lengths."""
+KP = 1.0
+"""Proportional gain, 1/s: a heading error of 1 rad asks 1 rad/s."""
+KI = 0.1
+"""Integral gain, 1/s^2."""
+MAP_GRID = (5, 7)
+"""The command map ``diffgait simulate --follow`` builds when given none: speeds x heading rates."""
+MAP_FREQUENCIES = 3
+"""... over this many frequency levels of the gait family (``commandmap.candidate_table``)."""
+MIN_LEG = 1e-3
+"""m: a waypoint this close to the point before it is refused."""
+
+_ROUTE_KEYS = {"robot": "str", "lookahead_mm": "num", "waypoint": "list"}
+_WAYPOINT_KEYS = {"x_mm": "num", "y_mm": "num", "radius_mm": "num", "speed_m_s": "num"}
+_WORDS = {"num": "a finite number", "str": "a string", "list": "a list of [[waypoint]] tables"}
+
+
+def _ok(kind, v):
+    if kind == "num":
+        return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    return {"str": str, "list": list}[kind] is type(v)
+
+
+@dataclasses.dataclass(frozen=True)
+class Waypoint:
+    """A waypoint: ``x``, ``y`` m (user frame), acceptance ``radius`` m (None: ``RADIUS_L`` body
+    lengths), cruise ``speed`` m/s on the leg to it (None: the map's middle speed)."""
+
+    x: float
+    y: float
+    radius: float | None = None
+    speed: float | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class Route:
+    """A validated route: the robot, its waypoints (the start, the origin, is not among them) and
+    the lookahead (m; None: ``LOOKAHEAD_L`` body lengths)."""
+
+    preset: object
+    waypoints: tuple[Waypoint, ...]
+    lookahead: float | None = None
+    where: str = "route"
+
+
+def route_from_dict(doc: dict, where: str = "route", base: Path | None = None, *, preset=None) -> Route:
+    """A validated ``Route`` from a parsed TOML document (module doc); ``ValueError`` in one line
+    naming the key. ``preset``: the robot already resolved (skips ``robot``'s lookup)."""
+    from diffgait import robots
+
+    for key, value in doc.items():
+        if key not in _ROUTE_KEYS:
+            raise ValueError(f"{where}: unknown key {key!r}; known keys: {', '.join(_ROUTE_KEYS)}")
+        if not _ok(_ROUTE_KEYS[key], value):
+            raise ValueError(f"{where}: {key} = {value!r} must be {_WORDS[_ROUTE_KEYS[key]]}")
+    if "robot" not in doc and preset is None:
+        raise ValueError(f"{where}: robot is missing (a preset name or a robot file)")
+    raw = doc.get("waypoint", [])
+    if len(raw) < 1:
+        raise ValueError(f"{where}: a route with one point (the start, the origin, alone): give at least one "
+                         "[[waypoint]] with x_mm and y_mm")
+    lookahead = None
+    if "lookahead_mm" in doc:
+        lookahead = float(doc["lookahead_mm"]) * 1e-3
+        if not lookahead > 0:
+            raise ValueError(f"{where}: lookahead_mm = {doc['lookahead_mm']!r} must be > 0")
+    points, prev = [], (0.0, 0.0)
+    for i, w in enumerate(raw, 1):
+        if not isinstance(w, dict):
+            raise ValueError(f"{where}: waypoint {i} is not a table")
+        for key, value in w.items():
+            if key not in _WAYPOINT_KEYS:
+                raise ValueError(f"{where}: waypoint {i}: unknown key {key!r}; known: {', '.join(_WAYPOINT_KEYS)}")
+            if not _ok(_WAYPOINT_KEYS[key], value):
+                raise ValueError(f"{where}: waypoint {i}: {key} = {value!r} must be a finite number")
+        for key in ("x_mm", "y_mm"):
+            if key not in w:
+                raise ValueError(f"{where}: waypoint {i}: {key} is missing")
+        x, y = 1e-3 * float(w["x_mm"]), 1e-3 * float(w["y_mm"])
+        if math.hypot(x - prev[0], y - prev[1]) < MIN_LEG:
+            raise ValueError(f"{where}: waypoint {i} ({w['x_mm']:g}, {w['y_mm']:g}) mm is within {1e3 * MIN_LEG:g} mm "
+                             "of the point before it (the start is the origin): a leg needs a length")
+        radius = speed = None
+        if "radius_mm" in w:
+            radius = 1e-3 * float(w["radius_mm"])
+            if not radius > 0:
+                raise ValueError(f"{where}: waypoint {i}: radius_mm = {w['radius_mm']!r} must be > 0")
+        if "speed_m_s" in w:
+            speed = float(w["speed_m_s"])
+            if not speed > 0:
+                raise ValueError(f"{where}: waypoint {i}: speed_m_s = {w['speed_m_s']!r} must be > 0 (forward)")
+        points.append(Waypoint(x, y, radius, speed))
+        prev = (x, y)
+    if preset is None:
+        name = doc["robot"]
+        if name.lower().endswith(".toml") and base is not None and not Path(name).is_absolute():
+            name = str(base / name)
+        preset = robots.resolve(name)
+    if preset.chain is None or preset.chain.widths is None or preset.chain.heights is None:
+        raise ValueError(f"{where}: robot {preset.name!r} has no free-swimming serial body (kind "
+                         f"{preset.file_kind!r}): a route is followed by a head and links")
+    return Route(preset, tuple(points), lookahead, where)
+
+
+def load_route(path) -> Route:
+    """Read a route file (module doc); ``ValueError`` naming the bad key or waypoint."""
+    p = Path(path)
+    try:
+        doc = tomllib.loads(p.read_text(encoding="utf-8"))
+    except OSError as e:
+        raise ValueError(f"route {p}: {e.strerror or e}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"route {p}: not a text file (TOML expected)") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ValueError(f"route {p}: not valid TOML: {e}") from None
+    return route_from_dict(doc, f"route {p}", p.parent)
+
+
+# ----------------------------------------------------------------------------- guidance and control
+
+
+@dataclasses.dataclass(frozen=True)
+class Gains:
+    """The guidance's settings: ``lookahead`` m, ``kp`` 1/s, ``ki`` 1/s^2, and the command's
+    bound ``rate_limit`` rad/s (the map's sharpest turn)."""
+
+    lookahead: float
+    kp: float = KP
+    ki: float = KI
+    rate_limit: float = math.inf
+
+
+def _wrap(a):
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def los(start, end, position, lookahead):
+    """Line of sight on the leg ``start -> end`` (m, (2,) each) at ``position``: ``(chi_d, e,
+    along, length)``, the desired heading (rad), the cross-track distance (m, positive to the
+    leg's left), the distance along the leg from its start and its length (m)."""
+    d = np.asarray(end, float) - np.asarray(start, float)
+    length = float(np.hypot(*d))
+    t = d / length
+    r = np.asarray(position, float) - np.asarray(start, float)
+    along = float(t @ r)
+    e = float(t[0] * r[1] - t[1] * r[0])
+    return math.atan2(t[1], t[0]) + math.atan(-e / lookahead), e, along, length
+
+
+class Controller(NamedTuple):
+    """The guidance's state: the active waypoint's index and the heading error's integral (rad s)."""
+
+    leg: int = 0
+    integral: float = 0.0
+
+
+def guidance(points, radii, state: Controller, position, heading, dt, gains: Gains):
+    """One beat of the guidance (module doc, 2 and 3): ``(rate, state, reached)``, the heading
+    rate command (rad/s; beyond ``gains.rate_limit`` the integral holds, and the map clamps
+    the command, ``choose``), the next state, and the index of a
+    waypoint reached or given up this beat (None). ``points`` (W + 1, 2) m: the start, then the
+    waypoints; ``radii`` (W,) m; ``heading`` rad; ``dt`` the beat's duration, s. Past the last
+    waypoint the command holds the last leg's line."""
+    leg, integral = state
+    W = len(points) - 1
+    passed = None
+    if leg < W:
+        pos = np.asarray(position, float)
+        _, _, along, length = los(points[leg], points[leg + 1], pos, gains.lookahead)
+        if np.hypot(*(pos - points[leg + 1])) <= radii[leg] or along >= length:
+            passed = leg
+            leg += 1
+    k = min(leg, W - 1)
+    chi, _, _, _ = los(points[k], points[k + 1], position, gains.lookahead)
+    err = _wrap(chi - heading)
+    rate = gains.kp * err + gains.ki * (integral + err * dt)
+    if abs(rate) < gains.rate_limit:  # anti-windup: integrate only while the command is not saturated
+        integral += err * dt
+    return rate, Controller(leg, integral), passed
+
+
+def unicycle(points, radii, gains: Gains, speed, seconds, dt=0.05, lag=0.0):
+    """A kinematic unicycle (numpy) steered by ``guidance`` every ``dt`` s: the commanded heading
+    rate reached through a first-order lag ``lag`` s (0: at once), at a constant ``speed`` m/s,
+    from the origin heading +x. ``(times, xy (S, 2), heading (S,), reached (W,) s or nan)``:
+    the guidance law's own behaviour, with no fish in it (the tests' oracle)."""
+    n = int(round(seconds / dt))
+    pos, th, r_now = np.zeros(2), 0.0, 0.0
+    st = Controller()
+    reached = np.full(len(points) - 1, np.nan)
+    xy, hd = [pos.copy()], [th]
+    for k in range(n):
+        for w in range(len(points) - 1):
+            if np.isnan(reached[w]) and np.hypot(*(pos - points[w + 1])) <= radii[w]:
+                reached[w] = k * dt
+        r_cmd, st, _ = guidance(points, radii, st, pos, th, dt, gains)
+        r_cmd = max(-gains.rate_limit, min(gains.rate_limit, r_cmd))
+        a = 1.0 if lag == 0 else 1 - math.exp(-dt / lag)
+        r_now += a * (r_cmd - r_now)
+        th += r_now * dt
+        pos = pos + speed * dt * np.array([math.cos(th), math.sin(th)])
+        xy.append(pos.copy())
+        hd.append(th)
+    return dt * np.arange(n + 1), np.array(xy), np.array(hd), reached
+
+
+def cross_track(points, xy):
+    """The distance (m) of each point of ``xy`` (S, 2) from the polyline ``points`` (W + 1, 2)."""
+    p = np.asarray(xy, float)[:, None, :]
+    a, b = np.asarray(points[:-1], float)[None], np.asarray(points[1:], float)[None]
+    d = b - a
+    s = np.clip(np.sum((p - a) * d, -1) / np.sum(d * d, -1), 0, 1)
+    return np.min(np.linalg.norm(p - (a + s[..., None] * d), axis=-1), axis=1)
+
+
+# ----------------------------------------------------------------------------- the gait generator
+
+
+class GenState(NamedTuple):
+    """The generator (``commandmap.to_c_header``): phase ``psi`` rad and the blended drive: the
+    frequency ``f`` Hz, ``wm`` (J,) ``f mean``, ``wa``, ``wb`` (J, H) ``f A cos(phi)``, ``f A
+    sin(phi)`` (rad Hz)."""
+
+    psi: float
+    f: float
+    wm: np.ndarray
+    wa: np.ndarray
+    wb: np.ndarray
+
+
+def cell_drive(cmap, i, j) -> GenState:
+    """The generator's drive of cell (i, j) of the map, at phase 0."""
+    f, a, p = float(cmap.gait[i, j, 0]), np.asarray(cmap.amplitude[i, j]), np.asarray(cmap.phase[i, j])
+    return GenState(0.0, f, f * np.asarray(cmap.mean[i, j]), f * a * np.cos(p), f * a * np.sin(p))
+
+
+def generator(t, now: GenState, target: GenState, tau: float):
+    """The generator's joint angles, rates and accelerations (rad, rad/s, rad/s^2; (T, J) each)
+    at ``t`` (T,) s after a command that blends ``now`` toward ``target``'s drive with time
+    constant ``tau`` s (> 0), and its state at each ``t`` (``GenState`` with a leading T axis on
+    its arrays): the continuous-time form of the header's recurrences,
+    ``f = f_B + (f_A - f_B) a``, ``w = w_B + (w_A - w_B) a``, ``a = exp(-t / tau)``,
+    ``psi = psi_A + 2 pi (f_B t + (f_A - f_B) tau (1 - a))``, ``theta = (wm + sum_k wa_k sin(k
+    psi) + wb_k cos(k psi)) / f``, differentiated exactly."""
+    t = np.asarray(t, float)
+    a = np.exp(-t / tau)
+    da, dda = -a / tau, a / tau ** 2
+    df0 = now.f - target.f
+    f, f1, f2 = target.f + df0 * a, df0 * da, df0 * dda
+    psi = now.psi + 2 * np.pi * (target.f * t + df0 * tau * (1 - a))
+    p1, p2 = 2 * np.pi * f, 2 * np.pi * f1
+    H = now.wa.shape[-1]
+    k = np.arange(1, H + 1)
+    sin, cos = np.sin(k * psi[:, None]), np.cos(k * psi[:, None])  # (T, H)
+
+    def blend(x0, x1):
+        d = np.asarray(x0) - np.asarray(x1)
+        return (np.asarray(x1)[None] + d[None] * a.reshape((-1,) + (1,) * d.ndim),
+                d[None] * da.reshape((-1,) + (1,) * d.ndim), d[None] * dda.reshape((-1,) + (1,) * d.ndim))
+
+    wm, wm1, wm2 = blend(now.wm, target.wm)
+    wa, wa1, wa2 = blend(now.wa, target.wa)  # (T, J, H)
+    wb, wb1, wb2 = blend(now.wb, target.wb)
+    S, C = sin[:, None, :], cos[:, None, :]
+    kp1, kp2, kk = (k * p1[:, None])[:, None, :], (k * p2[:, None])[:, None, :], (k * p1[:, None])[:, None, :] ** 2
+    n0 = wm + np.sum(wa * S + wb * C, -1)
+    n1 = wm1 + np.sum(wa1 * S + wb1 * C, -1) + np.sum(kp1 * (wa * C - wb * S), -1)
+    n2 = (wm2 + np.sum(wa2 * S + wb2 * C, -1) + 2 * np.sum(kp1 * (wa1 * C - wb1 * S), -1)
+          + np.sum(kp2 * (wa * C - wb * S), -1) - np.sum(kk * (wa * S + wb * C), -1))
+    fc, f1c, f2c = f[:, None], f1[:, None], f2[:, None]
+    th = n0 / fc
+    th1 = (n1 - th * f1c) / fc
+    th2 = (n2 - 2 * th1 * f1c - th * f2c) / fc
+    return th, th1, th2, GenState(np.mod(psi, 2 * np.pi), f, wm, wa, wb)
+
+
+def _at(state: GenState, k: int) -> GenState:
+    return GenState(float(state.psi[k]), float(state.f[k]), state.wm[k], state.wa[k], state.wb[k])
+
+
+# ----------------------------------------------------------------------------- commands
+
+
+def choose(cmap, speed, rate):
+    """The cell for a beat's command (module doc, 3): the cruise ``speed`` m/s lowered or raised
+    to what the map reaches at the heading rate ``rate`` rad/s (its column's ``speed_range``), then
+    ``commandmap.lookup``. ``(i, j), clamped, message``: clamped when the heading rate lies outside
+    the map, the speed outside every column's reach, or the cell is not reachable."""
+    from diffgait import commandmap
+
+    j, _ = commandmap._nearest(cmap.heading_rates, cmap.tolerance[1], float(rate))
+    lo, hi = cmap.speed_range[j]
+    u = float(speed)
+    if np.isfinite(lo) and np.isfinite(hi):
+        u = min(max(u, float(lo)), float(hi))
+    look = commandmap.lookup(cmap, u, rate)
+    return look.index, look.clamped, look.message
+
+
+# ----------------------------------------------------------------------------- engines
+
+
+class _Multibody:
+    """The free-swimming multibody model, one beat at a time (``multibody.transient`` from the
+    last beat's state; every beat the same shape, so compiled once)."""
+
+    def __init__(self, preset):
+        from diffgait import multibody
+
+        self.mb = multibody
+        self.body = multibody.preset_body(preset)
+        self.fluid = multibody.preset_fluid(preset)
+        self.state = None
+
+    def beat(self, period, now, target, tau):
+        dt = period / STEPS_PER_BEAT
+        t = 0.5 * dt * np.arange(2 * STEPS_PER_BEAT + 3)  # one step past the beat: its state starts the next
+        q, qd, qdd, gen = generator(t, now, target, tau)
+        tr = self.mb.transient(self.body, q, qd, qdd, dt, fluid=self.fluid, initial=self.state)
+        S = STEPS_PER_BEAT
+        self.state = self.mb.State(*(np.asarray(x)[S] for x in tr.states))
+        com, heading = np.asarray(tr.com), np.asarray(tr.states.heading)
+        return dt * np.arange(S + 1), com[:S + 1], heading[:S + 1], q[0:2 * S + 1:2], _at(gen, 2 * S)
+
+
+class _Mujoco:
+    """MuJoCo's position servos following the generator, one ``MjData`` kept between beats
+    (``mujoco_sim``'s model and added-mass forces, as ``mujoco_sim.play_table``)."""
+
+    def __init__(self, preset, **model):
+        from diffgait import multibody, mujoco_sim as ms
+
+        self.mujoco = mujoco = ms.check_available()
+        body = multibody.preset_body(preset)
+        lengths, widths, heights, _ = ms._geometry(body)
+        self.J = lengths.size - 1
+        model.setdefault("torque_limit", preset.torque_limit)
+        self.dt = min(ms.MAX_TIMESTEP, 1 / (50 * float(model.get("servo_hz", ms.SERVO_HZ))))
+        self.m = ms._load(mujoco, ms.mjcf(body, timestep=self.dt, **model))
+        self.d = mujoco.MjData(self.m)
+        self.seg = [mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, "head")]
+        self.seg += [mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, f"link{i}") for i in range(1, self.J + 1)]
+        self.share = ms._geometry(body)[3] / float(body.mass)
+        complete = model.get("added_mass", "complete") == "complete"
+        am = ms._added(lengths, widths, heights, float(model.get("density", ms.DENSITY)))[0] if complete else None
+        self.push = ms._AddedMassForces(lengths, am, self.seg, self.dt) if complete else None
+        mujoco.mj_forward(self.m, self.d)
+
+    def beat(self, period, now, target, tau):
+        mujoco, m, d = self.mujoco, self.m, self.d
+        n = max(1, int(round(period / self.dt)))
+        t = self.dt * np.arange(n + 1)
+        q, _, _, gen = generator(t, now, target, tau)
+        com, heading = np.empty((n + 1, 2)), np.empty(n + 1)
+        for k in range(n + 1):
+            com[k] = self.share @ d.xipos[self.seg, :2]
+            heading[k] = d.qpos[2]
+            if k == n:
+                break
+            d.ctrl[:] = q[k]
+            if self.push is not None:
+                self.push(d.qpos.copy(), d.qvel.copy(), d.xfrc_applied)
+            mujoco.mj_step(m, d)
+        if not (np.all(np.isfinite(com)) and np.all(np.isfinite(d.qpos))):
+            raise ValueError("the MuJoCo state became non-finite; lower the timestep or the servo gains")
+        return t, com, heading, q, _at(gen, n)
+
+
+# ----------------------------------------------------------------------------- the loop
+
+
+@dataclasses.dataclass(frozen=True)
+class Followed:
+    """A closed-loop run (module doc). ``points`` (W + 1, 2) m: the start and the waypoints;
+    ``radii`` (W,) m; ``reached`` (W,) s (nan: never within the radius); ``miss`` (W,) m, the
+    closest approach; ``cross_track_rms`` m; the path at every step: ``times`` (S,) s, ``x``,
+    ``y`` m, ``heading`` rad (user frame); per beat: ``beat_times`` (B + 1,) s, ``beat_xy`` (B + 1,
+    2) m, ``beat_heading`` (B + 1,) rad (the beat-mean heading), ``commands`` (B, 2) (m/s,
+    rad/s, as asked), ``cells`` (B, 2); ``clamped`` beats whose command was clamped and the first
+    ``message`` saying so; ``lookahead`` m, ``body_length`` m."""
+
+    engine: str
+    points: np.ndarray
+    radii: np.ndarray
+    reached: np.ndarray
+    miss: np.ndarray
+    cross_track_rms: float
+    times: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    heading: np.ndarray
+    beat_times: np.ndarray
+    beat_xy: np.ndarray
+    beat_heading: np.ndarray
+    commands: np.ndarray
+    cells: np.ndarray
+    clamped: int
+    message: str
+    lookahead: float
+    body_length: float
+    tau: float
+
+
+def body_length(preset) -> float:
+    """The robot's length, m (the multibody body's segments)."""
+    from diffgait import multibody
+
+    return float(np.sum(np.asarray(multibody.preset_body(preset).lengths)))
+
+
+def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: float | None = None, gains: Gains | None = None,
+           tau: float | None = None, **mujoco_options) -> Followed:
+    """Follow ``route`` in ``engine`` with the command map ``cmap`` (the route's robot's), for at
+    most ``seconds`` s (default: ten times the route's length at the slowest cruise speed, plus
+    10 s: an engine may swim slower than the map's model says); the run stops once the last waypoint is reached or given up. ``tau``: the blend time
+    (default ``commandmap.blend_time``). ``ValueError`` for an unknown engine, a map of another
+    robot, or a bad ``seconds``."""
+    from diffgait import commandmap
+
+    if engine not in ENGINES:
+        raise ValueError(f"engine {engine!r} is not one of {', '.join(ENGINES)}")
+    preset = route.preset
+    if cmap.robot != preset.name or len(cmap.joints) != len(preset.chain.link_lengths):
+        raise ValueError(f"the command map is of robot {cmap.robot!r} ({len(cmap.joints)} joints), the route's is "
+                         f"{preset.name!r}")
+    if cmap.model != "multibody":
+        raise ValueError(f"the command map of {cmap.robot!r} is over speed only (model {cmap.model!r}): a route needs "
+                         "turning commands")
+    L = body_length(preset)
+    points = np.concatenate([np.zeros((1, 2)), np.array([[w.x, w.y] for w in route.waypoints])])
+    radii = np.array([RADIUS_L * L if w.radius is None else w.radius for w in route.waypoints])
+    middle = float(cmap.speeds[len(cmap.speeds) // 2])
+    cruise = [middle if w.speed is None else w.speed for w in route.waypoints]
+    if seconds is None:
+        length = float(np.sum(np.hypot(*np.diff(points, axis=0).T)))
+        seconds = 10 * length / max(min(cruise), 1e-3) + 10
+    if not (math.isfinite(float(seconds)) and 0 < float(seconds) <= 3600):
+        raise ValueError(f"seconds = {seconds:g} must lie in (0, 3600] s")
+    tau = commandmap.blend_time(cmap) if tau is None else float(tau)
+    lookahead = LOOKAHEAD_L * L if route.lookahead is None else route.lookahead
+    if gains is None:
+        gains = Gains(lookahead)
+    gains = dataclasses.replace(gains, rate_limit=float(np.max(np.abs(cmap.heading_rates))))
+    sim = _Multibody(preset) if engine == "multibody" else _Mujoco(preset, **mujoco_options)
+
+    (i0, j0), _, _ = choose(cmap, cruise[0], 0.0)
+    now = cell_drive(cmap, i0, j0)
+    now = now._replace(wm=0 * now.wm, wa=0 * now.wa, wb=0 * now.wb)  # from rest: the drive blends in from zero
+    ctrl = Controller()
+    t0, com0, head0 = 0.0, None, None
+    times, coms, heads = [], [], []
+    beat_t, beat_xy, beat_h, commands, cells = [0.0], [np.zeros(2)], [0.0], [], []
+    clamped, message = 0, ""
+    W = len(route.waypoints)
+    while t0 < seconds - 1e-9 and ctrl.leg < W:
+        period = min(1.0 / now.f, seconds - t0)
+        if beat_t[-1] > 0:  # after the first beat (the robot still at rest before it)
+            rate, ctrl, _ = guidance(points, radii, ctrl, beat_xy[-1], beat_h[-1], period, gains)
+            if ctrl.leg >= W:
+                break
+            speed = cruise[ctrl.leg]
+        else:
+            rate, speed = 0.0, cruise[0]
+        (i, j), was_clamped, msg = choose(cmap, speed, rate)
+        if was_clamped:
+            clamped += 1
+            message = message or msg
+        commands.append((speed, rate))
+        cells.append((i, j))
+        target = cell_drive(cmap, i, j)
+        t, com, heading, _, now = sim.beat(period, now, target, tau)
+        if com0 is None:
+            com0, head0 = com[0].copy(), float(heading[0])
+        xy = -(com - com0)  # the engines' body swims toward its -x: half a turn about the start
+        h = np.unwrap(np.concatenate([[head0], heading]))[1:] - head0
+        if heads:
+            h += 2 * np.pi * np.round((heads[-1][-1] - h[0]) / (2 * np.pi))
+        keep = slice(0, -1)
+        times.append(t0 + t[keep])
+        coms.append(xy[keep])
+        heads.append(h[keep])
+        t0 += float(t[-1])
+        beat_t.append(t0)
+        beat_xy.append(xy[-1])
+        beat_h.append(float(np.mean(h)))
+    times.append(np.array([t0]))
+    coms.append(beat_xy[-1][None])
+    heads.append(np.array([heads[-1][-1] if heads else 0.0]))
+    T, XY, H = np.concatenate(times), np.concatenate(coms), np.concatenate(heads)
+    dist = np.hypot(XY[:, None, 0] - points[None, 1:, 0], XY[:, None, 1] - points[None, 1:, 1])  # (S, W)
+    miss = dist.min(axis=0)
+    reached = np.array([T[np.argmax(dist[:, w] <= radii[w])] if np.any(dist[:, w] <= radii[w]) else np.nan
+                        for w in range(W)])
+    bxy = np.array(beat_xy)
+    rms = float(np.sqrt(np.mean(cross_track(points, bxy) ** 2)))
+    return Followed(engine, points, radii, reached, miss, rms, T, XY[:, 0], XY[:, 1], H, np.array(beat_t), bxy,
+                    np.array(beat_h), np.array(commands).reshape(-1, 2), np.array(cells).reshape(-1, 2), clamped,
+                    message, lookahead, L, tau)
+
+
+# ----------------------------------------------------------------------------- a map from its JSON
+
+
+def map_from_json(doc: dict, speed_limit: float, where: str = "map"):
+    """A ``commandmap.CommandMap`` from the document ``commandmap.to_json`` writes (enough of it to
+    follow a route: the grid, the cells' gaits and drives, the reachable boundary), with the
+    robot's ``speed_limit`` (rad/s; the document has it only with a blend); ``ValueError`` in
+    one line for a document that is not one."""
+    from diffgait import commandmap
+
+    try:
+        speeds = np.asarray(doc["speeds_m_s"], float)
+        rates = np.asarray(doc["heading_rates_rad_s"], float)
+        N, M = len(speeds), len(rates)
+        cells = sorted(doc["cells"], key=lambda c: (c["speed_index"], c["turn_index"]))
+        if len(cells) != N * M:
+            raise ValueError(f"{where}: {len(cells)} cells for a {N} x {M} grid")
+        J = len(doc["joints"])
+
+        def grid(fn):
+            return np.array([fn(c) for c in cells], float).reshape(N, M, *np.shape(fn(cells[0])))
+
+        gait = grid(lambda c: [c["frequency_hz"], c["envelope_scale"], c["m"], math.radians(c["bias_deg"])])
+        mean = grid(lambda c: [math.radians(q["mean_deg"]) for q in c["joints"]])
+        amp = grid(lambda c: [np.radians(q["amplitude_deg"]) for q in c["joints"]])
+        ph = grid(lambda c: [np.radians(q["phase_deg"]) for q in c["joints"]])
+        rng = np.array([[np.nan if b["speed_min_m_s"] is None else b["speed_min_m_s"],
+                         np.nan if b["speed_max_m_s"] is None else b["speed_max_m_s"]] for b in doc["boundary"]], float)
+        cmap = commandmap.CommandMap(
+            robot=doc["robot"], source=doc.get("robot_file") or "built-in", model=doc["model"],
+            joints=tuple(doc["joints"]), limits=np.radians(np.asarray(doc["limit_deg"], float)),
+            speed_limit=float(speed_limit), wavelength=float(cells[0]["wavelength_mm"]) * 1e-3, backward=False,
+            speeds=speeds, heading_rates=rates,
+            tolerance=(float(doc["tolerance"]["speed_m_s"]), float(doc["tolerance"]["heading_rate_rad_s"])),
+            reachable=np.asarray(doc["reachable"], bool).reshape(N, M),
+            plays=grid(lambda c: c["plays_cell"]).astype(int),
+            choice=np.unique(np.concatenate([gait.reshape(N * M, -1), amp.reshape(N * M, -1), mean.reshape(N * M, -1)],
+                                            axis=1), axis=0, return_inverse=True)[1].reshape(N, M), gait=gait,
+            power=grid(lambda c: c["power_w"]), speed=grid(lambda c: c["speed_m_s"]),
+            heading_rate=grid(lambda c: c["heading_rate_rad_s"]), margin=grid(lambda c: c["servo_margin"]),
+            mean=mean, amplitude=amp, phase=ph, speed_range=rng, candidates=int(doc["candidates"]),
+            kept=int(doc["kept"]), note=doc.get("note", ""))
+    except (KeyError, TypeError, IndexError) as e:
+        raise ValueError(f"{where}: not a command map written by 'diffgait command-map' (missing or bad {e})") from None
+    if mean.shape != (N, M, J) or amp.shape[:3] != (N, M, J):
+        raise ValueError(f"{where}: the cells' joint drives do not match its {J} joints")
+    return cmap

@@ -1,0 +1,200 @@
+"""Closed loop in simulation (``diffgait.follow``): the guidance law on a kinematic unicycle
+against its closed-form decay, the generator against the header's recurrences replayed in
+numpy, a route followed in the multibody model (and its mirror), MuJoCo's closed loop, and bad
+input."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from diffgait import commandmap, follow, robots
+from diffgait.cli import main
+
+P = robots.resolve("carangiform4", None)
+
+
+def _toy_map(rates=(-0.1, 0.0, 0.1)):
+    """A 2 x 3 command map of carangiform4 built by hand: a 2 Hz travelling wave (one harmonic
+    per joint of three), the turn columns a mean bend of the joints (no model in it)."""
+    J, H = 4, 3
+    N, M = 2, len(rates)
+    amp = np.zeros((N, M, J, H))
+    amp[..., 0] = np.array([0.1, 0.15, 0.2, 0.25])
+    for i in range(N):
+        amp[i] *= 0.7 + 0.3 * i
+    phase = np.zeros((N, M, J, H))
+    phase[..., 0] = -np.arange(J) * 0.8
+    mean = np.zeros((N, M, J))
+    for j, r in enumerate(rates):
+        mean[:, j] = -0.5 * r  # a positive bend turns clockwise (commandmap's doc)
+    gait = np.zeros((N, M, 4))
+    gait[..., 0] = np.array([1.5, 2.0])[:, None]
+    gait[..., 1] = 1.0
+    gait[..., 2] = 1.0
+    speeds = np.array([0.1, 0.2])
+    return commandmap.CommandMap(
+        robot=P.name, source=P.source, model="multibody", joints=("j1", "j2", "j3", "j4"),
+        limits=np.full(J, 1.0), speed_limit=float(P.speed_limit), wavelength=float(P.wavelength), backward=False,
+        speeds=speeds, heading_rates=np.asarray(rates, float), tolerance=(0.05, 0.05), reachable=np.ones((N, M), bool),
+        plays=np.stack(np.meshgrid(np.arange(N), np.arange(M), indexing="ij"), -1), choice=np.zeros((N, M), int),
+        gait=gait, power=np.ones((N, M)), speed=np.broadcast_to(speeds[:, None], (N, M)).copy(),
+        heading_rate=np.broadcast_to(np.asarray(rates, float), (N, M)).copy(), margin=np.full((N, M), 0.5),
+        mean=mean, amplitude=amp, phase=phase, speed_range=np.tile([0.1, 0.2], (M, 1)), candidates=N * M, kept=N * M)
+
+
+def test_los_is_the_closed_form_geometry():
+    chi, e, along, length = follow.los([0.0, 0.0], [2.0, 0.0], [0.5, 0.3], 0.6)
+    assert length == pytest.approx(2.0) and along == pytest.approx(0.5) and e == pytest.approx(0.3)
+    assert chi == pytest.approx(math.atan(-0.3 / 0.6))  # left of the leg: steer right, back onto it
+    chi, e, _, _ = follow.los([1.0, 1.0], [1.0, 3.0], [1.2, 2.0], 0.4)  # a leg toward +y, the point to its right
+    assert e == pytest.approx(-0.2) and chi == pytest.approx(math.pi / 2 + math.atan(0.2 / 0.4))
+
+
+def test_the_guidance_brings_a_unicycle_onto_the_leg_at_the_rate_los_predicts():
+    """With the heading following the command closely (a high gain, no lag) the cross-track error
+    of a unicycle obeys de/dt = -U sin(atan(e / Delta)): e decays as exp(-U t / Delta) while small."""
+    U, delta, e0 = 0.2, 0.5, 0.02
+    gains = follow.Gains(delta, kp=40.0, ki=0.0)
+    points = np.array([[0.0, e0], [20.0, e0]])  # the leg runs e0 to the left of the start
+    t, xy, _, _ = follow.unicycle(points, np.array([0.1]), gains, U, 4.0, dt=0.002)
+    e = xy[:, 1] - e0
+    sel = (t > 0.5) & (t < 3.5)
+    rate = -np.polyfit(t[sel], np.log(-e[sel]), 1)[0]
+    assert rate == pytest.approx(U / delta, rel=0.03)
+
+
+def test_the_guidance_takes_a_lagging_unicycle_through_every_waypoint_and_its_mirror_the_mirror_way():
+    L = 0.4
+    points = np.array([[0, 0], [3 * L, 0], [3 * L, 2 * L], [0, 2 * L]])
+    radii = np.full(3, 0.5 * L)
+    gains = follow.Gains(1.5 * L, rate_limit=1.0)
+    t, xy, hd, reached = follow.unicycle(points, radii, gains, 0.25, 40.0, lag=0.7)
+    assert np.all(np.isfinite(reached)) and np.all(np.diff(reached) > 0)
+    d = np.hypot(xy[:, None, 0] - points[None, 1:, 0], xy[:, None, 1] - points[None, 1:, 1])
+    assert np.all(d.min(axis=0) < radii)
+    mirror = points * [1, -1]
+    _, xy_m, hd_m, reached_m = follow.unicycle(mirror, radii, gains, 0.25, 40.0, lag=0.7)
+    np.testing.assert_allclose(xy_m, xy * [1, -1], atol=1e-9)
+    np.testing.assert_allclose(reached_m, reached)
+    assert follow.cross_track(points, xy[t < reached[0]]).max() < 0.02 * L  # the first leg is straight ahead
+
+
+def test_the_generator_is_the_headers_recurrences_as_the_tick_shrinks():
+    cm = _toy_map()
+    a, b = follow.cell_drive(cm, 0, 0)._replace(psi=0.7), follow.cell_drive(cm, 1, 2)
+    tau, T = 0.4, 1.2
+    t_fine = np.linspace(0, T, 4001)
+    th, th1, th2, state = follow.generator(t_fine, a, b, tau)
+    h = t_fine[1] - t_fine[0]
+    np.testing.assert_allclose(np.gradient(th, h, axis=0)[2:-2], th1[2:-2], atol=2e-5 * np.abs(th1).max())
+    np.testing.assert_allclose(np.gradient(th1, h, axis=0)[2:-2], th2[2:-2], atol=2e-4 * np.abs(th2).max())
+    errs = []
+    for dt in (1e-3, 5e-4):  # the header's tick, replayed in numpy (tests/test_commandmap.py's _replay)
+        now = np.concatenate([[a.f], a.wm, a.wa.ravel(), a.wb.ravel()])
+        tg = np.concatenate([[b.f], b.wm, b.wa.ravel(), b.wb.ravel()])
+        J, H = a.wa.shape
+        k = np.arange(1, H + 1)
+        psi, out, alpha = a.psi, [], 1 - math.exp(-dt / tau)
+        n = int(round(T / dt))
+        for _ in range(n + 1):
+            fm, fa, fb = now[1:1 + J], now[1 + J:1 + J + J * H].reshape(J, H), now[1 + J + J * H:].reshape(J, H)
+            out.append((fm + np.sum(fa * np.sin(k * psi) + fb * np.cos(k * psi), axis=1)) / now[0])
+            psi += 2 * np.pi * now[0] * dt
+            now = now + alpha * (tg - now)
+        cont = follow.generator(dt * np.arange(n + 1), a, b, tau)[0]
+        errs.append(np.abs(np.array(out) - cont).max())
+    assert errs[0] < 2e-3 and errs[1] == pytest.approx(errs[0] / 2, rel=0.1)  # first order in the tick
+    assert state.f[-1] == pytest.approx(b.f + (a.f - b.f) * math.exp(-T / tau))
+
+
+def test_a_command_outside_the_map_is_clamped_with_its_reason():
+    cm = _toy_map()
+    (i, j), clamped, msg = follow.choose(cm, 0.15, 0.0)
+    assert not clamped and msg == "" and j == 1
+    (i, j), clamped, msg = follow.choose(cm, 0.15, 2.0)
+    assert clamped and j == 2 and "heading rate 2 rad/s is outside the map" in msg
+    (i, j), clamped, msg = follow.choose(cm, 5.0, 0.0)  # a cruise speed beyond the map: lowered to its reach
+    assert i == 1 and not clamped
+
+
+def test_a_map_read_back_from_its_json_is_the_map():
+    cm = _toy_map()
+    back = follow.map_from_json(json.loads(json.dumps(commandmap.to_json(cm))), cm.speed_limit)
+    for name in ("speeds", "heading_rates", "gait", "mean", "amplitude", "phase", "speed_range", "reachable", "plays"):
+        np.testing.assert_allclose(getattr(back, name), getattr(cm, name), atol=1e-12, err_msg=name)
+    assert back.tolerance == pytest.approx(cm.tolerance)
+
+
+def _route_file(tmp_path, text, name="route.toml"):
+    p = tmp_path / name
+    p.write_text(text, encoding="utf-8")
+    return p
+
+
+@pytest.mark.parametrize("text, message", [
+    ('robot = "carangiform4"\n', "a route with one point"),
+    ('robot = "carangiform4"\ncolour = 1\n[[waypoint]]\nx_mm = 100\ny_mm = 0\n', "unknown key 'colour'"),
+    ('robot = "carangiform4"\n[[waypoint]]\nx_mm = 100\nz_mm = 0\ny_mm = 0\n', "waypoint 1: unknown key 'z_mm'"),
+    ('robot = "carangiform4"\n[[waypoint]]\nx_mm = 0.5\ny_mm = 0\n', "within 1 mm of the point before it"),
+    ('robot = "carangiform4"\n[[waypoint]]\nx_mm = 100\ny_mm = 0\nradius_mm = -1\n', "radius_mm = -1 must be > 0"),
+    ('robot = "knifefish8"\n[[waypoint]]\nx_mm = 100\ny_mm = 0\n', "no free-swimming serial body"),
+])
+def test_bad_routes_are_one_line_and_exit_2(tmp_path, capsys, text, message):
+    route = _route_file(tmp_path, text)
+    assert main(["simulate", "--follow", str(route), "--engine", "multibody"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_a_command_clamped_is_said_once_per_run(tmp_path, capsys):
+    """A route that needs a turn far sharper than the map's (0.1 rad/s): every beat's command is
+    clamped, the count says so, the warning is one line."""
+    (tmp_path / "map.json").write_text(json.dumps(commandmap.to_json(_toy_map())), encoding="utf-8")
+    route = _route_file(tmp_path, 'robot = "carangiform4"\n[[waypoint]]\nx_mm = 0\ny_mm = 800\n')
+    assert main(["simulate", "--follow", str(route), "--engine", "multibody", "--map", str(tmp_path / "map.json"),
+                 "--seconds", "3", "--json"]) == 0
+    out, err = capsys.readouterr()
+    doc = json.loads(out)
+    assert doc["clamped"] >= 2 and doc["clamped"] == doc["beats"] - 1  # all but the first (straight) beat
+    said = [line for line in err.splitlines() if "outside the map" in line]
+    assert len(said) == 1 and f"{doc['clamped']} beat(s)" in said[0]
+    assert doc["waypoints"][0]["reached_s"] is None and doc["waypoints"][0]["miss_mm"] > 500
+
+
+# ----------------------------------------------------------------------------- end to end (slow)
+
+LEVELS = dict(scales=(0.75, 1.0), m_levels=(0.5, 1.0, 2.0), bias_deg=(-10.0, 0.0, 10.0))
+
+
+@pytest.fixture(scope="module")
+def cmap():
+    return commandmap.command_map(P, 3, 5, table=commandmap.candidate_table(P, frequencies=3, **LEVELS))
+
+
+def _route(sign):
+    L = follow.body_length(P)
+    return follow.route_from_dict({"robot": "carangiform4", "waypoint": [
+        {"x_mm": 3e3 * L, "y_mm": 0.0}, {"x_mm": 3e3 * L, "y_mm": sign * 2e3 * L}]}), L
+
+
+@pytest.mark.slow
+def test_carangiform4_follows_a_turn_in_the_multibody_model_and_the_mirror_route_the_mirror_way(cmap):
+    route, L = _route(1)
+    run = follow.follow_route(route, cmap, "multibody")
+    assert np.all(np.isfinite(run.reached)) and np.all(run.miss < run.radii) and run.reached[0] < run.reached[1]
+    assert run.cross_track_rms < L
+    mirror = follow.follow_route(_route(-1)[0], cmap, "multibody")
+    assert np.all(np.isfinite(mirror.reached)) and np.all(mirror.miss < mirror.radii)
+    n = min(len(run.beat_xy), len(mirror.beat_xy))
+    np.testing.assert_allclose(mirror.beat_xy[:n] * [1, -1], run.beat_xy[:n], atol=0.1 * L)
+    np.testing.assert_allclose(mirror.reached, run.reached, atol=1.5)
+
+
+@pytest.mark.slow
+def test_carangiform4_follows_the_turn_in_mujoco(cmap):
+    route, L = _route(1)
+    run = follow.follow_route(route, cmap, "mujoco")
+    assert np.all(np.isfinite(run.reached)) and np.all(run.miss < run.radii)
+    assert run.cross_track_rms < L
