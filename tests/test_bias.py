@@ -279,3 +279,20 @@ def test_turn_left_means_a_positive_yaw_moment_on_a_fin():
         req = {r["what"]: r for r in got["requirements"]}
         assert req[f"yaw moment to the {turn}"]["met"] is met
     assert got["yaw_moment_N_m"] > 1e-4
+
+
+@pytest.mark.slow
+def test_the_turning_figure_experiment_quick(tmp_path):
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "experiments" / "turning_figure.py"
+    spec = importlib.util.spec_from_file_location("turning_figure", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.main(["--quick", "--out", str(tmp_path), "--figure", str(tmp_path / "turning.png")])
+    doc = json.loads((tmp_path / "turning.json").read_text())["chain"]
+    assert doc["bias +5 deg"]["heading_rate_rad_s"] < 0 < doc["bias -5 deg"]["heading_rate_rad_s"]  # the rudder
+    assert doc["m = 1.5"]["heading_rate_rad_s"] < 0 < doc["m = 1/1.5"]["heading_rate_rad_s"]
+    assert (tmp_path / "turning.png").stat().st_size > 10_000
