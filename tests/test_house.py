@@ -123,6 +123,7 @@ DEFAULT_RUNS = {
     "fit": ["lamprey"],
     "robot": ["check", "knifefish8"],
     "schedule": ["plan.toml"],
+    "plan": ["task.toml", "--steps", "2", "--starts", "1"],
     "simulate": ["--preset", "carangiform4", "--seconds", "12"],
     "calibrate": ["--template", "--preset", "carangiform4"],
     "suggest": ["--preset", "knifefish8", "--n", "3"],
@@ -156,6 +157,7 @@ def test_a_default_run_from_outside_the_repository(command, tmp_path):
     env = dict(os.environ)  # the run's shared compilation cache (conftest)
     (tmp_path / "plan.toml").write_text('robot = "manta"\n[[segment]]\nduration_s = 4\n[[segment]]\nduration_s = 3\n'
                                         'backward = true\n')
+    (tmp_path / "task.toml").write_text('robot = "carangiform4"\nsegments = 1\n[[waypoint]]\nx_mm = 100\ny_mm = 0\n')
     r = subprocess.run([sys.executable, "-m", "diffgait", command, *DEFAULT_RUNS[command]], cwd=tmp_path, env=env,
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr

@@ -29,13 +29,13 @@ if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # a plain pro
 
 import argparse  # noqa: E402
 
-from diffgait.cli import (animate, calibrate, command_map, evaluate, export, fit, gait, optimize, robot, schedule,  # noqa: E402
-                          simulate, suggest, sweep)
+from diffgait.cli import (animate, calibrate, command_map, evaluate, export, fit, gait, optimize, plan, robot,  # noqa: E402
+                          schedule, simulate, suggest, sweep)
 from diffgait.cli._common import UsageError  # noqa: E402
 
 __all__ = ["main", "build_parser", "UsageError", "COMMANDS"]
 
-COMMANDS = (gait, animate, export, evaluate, simulate, optimize, sweep, fit, schedule, robot, calibrate, suggest,
+COMMANDS = (gait, animate, export, evaluate, simulate, optimize, sweep, fit, schedule, plan, robot, calibrate, suggest,
             command_map)
 
 

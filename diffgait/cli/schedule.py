@@ -8,7 +8,7 @@ import sys
 from diffgait.cli import _common
 from diffgait.cli.animate import add_animate_option, check_distinct
 
-__all__ = ["register", "run"]
+__all__ = ["register", "run", "servo_text"]
 
 
 def register(sub) -> None:
@@ -29,10 +29,26 @@ def register(sub) -> None:
     p.set_defaults(run=run)
 
 
+def servo_text(plan, table, fmt: str, name: str, center_deg: float = 90.0, resolution_deg: float = 1.0) -> str:
+    """A played plan's servo table (``schedule.play``) in ``fmt`` (csv, json or c-header), with
+    the plan's segments as metadata; ``name`` is the plan's file as the user gave it."""
+    from diffgait import chain, export
+
+    preset = plan.preset
+    servo = export.servo_table(table.joints, table.time_s, table.angles, table.speeds,
+                               chain.preset_joint_limits(preset), preset.speed_limit, rate=plan.rate,
+                               center_deg=center_deg, resolution_deg=resolution_deg, limit_mode="error")
+    meta = {"preset": preset.name, "plan": name, "duration_s": plan.duration, "transition_s": plan.transition,
+            "segments": [{"name": s.name, "duration_s": s.duration, **dict(s.gait)} for s in plan.segments]}
+    if fmt == "c-header":
+        meta = {k: v for k, v in meta.items() if not isinstance(v, list)}
+    return export.render(servo, fmt, meta, loop=False)
+
+
 def run(args) -> int:
     import numpy as np
 
-    from diffgait import chain, export, plot, schedule
+    from diffgait import chain, plot, schedule
 
     if args.figure:
         plot.check_figure_path(args.figure, "--figure")
@@ -45,16 +61,9 @@ def run(args) -> int:
     plan = schedule.load_plan(args.plan)
     table = schedule.play(plan, angle=args.angle)
     preset = plan.preset
-    servo = export.servo_table(table.joints, table.time_s, table.angles, table.speeds,
-                               chain.preset_joint_limits(preset), preset.speed_limit, rate=plan.rate,
-                               center_deg=args.center_deg, resolution_deg=args.resolution_deg, limit_mode="error")
     out = args.out.lower() if args.out else ""
     fmt = args.format or ("json" if out.endswith(".json") else "c-header" if out.endswith(".h") else "csv")
-    meta = {"preset": preset.name, "plan": args.plan, "duration_s": plan.duration, "transition_s": plan.transition,
-            "segments": [{"name": s.name, "duration_s": s.duration, **dict(s.gait)} for s in plan.segments]}
-    if fmt == "c-header":
-        meta = {k: v for k, v in meta.items() if not isinstance(v, list)}
-    _common.emit(export.render(servo, fmt, meta, loop=False), args.out)
+    _common.emit(servo_text(plan, table, fmt, args.plan, args.center_deg, args.resolution_deg), args.out)
     if args.figure:
         plot.schedule_figure(table, plan, args.figure)
     if args.animate:

@@ -1,0 +1,141 @@
+"""diffgait.planner: the JAX servo table against the schedule's numpy closed form, gradients of the
+loss, a planned waypoint and the ``diffgait plan`` command (README: Planning a path)."""
+
+import json
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.test_util import check_grads
+
+from diffgait import planner, schedule, transient
+from diffgait.cli import main
+
+TASK = {"robot": "carangiform4", "segments": 2, "waypoint": [{"x_mm": 600, "y_mm": 100}]}  # 1.5 L ahead, a bit left
+VALUES = {"bias": np.array([0.05, -0.08]), "m": np.array([1.3, 0.8]), "frequency": np.array([1.2, 0.7]),
+          "envelope": np.array([0.9, 1.1]), "duration": np.array([2.5, 3.0])}
+
+
+@pytest.fixture(scope="module")
+def task():
+    return planner.task_from_dict(dict(TASK))
+
+
+def _values_of(plan):
+    g = [dict(s.gait) for s in plan.segments]
+    return {"bias": np.radians([x["bias_deg"] for x in g]), "m": np.array([x["m"] for x in g]),
+            "frequency": np.array([x["frequency_hz"] for x in g]),
+            "envelope": np.array([x["envelope_scale"] for x in g]),
+            "duration": np.array([s.duration for s in plan.segments])}
+
+
+def test_series_equals_the_schedule_s_numpy_series(task):
+    """The jnp FFT of the sampled gait against ``schedule.segment_series`` (numpy), per segment."""
+    plan = planner.to_plan(task, VALUES)
+    v = _values_of(plan)
+    f = jax.jit(lambda *a: planner.series(task.preset, *a))
+    for i, seg in enumerate(plan.segments):
+        _, ref = schedule.segment_series(task.preset, schedule.segment_params(task.preset, seg))
+        got = np.asarray(f(v["frequency"][i], v["m"][i], v["bias"][i], v["envelope"][i]))
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
+
+
+def test_joint_table_equals_transient_joint_table(task):
+    """Fixed parameters: the jnp closed form equals ``transient.joint_table`` (numpy) to 1e-9,
+    angles, rates and accelerations, over the ramps, the switch, the stop and the rests."""
+    plan = planner.to_plan(task, VALUES)
+    q, qd, qdd, dt = transient.joint_table(plan)
+    v = {k: jnp.asarray(x) for k, x in _values_of(plan).items()}
+    got = jax.jit(lambda v: planner.joint_table(task.preset, v, plan.transition, dt, q.shape[0]))(v)
+    for a, b in zip(got, (q, qd, qdd)):
+        np.testing.assert_allclose(np.asarray(a), b, rtol=0, atol=1e-9 * max(1.0, float(np.max(np.abs(b)))))
+    assert np.max(np.abs(q)) > 0.1  # a real gait was compared
+
+
+def _tiny(task):
+    """A short problem (one segment of at most 3.5 s) for the gradient checks."""
+    small = planner.task_from_dict({"robot": "carangiform4", "segments": 1, "max_segment_s": 3.5,
+                                    "waypoint": [{"x_mm": 150, "y_mm": 30, "heading_deg": 10}]})
+    space = planner.space_for(small)
+    raw = planner.raw_from(space, {"bias": 0.03, "m": 1.2, "frequency": 1.0, "envelope": 0.9, "duration": 3.0})
+    return small, space, raw
+
+
+@pytest.mark.slow
+def test_gradients_reach_every_parameter_and_match_finite_differences(task):
+    small, space, raw = _tiny(task)
+    f = jax.jit(lambda r: planner.loss(small.preset, space, r))
+    g = jax.jit(jax.grad(lambda r: planner.loss(small.preset, space, r)))(raw)
+    for name, leaf in zip(planner.RawPlan._fields, g):
+        assert np.all(np.isfinite(leaf)) and np.all(np.abs(leaf) > 0), name
+    check_grads(f, (raw,), order=1, modes=("rev",), eps=1e-5, atol=1e-5, rtol=1e-4)  # against central differences
+
+
+@pytest.mark.slow
+def test_planned_miss_falls_below_the_start_s(task):
+    res = planner.optimise(task, steps=15, starts=1, seed=0)
+    assert res.misses[0].miss < 0.5 * res.start_misses[0].miss
+    assert res.history[0, 0] > np.nanmin(res.history[0])
+    schedule.play(res.plan)  # within every servo limit (raises naming the segment otherwise)
+
+
+@pytest.mark.slow
+def test_written_plan_reads_back_and_simulate_reproduces_the_final_pose(tmp_path, capsys):
+    (tmp_path / "task.toml").write_text('robot = "carangiform4"\nsegments = 2\n[[waypoint]]\nx_mm = 600\n'
+                                        'y_mm = 100\n')
+    out = tmp_path / "out"
+    rc = main(["plan", str(tmp_path / "task.toml"), "--steps", "5", "--starts", "1", "--out", str(out), "--json"])
+    doc = json.loads(capsys.readouterr().out)
+    assert rc in (0, 1)
+    for name in ("plan.toml", "table.csv", "path.png"):
+        assert (out / name).stat().st_size > 0
+    plan = schedule.load_plan(out / "plan.toml")
+    assert [dict(s.gait) for s in plan.segments] == [{k: s[k] for k in ("frequency_hz", "m", "envelope_scale",
+                                                                         "bias_deg")} for s in doc["segments"]]
+    assert rc == (1 if doc["waypoints"][0]["miss_mm"] > 40 else 0)
+    assert "mujoco_waypoints" in doc and len(doc["mujoco_waypoints"]) == 1
+    assert main(["simulate", "--schedule", str(out / "plan.toml"), "--engine", "multibody", "--json"]) == 0
+    sim = json.loads(capsys.readouterr().out)
+    for key in ("x_mm", "y_mm", "heading_deg"):
+        assert math.isclose(sim["final_pose"][key], doc["final_pose"][key], abs_tol=1e-6), key
+    w = doc["waypoints"][0]
+    assert math.isclose(w["miss_mm"], math.hypot(w["closest_x_mm"] - 600, w["closest_y_mm"] - 100), rel_tol=1e-9)
+
+
+@pytest.mark.slow
+def test_a_waypoint_out_of_reach_says_so_and_still_writes(tmp_path, capsys):
+    (tmp_path / "task.toml").write_text('robot = "carangiform4"\nsegments = 1\nmax_segment_s = 4\n[[waypoint]]\n'
+                                        'x_mm = 0\ny_mm = 3000\n')
+    rc = main(["plan", str(tmp_path / "task.toml"), "--steps", "0", "--starts", "1", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 1 and len(err) == 1
+    assert "waypoint 1 (0, 3000) mm is out of reach" in err[0] and "closest approach" in err[0]
+    assert "written" in err[0] and (tmp_path / "o" / "plan.toml").exists()
+
+
+@pytest.mark.parametrize("text, words", [
+    ('robot = "carangiform4"\nsegments = 2\ncolour = 1\n[[waypoint]]\nx_mm = 1\ny_mm = 2\n', "unknown key 'colour'"),
+    ('robot = "carangiform4"\nsegments = 2\n', "no [[waypoint]]"),
+    ('robot = "carangiform4"\nsegments = 0\n[[waypoint]]\nx_mm = 1\ny_mm = 2\n', "segments = 0"),
+    ('robot = "carangiform4"\nsegments = 1\n[[waypoint]]\nx_mm = 1\nz_mm = 2\n', "unknown key 'z_mm'"),
+    ('robot = "carangiform4"\nsegments = 1\n[[waypoint]]\nx_mm = 1\n', "y_mm is missing"),
+    ('segments = 1\n[[waypoint]]\nx_mm = 1\ny_mm = 1\n', "robot is missing"),
+    ('robot = "carangiform4"\nsegments = 1\n[start]\nh = 1\n[[waypoint]]\nx_mm = 1\ny_mm = 1\n', "unknown key 'h'"),
+])
+def test_bad_task_is_one_line_exit_2(tmp_path, capsys, text, words):
+    (tmp_path / "t.toml").write_text(text)
+    assert main(["plan", str(tmp_path / "t.toml")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and words in err[0] and "Traceback" not in err[0], err
+
+
+def test_start_pose_maps_waypoints_into_the_run_frame():
+    """A waypoint one metre along the start's heading is straight ahead in the run frame."""
+    t = planner.task_from_dict({"robot": "carangiform4", "segments": 1,
+                                "start": {"x_mm": 100, "y_mm": 200, "heading_deg": 90},
+                                "waypoint": [{"x_mm": 100, "y_mm": 1200}]})
+    x, y = planner._to_run_frame(t, t.waypoints[0].x, t.waypoints[0].y)
+    assert math.isclose(x, 1.0) and abs(y) < 1e-12
+    assert np.allclose(planner._from_run_frame(t, x, y), (0.1, 1.2))
