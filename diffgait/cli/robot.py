@@ -75,7 +75,8 @@ def derived(preset) -> dict:
     table = export.preset_export(preset, params, limit_mode="clamp")
     lam = float(params.wavelength)
     doc = {"name": preset.name, "kind": preset.file_kind, "source": preset.source, "description": preset.description,
-           "mass_kg": preset.mass, "frequency_hz": float(params.frequency), "wavelength_mm": lam * 1e3}
+           "mass_kg": preset.mass, "frequency_hz": float(params.frequency), "wavelength_mm": lam * 1e3,
+           "bias_deg": None if preset.bias is None else np.degrees(np.asarray(preset.bias, dtype=float)).tolist()}
     if preset.ray_positions:
         x = np.asarray(preset.ray_positions)
         fe = np.abs(np.asarray(params.envelope(x), dtype=float))
@@ -156,5 +157,6 @@ def _table(doc: dict) -> str:
                      + ("" if "free_swimming" not in doc else
                         ", margins " + ", ".join(f"{v:.3g}" for v in doc["free_swimming"]["torque_margin_n_m"])))
     lines += [f"warning: {w}" for w in doc["warnings"]]
-    lines.append("within every limit" if doc["within_limits"] else "OVER A LIMIT (exit 1): lower the envelope or frequency")
+    lines.append("within every limit" if doc["within_limits"] else "OVER A LIMIT (exit 1): lower the envelope or frequency"
+                 + ("" if doc.get("bias_deg") is None else ", or the bias"))
     return "\n".join(lines) + "\n"
