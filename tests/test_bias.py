@@ -296,3 +296,21 @@ def test_the_turning_figure_experiment_quick(tmp_path):
     assert doc["bias +5 deg"]["heading_rate_rad_s"] < 0 < doc["bias -5 deg"]["heading_rate_rad_s"]  # the rudder
     assert doc["m = 1.5"]["heading_rate_rad_s"] < 0 < doc["m = 1/1.5"]["heading_rate_rad_s"]
     assert (tmp_path / "turning.png").stat().st_size > 10_000
+
+
+def test_the_servo_margins_count_the_offset_and_a_trials_row_past_the_limit_is_named():
+    from diffgait import calibrate, losses
+
+    b = np.linspace(-0.2, 0.3, 8)
+    p = FIN.gait_params(bias=b)
+    lim = losses.ServoLimits.from_preset(FIN)
+    margin = np.asarray(losses.constraint_margins(FIN.rays(), p, lim, samples=64)["angle"])
+    t = np.arange(64) / (64 * float(p.frequency))
+    theta = np.asarray(chain.preset_angles(t, FIN, FIN.gait_params())) + b  # the wave, then the offset (numpy)
+    np.testing.assert_allclose(margin, np.asarray(lim.angle) - np.max(np.abs(theta), axis=0), atol=1e-12)
+    data = trials.parse("trial,frequency_hz,wavelength_mm,bias_deg,speed_m_s\nt1,1,330,50,0.1\nt2,1,330,0,0.1\n",
+                        "plan.csv")
+    with pytest.raises(ValueError) as e:
+        calibrate.check_trials(FISH, data, "multibody")
+    msg = str(e.value)
+    assert msg.startswith("plan.csv line 2 (t1): bias_deg 50 with the wave reaches") and "+-60 deg" in msg
