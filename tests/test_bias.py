@@ -54,23 +54,22 @@ def test_the_chain_carries_the_bias_on_its_relative_angles_and_its_harmonics_mea
     np.testing.assert_allclose(np.asarray(h1.amplitude), np.asarray(h0.amplitude), atol=1e-12)
 
 
-def test_gradients_reach_the_bias():
+def test_gradients_reach_a_fins_bias():
     rays = FIN.rays()
     base = FIN.gait_params(m=1.3, harmonics=3)
     t = jnp.asarray(T)
 
     def fin(b):
-        import dataclasses
-
         return jnp.sum(jnp.sin(gaits._ray_angles(t, rays, dataclasses.replace(base, bias=b))) ** 2)
 
     check_grads(fin, (jnp.asarray([0.1, -0.05, 0.0, 0.2, 0.1, -0.1, 0.05, 0.02]),), order=1, modes=["fwd", "rev"])
+
+
+def test_gradients_reach_a_chains_bias_through_its_harmonics():
     ch = chain.preset_chain(FISH)
     fish = FISH.gait_params()
 
     def mean_bend(b):
-        import dataclasses
-
         h = chain.chain_harmonics(ch, dataclasses.replace(fish, bias=b), 1, samples=16)
         return jnp.sum(jnp.sin(h.mean) * jnp.arange(1.0, 5.0))
 
