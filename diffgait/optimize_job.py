@@ -28,6 +28,13 @@ to ``"gated"`` (a soft count of up to ``harmonics`` terms) on parallel rays and 
 ``"nonharmonic"`` (exactly ``harmonics`` terms) on a preset with a serial chain; ``harmonics``
 to 5 for the gated count and 3 (the paper's three components) for a fixed one.
 
+A ``turn`` (``diffgait.manoeuvre``) tunes one bias of every joint with m (``bias``, default true
+for a turn; ``bias_fixed_deg = 0`` holds it, as ``m_fixed = 1`` holds m) and, with
+``compare_m1``, runs the job again with m held at 1 and with the bias held at 0, side by side
+(``contributions``: each one's objective, m, bias and, for a free-swimming robot, its heading
+rate and turning radius in body lengths). A free-swimming robot's baseline and optimised gaits
+carry ``heading_rate_rad_s`` (+ left, counter-clockwise seen from above; docs/turning.md).
+
 ``robust = true`` (``--robust``) optimises the mean of the objective over ``robust_samples``
 (``--samples``, 2 to 256) sets of water coefficients drawn with the job's seed: from the
 calibration's posterior (Gaussian in the log coefficients, ``[calibration]``) where the robot is
