@@ -301,7 +301,7 @@ def _interval(speed, g, cov, z=1.959963984540054):
 
 
 def _gait_key(t) -> tuple:
-    return (t.frequency, t.wavelength, t.m, t.harmonics, t.envelope_scale, t.backward, t.nodal_point)
+    return (t.frequency, t.wavelength, t.m, t.harmonics, t.envelope_scale, t.backward, t.nodal_point, t.bias)
 
 
 def suggest(preset, n: int, data: trials_mod.Trials | None = None, *, names=None, angle: str = "paper",
