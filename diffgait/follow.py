@@ -24,14 +24,21 @@ The loop, once per beat (a beat: one period of the generator's frequency when it
    the heading averaged over the beat just swum; the engines' body swims toward its -x).
 2. **Guidance** (line of sight, Fossen 2011 ch. 10): on the leg from the previous point to the
    active waypoint, with ``e`` the cross-track distance (positive to the leg's left) and
-   ``Delta`` the lookahead, the desired heading is ``chi_d = leg + atan(-e / Delta)``. The
-   waypoint is reached when the centre of mass comes within its radius (``reached_s``); it is
-   given up (missed) when the robot has passed the end of its leg; either way the next leg
-   begins. ``miss_mm`` is the closest approach over the whole run.
+   ``Delta`` the lookahead, the desired heading is ``chi_d = leg + atan(-e / Delta)`` (the
+   line of sight to the point ``Delta`` ahead on the leg; within ``Delta`` of the leg's end,
+   and past it, to the waypoint itself). The waypoint is reached when the centre of mass comes
+   within its radius (``reached_s``); a waypoint before the last is given up (missed) when the
+   robot has passed the end of its leg by more than the radius; either way the next leg
+   begins. The last is chased until it is reached or the time is up. ``miss_mm`` is the closest approach over the whole run.
 3. **Control**: ``r = Kp err + Ki integral(err)``, ``err`` the heading error wrapped to
-   (-pi, pi], the integral held while the command saturates (anti-windup); the speed command is
-   the leg's cruise speed, lowered to what the map reaches at that heading rate (its
-   ``speed_range``). ``commandmap.lookup`` picks the cell; a command outside the map (a turn
+   (-pi, pi], taken on the heading predicted ``LEAD`` blend times ahead at the heading rate
+   measured over the last beat (a lead against the blend's lag), the integral held while the command saturates (anti-windup); the speed command is
+   the leg's cruise speed times ``max(cos(err), 0)`` (slower in a sharp turn, a tighter
+   circle), raised or lowered to what the map reaches at that heading rate (its
+   ``speed_range``). The map's heading rates are a few columns: the turn a cell leaves undone
+   (the command less the cell's predicted rate, times the beat) is carried to the next beat's
+   command (sigma-delta, at most one column's worth), so over a few beats the cells swim the
+   asked rate on average. ``commandmap.lookup`` picks the cell; a command outside the map (a turn
    sharper than the map's, a cruise speed it does not reach) is clamped, counted (``clamped``
    beats) and said once per run (``message``).
 4. **Drive**: the gait generator of ``commandmap.to_c_header`` blends toward the cell's drive:
@@ -61,7 +68,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["ENGINES", "STEPS_PER_BEAT", "MAP_GRID", "MAP_FREQUENCIES", "LOOKAHEAD_L", "RADIUS_L", "KP", "KI", "Waypoint", "Route", "Gains",
+__all__ = ["ENGINES", "STEPS_PER_BEAT", "MAP_GRID", "MAP_FREQUENCIES", "LOOKAHEAD_L", "RADIUS_L", "KP", "KI", "LEAD",
+           "mirror_map", "Waypoint", "Route", "Gains",
            "Followed", "route_from_dict", "load_route", "los", "guidance", "unicycle", "GenState", "cell_drive",
            "generator", "choose", "follow_route", "cross_track", "map_from_json", "body_length", "Controller"]
 
@@ -72,10 +80,14 @@ LOOKAHEAD_L = 1.5
 """Default line-of-sight lookahead, body lengths."""
 RADIUS_L = 0.5
 """Default acceptance radius, body lengths."""
-KP = 1.0
-"""Proportional gain, 1/s: a heading error of 1 rad asks 1 rad/s."""
-KI = 0.1
-"""Integral gain, 1/s^2."""
+KP = 0.8
+"""Proportional gain, 1/s: a heading error of 1 rad asks 0.8 rad/s."""
+KI = 0.04
+"""Integral gain, 1/s^2 (a heading rate the map's model gets wrong, trimmed over some 20 s)."""
+LEAD = 0.5
+"""The heading error is taken on the heading predicted ``LEAD`` blend times ahead at the
+measured heading rate (a lead against the blend's lag; chosen on carangiform4's 3 x 5 and 5 x 7
+maps, a 90 degree turn and its mirror, gains 0.4 to 0.8 and leads 0, 0.5 and 1 blend time)."""
 MAP_GRID = (5, 7)
 """The command map ``diffgait simulate --follow`` builds when given none: speeds x heading rates."""
 MAP_FREQUENCIES = 3
@@ -194,13 +206,16 @@ def load_route(path) -> Route:
 
 @dataclasses.dataclass(frozen=True)
 class Gains:
-    """The guidance's settings: ``lookahead`` m, ``kp`` 1/s, ``ki`` 1/s^2, and the command's
-    bound ``rate_limit`` rad/s (the map's sharpest turn)."""
+    """The guidance's settings: ``lookahead`` m, ``kp`` 1/s, ``ki`` 1/s^2, the command's
+    bound ``rate_limit`` rad/s (the map's sharpest turn) and ``lead`` s: the heading error is
+    taken on the heading predicted ``lead`` ahead from the measured heading rate (the lag of the
+    blend and of the beat-mean measurement; 0: the measured heading)."""
 
     lookahead: float
     kp: float = KP
     ki: float = KI
     rate_limit: float = math.inf
+    lead: float = 0.0
 
 
 def _wrap(a):
@@ -210,13 +225,16 @@ def _wrap(a):
 def los(start, end, position, lookahead):
     """Line of sight on the leg ``start -> end`` (m, (2,) each) at ``position``: ``(chi_d, e,
     along, length)``, the desired heading (rad), the cross-track distance (m, positive to the
-    leg's left), the distance along the leg from its start and its length (m)."""
+    leg's left), the distance along the leg from its start and its length (m). Within a
+    lookahead of the leg's end (and past it) the line of sight is to the end itself."""
     d = np.asarray(end, float) - np.asarray(start, float)
     length = float(np.hypot(*d))
     t = d / length
     r = np.asarray(position, float) - np.asarray(start, float)
     along = float(t @ r)
     e = float(t[0] * r[1] - t[1] * r[0])
+    if along + lookahead > length:
+        return math.atan2(d[1] - r[1], d[0] - r[0]), e, along, length
     return math.atan2(t[1], t[0]) + math.atan(-e / lookahead), e, along, length
 
 
@@ -227,11 +245,12 @@ class Controller(NamedTuple):
     integral: float = 0.0
 
 
-def guidance(points, radii, state: Controller, position, heading, dt, gains: Gains):
-    """One beat of the guidance (module doc, 2 and 3): ``(rate, state, reached)``, the heading
-    rate command (rad/s; beyond ``gains.rate_limit`` the integral holds, and the map clamps
-    the command, ``choose``), the next state, and the index of a
-    waypoint reached or given up this beat (None). ``points`` (W + 1, 2) m: the start, then the
+def guidance(points, radii, state: Controller, position, heading, dt, gains: Gains, heading_rate=0.0):
+    """One beat of the guidance (module doc, 2 and 3): ``(rate, state, reached, err)``, the
+    heading rate command (rad/s; beyond ``gains.rate_limit`` the integral holds, and the map
+    clamps the command, ``choose``), the next state, the index of a
+    waypoint reached or given up this beat (None) and the heading error (rad), on the heading
+    predicted ``gains.lead`` ahead at the measured ``heading_rate`` (rad/s). ``points`` (W + 1, 2) m: the start, then the
     waypoints; ``radii`` (W,) m; ``heading`` rad; ``dt`` the beat's duration, s. Past the last
     waypoint the command holds the last leg's line."""
     leg, integral = state
@@ -240,16 +259,16 @@ def guidance(points, radii, state: Controller, position, heading, dt, gains: Gai
     if leg < W:
         pos = np.asarray(position, float)
         _, _, along, length = los(points[leg], points[leg + 1], pos, gains.lookahead)
-        if np.hypot(*(pos - points[leg + 1])) <= radii[leg] or along >= length:
+        if np.hypot(*(pos - points[leg + 1])) <= radii[leg] or (along >= length + radii[leg] and leg < W - 1):
             passed = leg
             leg += 1
     k = min(leg, W - 1)
     chi, _, _, _ = los(points[k], points[k + 1], position, gains.lookahead)
-    err = _wrap(chi - heading)
+    err = _wrap(chi - (heading + gains.lead * heading_rate))
     rate = gains.kp * err + gains.ki * (integral + err * dt)
     if abs(rate) < gains.rate_limit:  # anti-windup: integrate only while the command is not saturated
         integral += err * dt
-    return rate, Controller(leg, integral), passed
+    return rate, Controller(leg, integral), passed, err
 
 
 def unicycle(points, radii, gains: Gains, speed, seconds, dt=0.05, lag=0.0):
@@ -266,7 +285,7 @@ def unicycle(points, radii, gains: Gains, speed, seconds, dt=0.05, lag=0.0):
         for w in range(len(points) - 1):
             if np.isnan(reached[w]) and np.hypot(*(pos - points[w + 1])) <= radii[w]:
                 reached[w] = k * dt
-        r_cmd, st, _ = guidance(points, radii, st, pos, th, dt, gains)
+        r_cmd, st, _, _ = guidance(points, radii, st, pos, th, dt, gains)
         r_cmd = max(-gains.rate_limit, min(gains.rate_limit, r_cmd))
         a = 1.0 if lag == 0 else 1 - math.exp(-dt / lag)
         r_now += a * (r_cmd - r_now)
@@ -486,7 +505,8 @@ def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: floa
     """Follow ``route`` in ``engine`` with the command map ``cmap`` (the route's robot's), for at
     most ``seconds`` s (default: ten times the route's length at the slowest cruise speed, plus
     10 s: an engine may swim slower than the map's model says); the run stops once the last waypoint is reached or given up. ``tau``: the blend time
-    (default ``commandmap.blend_time``). ``ValueError`` for an unknown engine, a map of another
+    (default ``commandmap.blend_time``); ``gains``: default ``Gains(lookahead)`` (``KP``, ``KI``,
+    the lead ``LEAD`` blend times). ``ValueError`` for an unknown engine, a map of another
     robot, or a bad ``seconds``."""
     from diffgait import commandmap
 
@@ -514,6 +534,10 @@ def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: floa
     if gains is None:
         gains = Gains(lookahead)
     gains = dataclasses.replace(gains, rate_limit=float(np.max(np.abs(cmap.heading_rates))))
+    fixed_lead = gains.lead
+
+    def lead(period):  # default: half the blend's lag
+        return fixed_lead if fixed_lead > 0 else LEAD * tau
     sim = _Multibody(preset) if engine == "multibody" else _Mujoco(preset, **mujoco_options)
 
     (i0, j0), _, _ = choose(cmap, cruise[0], 0.0)
@@ -523,18 +547,25 @@ def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: floa
     t0, com0, head0 = 0.0, None, None
     times, coms, heads = [], [], []
     beat_t, beat_xy, beat_h, commands, cells = [0.0], [np.zeros(2)], [0.0], [], []
-    clamped, message = 0, ""
+    clamped, message, carry = 0, "", 0.0
     W = len(route.waypoints)
     while t0 < seconds - 1e-9 and ctrl.leg < W:
         period = min(1.0 / now.f, seconds - t0)
         if beat_t[-1] > 0:  # after the first beat (the robot still at rest before it)
-            rate, ctrl, _ = guidance(points, radii, ctrl, beat_xy[-1], beat_h[-1], period, gains)
+            measured = (beat_h[-1] - beat_h[-2]) / (beat_t[-1] - beat_t[-2]) if len(beat_t) > 2 else 0.0
+            rate, ctrl, _, err = guidance(points, radii, ctrl, beat_xy[-1], beat_h[-1], period,
+                                          dataclasses.replace(gains, lead=lead(period)),
+                                          measured)
             if ctrl.leg >= W:
                 break
-            speed = cruise[ctrl.leg]
+            speed = cruise[ctrl.leg] * max(math.cos(err), 0.0)  # slower in a sharp turn: a tighter circle
         else:
             rate, speed = 0.0, cruise[0]
-        (i, j), was_clamped, msg = choose(cmap, speed, rate)
+        ask = rate + carry / period  # the turn the last beats' cells left undone (sigma-delta)
+        (i, j), was_clamped, msg = choose(cmap, speed, ask)
+        step = cmap.tolerance[1] * 2
+        carry = float(np.clip((ask - cmap.heading_rate[i, j]) * period, -step * period, step * period)) \
+            if not was_clamped else 0.0
         if was_clamped:
             clamped += 1
             message = message or msg
@@ -618,3 +649,24 @@ def map_from_json(doc: dict, speed_limit: float, where: str = "map"):
     if mean.shape != (N, M, J) or amp.shape[:3] != (N, M, J):
         raise ValueError(f"{where}: the cells' joint drives do not match its {J} joints")
     return cmap
+
+
+def mirror_map(cmap):
+    """The map of the mirrored robot: each cell's drive negated (``mean -> -mean``, ``phase ->
+    phase + pi``), the heading-rate axis and everything along it reversed and negated. A route
+    and its mirror (y negated) followed with a map and its mirror swim mirrored paths (the
+    tests' symmetry oracle; a map built by ``command_map`` is mirror-symmetric only to the
+    cell boundaries' round-off)."""
+    M = len(cmap.heading_rates)
+    rev = slice(None, None, -1)
+    plays = cmap.plays[:, rev].copy()
+    plays[..., 1] = M - 1 - plays[..., 1]
+    gait = cmap.gait[:, rev].copy()
+    gait[..., 3] = -gait[..., 3]
+    gait[..., 2] = 1 / gait[..., 2]
+    return dataclasses.replace(
+        cmap, heading_rates=-cmap.heading_rates[::-1], reachable=cmap.reachable[:, rev], plays=plays,
+        choice=cmap.choice[:, rev], gait=gait, power=cmap.power[:, rev], speed=cmap.speed[:, rev],
+        heading_rate=-cmap.heading_rate[:, rev], margin=cmap.margin[:, rev], mean=-cmap.mean[:, rev],
+        amplitude=cmap.amplitude[:, rev], phase=np.mod(cmap.phase[:, rev] + np.pi, 2 * np.pi),
+        speed_range=cmap.speed_range[::-1])

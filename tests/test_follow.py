@@ -165,12 +165,11 @@ def test_a_command_clamped_is_said_once_per_run(tmp_path, capsys):
 
 # ----------------------------------------------------------------------------- end to end (slow)
 
-LEVELS = dict(scales=(0.75, 1.0), m_levels=(0.5, 1.0, 2.0), bias_deg=(-10.0, 0.0, 10.0))
-
-
 @pytest.fixture(scope="module")
 def cmap():
-    return commandmap.command_map(P, 3, 5, table=commandmap.candidate_table(P, frequencies=3, **LEVELS))
+    """The map ``simulate --follow`` builds (5 x 7 over 3 frequency levels)."""
+    return commandmap.command_map(P, *follow.MAP_GRID,
+                                  table=commandmap.candidate_table(P, frequencies=follow.MAP_FREQUENCIES))
 
 
 def _route(sign):
@@ -185,11 +184,12 @@ def test_carangiform4_follows_a_turn_in_the_multibody_model_and_the_mirror_route
     run = follow.follow_route(route, cmap, "multibody")
     assert np.all(np.isfinite(run.reached)) and np.all(run.miss < run.radii) and run.reached[0] < run.reached[1]
     assert run.cross_track_rms < L
-    mirror = follow.follow_route(_route(-1)[0], cmap, "multibody")
-    assert np.all(np.isfinite(mirror.reached)) and np.all(mirror.miss < mirror.radii)
-    n = min(len(run.beat_xy), len(mirror.beat_xy))
-    np.testing.assert_allclose(mirror.beat_xy[:n] * [1, -1], run.beat_xy[:n], atol=0.1 * L)
-    np.testing.assert_allclose(mirror.reached, run.reached, atol=1.5)
+    mirror = follow.follow_route(_route(-1)[0], follow.mirror_map(cmap), "multibody")
+    assert mirror.times.shape == run.times.shape
+    np.testing.assert_allclose(mirror.x, run.x, atol=1e-6 * L)
+    np.testing.assert_allclose(mirror.y, -run.y, atol=1e-6 * L)
+    np.testing.assert_allclose(mirror.heading, -run.heading, atol=1e-6)
+    np.testing.assert_allclose(mirror.reached, run.reached)
 
 
 @pytest.mark.slow
