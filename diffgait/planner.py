@@ -413,7 +413,7 @@ def _at(times, values, t):
     """``values`` linearly interpolated at ``t`` (traced), on the uniform grid ``times``."""
     dt = times[1] - times[0]
     i = jnp.clip(jnp.floor(t / dt).astype(int), 0, times.shape[0] - 2)
-    w = jnp.clip((t - times[i]) / dt, 0.0, 1.0)
+    w = (t - times[i]) / dt  # piecewise linear: a kink at each grid instant, none between
     return values[i] * (1 - w) + values[i + 1] * w
 
 
@@ -529,13 +529,15 @@ def optimise(task: Task, *, steps: int = 200, starts: int = 2, seed: int = 0, le
     @jax.jit
     def step(raw, state):
         value, grad = value_and_grad(raw)
-        updates, state = opt.update(grad, state, raw)
+        with jax.numpy_dtype_promotion("standard"):  # optax mixes int counts with float decays
+            updates, state = opt.update(grad, state, raw)
         return optax.apply_updates(raw, updates), state, value
 
     history = np.full((starts, steps + 1), np.nan)
     best = []
     for j, raw in enumerate(points):
-        state = opt.init(raw)
+        with jax.numpy_dtype_promotion("standard"):
+            state = opt.init(raw)
         best_raw, best_value = raw, math.inf
         for i in range(steps + 1):
             new, new_state, value = step(raw, state)

@@ -55,11 +55,12 @@ def test_joint_table_equals_transient_joint_table(task):
 
 
 def _tiny(task):
-    """A short problem (one segment of at most 3.5 s) for the gradient checks."""
+    """A short problem (one segment of at most 3.5 s) for the gradient checks; the plan ends between
+    two steps (the end's position is interpolated linearly, with a kink at each step)."""
     small = planner.task_from_dict({"robot": "carangiform4", "segments": 1, "max_segment_s": 3.5,
                                     "waypoint": [{"x_mm": 150, "y_mm": 30, "heading_deg": 10}]})
     space = planner.space_for(small)
-    raw = planner.raw_from(space, {"bias": 0.03, "m": 1.2, "frequency": 1.0, "envelope": 0.9, "duration": 3.0})
+    raw = planner.raw_from(space, {"bias": 0.03, "m": 1.2, "frequency": 1.0, "envelope": 0.9, "duration": 2.99})
     return small, space, raw
 
 
