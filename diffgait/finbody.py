@@ -66,11 +66,12 @@ has the steady swimming as its fixed point, the heading drifting at the mean yaw
 with ``steps_per_beat`` (default 32) fixed steps per beat; the fin's kinematics are tabulated
 at the half steps (``2 steps_per_beat`` instants, ``fin_tables``), so every Runge-Kutta stage
 falls on a tabulated instant. The start is the force balance's speed
-(``hydro.self_propelled_speed``) with no sway or yaw; ``relax`` (default 2) plain beats, then
+(``hydro.self_propelled_speed``) with no sway or yaw; ``relax`` (default 0) plain beats, then
 ``newton`` (default 8) Newton steps on ``R(y) = y(T) - y`` with the 3x3 Jacobian by forward
 mode (one linearised beat), each step capped at half the surge plus 0.1 f L (a far guess
 cannot throw it away). ``ok``: the state finite and the reported beat periodic to within
-``rtol (|U| + 0.1 f L)`` (``RTOL`` 1e-8; the yaw rate in units of 1/L). Derivatives come from
+``rtol (|U| + 0.1 f L)`` (``RTOL`` 1e-8; the yaw rate in units of 1/L), and the two starts
+below on the same periodic state to that tolerance. Derivatives come from
 the implicit function theorem (``jax.lax.custom_root``), so the Newton iterations are not
 differentiated; the result is jit-able and vmaps.
 
@@ -85,6 +86,18 @@ the opposite heading rate and sway to round-off, converged or not, and m = 1 a h
 round-off (``tests/test_finbody.py``). It costs two solves. The mirror symmetry holds for a
 fin and hull symmetric about the x-z plane (``Y = 0``, no bias; a bias is an asymmetry of the
 gait and turns the robot).
+
+Stability. Newton finds a periodic state whether or not it attracts; ``multiplier`` is the
+largest modulus of its Floquet multipliers (the eigenvalues of the beat map's Jacobian there),
+above 1 where a disturbance grows. Started straight (no plain beats, ``relax = 0``), Newton
+stays on the periodic state continued from straight swimming, and the two starts find the
+same one. Measured: the manta's is stable (multiplier 0.62 at m = 1 and 1.5); knifefish8's is
+not (1.34 at m = 1, 1.30 at m = 1.5): its fin's side resistance is centred at the reference
+point, so nothing holds the heading against the hull's Munk moment, and the model robot
+drifts into a turn of either sense at m = 1 (about 0.14 rad/s, from a nudge) and into a right
+turn of about 0.22 rad/s at m = 1.5, whose mirror m = 1/1.5 turns left. ``swim_gait`` reports
+the straight-continued state (odd in log m, zero at m = 1) and says it is unstable; plain
+beats first (``relax > 0``) can land on another state.
 
 What ``swim_gait`` reports (``FinSwim``), over the reported beat from the periodic state:
 ``heading_rate`` ``Omega = (psi(T) - psi(0)) / T``; ``speed`` the mean velocity along the
@@ -121,8 +134,8 @@ STEPS_PER_BEAT = 32
 """Default RK4 steps per beat (the fin's kinematics tabulated at twice as many instants)."""
 NEWTON = 8
 """Default Newton steps on the beat map (module doc)."""
-RELAX = 2
-"""Default plain beats from the force balance's speed before Newton."""
+RELAX = 0
+"""Default plain beats from the force balance's speed before Newton (module doc, "Stability")."""
 RTOL = 1e-8
 """Default relative tolerance behind ``FinSwim.ok``."""
 UNCONVERGED = ("the hull's periodic steady state was not reached to the solver's tolerance for this gait; its numbers "
@@ -400,7 +413,8 @@ def _report(tables, preset, hull, locked, dt, x):
     L = _length(preset)
     err = (yT[:3] - x) * jnp.asarray([1.0, 1.0, L], dtype=x.dtype)
     # the Floquet multipliers: the beat map's Jacobian at the fixed point (one linearised beat)
-    jac = jax.jacfwd(lambda z: _beat(tables, preset, hull, locked, dt, _full(z, z))[0][:3])(jax.lax.stop_gradient(x))
+    fixed = jax.lax.stop_gradient((tables, hull, dt, x))  # a diagnostic: no derivative through it
+    jac = jax.jacfwd(lambda z: _beat(fixed[0], preset, fixed[1], locked, fixed[2], _full(z, z))[0][:3])(fixed[3])
     if locked:
         jac = jac[:1, :1]
     multiplier = jnp.max(jnp.abs(jnp.linalg.eigvals(jax.lax.stop_gradient(jac))))
@@ -424,8 +438,11 @@ def _swim(preset, params, hull, angle, steps, newton, relax, subdivisions, locke
     rolled = jax.tree_util.tree_map(lambda a: jnp.roll(a, -steps, axis=0) if a.ndim == 2 else a, tables)
     both = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), tables, rolled)
     speed, omega, sway, recoil, power, err, multiplier = jax.vmap(one)(both)
+    L = _length(preset)
+    # the two starts must have found one periodic state (several exist where it is unstable)
+    apart = jnp.maximum(jnp.abs(speed[0] - speed[1]), L * jnp.abs(omega[0] - omega[1]))
     speed, omega, sway, recoil, power = (jnp.mean(q) for q in (speed, omega, sway, recoil, power))
-    err, multiplier = jnp.max(err), jnp.max(multiplier)
+    err, multiplier = jnp.maximum(jnp.max(err), jax.lax.stop_gradient(apart)), jnp.max(multiplier)
     ok = jnp.isfinite(err) & (err <= rtol * (jnp.abs(speed) + scale))
     drag = hull.drag_factor * speed * jnp.abs(speed)
     good = (speed > 0) & (power > 0)

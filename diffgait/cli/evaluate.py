@@ -28,8 +28,9 @@ def register(sub) -> None:
     p.add_argument("--model", choices=("reactive", "fin", "multibody"), default=None,
                    help="reactive = Lighthill elongated-body theory at the trailing edge; fin = resistive "
                         "blade elements on the rays' membrane; multibody = a serial body swimming free with "
-                        "recoil (diffgait.multibody) (default: fin with rays, multibody for a serial robot file "
-                        "with a head, widths and heights, else reactive)")
+                        "recoil (diffgait.multibody), or a fin robot's hull swimming free under its fin "
+                        "(diffgait.finbody: its speed and heading rate) (default: fin with rays, multibody for a "
+                        "serial robot file with a head, widths and heights, else reactive)")
     p.add_argument("--json", action="store_true", help="print JSON instead of the table")
     p.set_defaults(run=run, rate=None, cycles=None)
 
@@ -53,6 +54,8 @@ def run(args) -> int:
     preset, params = _common.gait_setup(args)
     model = hydro.default_model(preset) if args.model is None else args.model
     _common.check_gait(preset, params, args.angle)
+    if model == "multibody" and preset.kind != "serial":
+        return _finbody(args, preset, params)
     if model == "multibody":
         return _multibody(args, preset, params)
     warnings = [w for w in [_common.servo_speed_warning(preset, params, args.angle)] if w]
@@ -163,7 +166,7 @@ def _multibody(args, preset, params) -> int:
     import jax
     import numpy as np
 
-    from diffgait import calibrate, hydro, multibody
+    from diffgait import calibrate, multibody
 
     body = multibody.preset_body(preset)
     fluid = calibrate.preset_fluid(preset)  # the robot file's coefficients (calibrated, or the model's own)
@@ -225,6 +228,63 @@ def _multibody(args, preset, params) -> int:
     if args.json:
         sys.stdout.write(json.dumps(_common.finite_json(doc), allow_nan=False) + "\n")
         return 0
+    width = max(len(k) for k, _ in rows)
+    sys.stdout.write("".join(f"{k:<{width}}  {v}\n" for k, v in rows))
+    return 0
+
+
+def fin_swim_doc(res) -> dict:
+    """The JSON keys of a fin robot's free swimming (``finbody.FinSwim``), the multibody model's names."""
+    return {"speed_m_s": _num(res.speed), "heading_rate_rad_s": _num(res.heading_rate),
+            "sway_m_s": _num(res.sway), "yaw_recoil_deg": _num(math.degrees(float(res.yaw_recoil))),
+            "power_w": _num(res.power), "power_W": _num(res.power), "efficiency": _num(res.efficiency),
+            "cost_of_transport": _num(res.cost_of_transport), "floquet_multiplier": _num(res.multiplier),
+            "stable": bool(float(res.multiplier) < 1.0), "converged": bool(res.ok)}
+
+
+def fin_swim_warnings(res) -> list[str]:
+    """What a fin robot's free swimming says about itself: not converged, or unstable."""
+    from diffgait import finbody
+
+    out = [] if bool(res.ok) else [finbody.UNCONVERGED]
+    if float(res.multiplier) >= 1.0:
+        out.append(f"this steady swimming is unstable (Floquet multiplier {float(res.multiplier):.3g} > 1): a "
+                   "disturbance of the heading grows, and the robot would settle into another turn "
+                   "(diffgait.finbody, module doc: Stability)")
+    return out
+
+
+def _finbody(args, preset, params) -> int:
+    """``evaluate --model multibody`` on a fin robot: its hull swimming free (``diffgait.finbody``)."""
+    from diffgait import finbody
+
+    if args.speed is not None or args.self_propelled:
+        raise _common.UsageError("--model multibody swims the fin robot's hull free at its own speed: it takes no "
+                                 "--speed or --self-propelled (the fin model, --model fin, does)")
+    warnings = [w for w in [_common.servo_speed_warning(preset, params, args.angle)] if w]
+    res = finbody.swim_gait(preset, params, angle=args.angle)
+    warnings += fin_swim_warnings(res)
+    length = preset.body_length
+    if length > 0 and abs(float(res.speed)) > MAX_BODY_LENGTHS_PER_S * length:
+        warnings.append(f"the speed, {abs(float(res.speed)) / length:.3g} body lengths per second, is far beyond what "
+                        "fish and robots reach (about 1-10): the model is not to be trusted there")
+    doc = {"model": "multibody", "body": "hull carrying the fin (diffgait.finbody)",
+           "self_propelled_speed_m_s": _num(res.speed), **fin_swim_doc(res), "warnings": warnings,
+           "params": _common.params_json(preset, params, args)}
+    for w in warnings:
+        print(f"diffgait: warning: {w}", file=sys.stderr)
+    if args.json:
+        sys.stdout.write(json.dumps(_common.finite_json(doc), allow_nan=False) + "\n")
+        return 0
+    rows = [("model", "multibody (the hull swimming free under its fin)"),
+            ("speed", f"{doc['speed_m_s']:.6g} m/s"),
+            ("heading rate", f"{doc['heading_rate_rad_s']:.4g} rad/s (+: counter-clockwise, left)"),
+            ("side-slip", f"{doc['sway_m_s']:.4g} m/s (+: left)"),
+            ("yaw recoil", f"{doc['yaw_recoil_deg']:.3g} deg"),
+            ("power", f"{doc['power_w']:.6g} W"), ("efficiency", f"{doc['efficiency']:.4f}"),
+            ("cost of transport", f"{doc['cost_of_transport']:.4g}"),
+            ("stability", f"Floquet multiplier {doc['floquet_multiplier']:.3g} ("
+                          + ("stable" if doc["stable"] else "unstable") + ")")]
     width = max(len(k) for k, _ in rows)
     sys.stdout.write("".join(f"{k:<{width}}  {v}\n" for k, v in rows))
     return 0

@@ -85,6 +85,8 @@ def run(args) -> int:
 
         mujoco_sim.check_size(float(params.frequency), args.seconds, len(preset.chain.link_lengths))
     _common.check_gait(preset, params, args.angle)
+    if args.engine == "multibody" and preset.kind != "serial":
+        return _fin(args, preset, params)
     body = multibody.preset_body(preset)
     harmonics = multibody.gait_harmonics(preset, params, args.angle)
     meta = _common.params_json(preset, params, args)
@@ -288,6 +290,34 @@ def _follow(args) -> int:
     if args.figure:
         lines.append(f"wrote {args.figure} (figure)")
     sys.stdout.write("\n".join(lines) + "\n")
+    return 0
+
+
+def _fin(args, preset, params) -> int:
+    """``simulate --engine multibody`` on a fin robot: its hull swimming free (``diffgait.finbody``)."""
+    from diffgait import finbody
+    from diffgait.cli import evaluate
+
+    given = [o for o, v in (("--mjcf", args.mjcf), ("--animate", args.animate), ("--seconds", args.seconds)) if v]
+    if given:
+        raise _common.UsageError(f"a fin robot's hull swims in diffgait's own model alone: it takes no {', '.join(given)}")
+    res = finbody.swim_gait(preset, params, angle=args.angle)
+    doc = {"engine": "multibody", "body": "hull carrying the fin (diffgait.finbody)", **evaluate.fin_swim_doc(res),
+           "warnings": evaluate.fin_swim_warnings(res), "params": _common.params_json(preset, params, args)}
+    for w in doc["warnings"]:
+        print(f"diffgait: warning: {w}", file=sys.stderr)
+    if args.strict and not doc["converged"]:
+        raise _common.UsageError(finbody.UNCONVERGED)
+    if args.json:
+        sys.stdout.write(json.dumps(_common.finite_json(doc), allow_nan=False) + "\n")
+        return 0
+    rows = [("engine", "multibody (the hull swimming free under its fin)"), ("speed", f"{doc['speed_m_s']:.5g} m/s"),
+            ("heading rate", f"{doc['heading_rate_rad_s']:.4g} rad/s (+: counter-clockwise)"),
+            ("power", f"{doc['power_w']:.4g} W"),
+            ("recoil", f"{doc['sway_m_s']:.3g} m/s side-slip, {doc['yaw_recoil_deg']:.3g} deg yaw"),
+            ("stability", f"Floquet multiplier {doc['floquet_multiplier']:.3g}")]
+    width = max(len(k) for k, _ in rows)
+    sys.stdout.write("".join(f"{k:<{width}}  {v}\n" for k, v in rows))
     return 0
 
 

@@ -1,0 +1,175 @@
+"""diffgait.finbody: a fin robot's hull swimming free (surge, sway, yaw) under its fin's loads."""
+
+import json
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.test_util import check_grads
+
+from diffgait import finbody, hydro, robots
+
+from _cli import one_line, run
+
+
+@pytest.fixture(scope="module")
+def knife():
+    return robots.get_preset("knifefish8")
+
+
+def _gait(preset, m=1.0, bias_deg=0.0, frequency=None):
+    """Every gait here has an m and a bias, so they share one compiled solve."""
+    return preset.gait_params(m=m, bias=math.radians(bias_deg), frequency=frequency)
+
+
+@pytest.fixture(scope="module")
+def swims(knife):
+    return {m: finbody.swim_gait(knife, _gait(knife, m)) for m in (1.0, 1.5, 1 / 1.5)}
+
+
+def test_heading_rate_is_zero_at_m_1_and_odd_in_log_m(swims, knife):
+    scale = knife.body_length * 1.0  # f L, m/s
+    one, up, down = swims[1.0], swims[1.5], swims[1 / 1.5]
+    assert all(bool(r.ok) for r in (one, up, down))
+    assert abs(float(one.heading_rate)) * knife.body_length < 1e-13 * scale  # round-off
+    assert abs(float(up.heading_rate)) > 1e-2  # m != 1 turns (rad/s)
+    assert float(up.heading_rate) == pytest.approx(-float(down.heading_rate), rel=1e-9)
+    assert float(up.sway) == pytest.approx(-float(down.sway), rel=1e-9)
+    assert float(up.speed) == pytest.approx(float(down.speed), rel=1e-3)
+    assert float(up.power) == pytest.approx(float(down.power), rel=1e-3)
+    assert float(one.speed) > 0
+
+
+def test_the_fins_mirror_a_bias_turns_the_other_way_at_the_same_speed(knife):
+    left, right = (finbody.swim_gait(knife, _gait(knife, 1.0, b)) for b in (5.0, -5.0))
+    assert bool(left.ok) and bool(right.ok)
+    assert abs(float(left.heading_rate)) > 1e-3
+    assert float(left.heading_rate) == pytest.approx(-float(right.heading_rate), rel=1e-9)
+    assert float(left.speed) == pytest.approx(float(right.speed), rel=1e-9)
+
+
+def test_locked_sway_and_yaw_surge_at_the_force_balance_speed(knife):
+    # The force balance takes the mean loads at a constant speed; the locked hull feels them
+    # instant by instant and its surge oscillates under a quadratic drag: they differ by those
+    # second-order effects only (measured 1e-6 here, 0.1 % on the manta): 2 % allowed.
+    g = _gait(knife, 1.5)
+    locked = finbody.swim_gait(knife, g, locked=True)
+    balance = float(hydro.self_propelled_speed(knife, g))
+    assert bool(locked.ok) and float(locked.heading_rate) == 0.0
+    assert float(locked.speed) == pytest.approx(balance, rel=2e-2)
+
+
+def test_instant_loads_average_to_the_fin_model_at_rest_in_sway_and_yaw(knife):
+    g = _gait(knife, 1.5, 3.0)
+    tb = finbody.fin_tables(knife, g, steps_per_beat=16)
+    u = 0.08
+    n = tb.theta.shape[0]
+    X, Y, N, P = jax.vmap(lambda k: finbody.instant_loads(tb, k, jnp.asarray([u, 0.0, 0.0]), knife))(jnp.arange(n))
+    th, th_t, th_x, span, w = hydro.fin_kinematics(knife.rays(), g, time_samples=n)
+    nodes = hydro._cell_nodes(knife.rays().positions, hydro.SUBDIVISIONS)[1]
+    ref = hydro.fin_loads(th, th_t, th_x, span, w, u, density=knife.water_density,
+                          normal_coefficient=knife.fin_normal_coefficient, nodes=nodes, reference=knife.reference)
+    np.testing.assert_allclose([X.mean(), -Y.mean(), N.mean(), P.mean()],
+                               [ref.thrust, ref.lateral, ref.yaw_moment, ref.power], rtol=1e-12, atol=1e-18)
+
+
+def _oracle_rhs(tb, k, state, preset, hull):
+    """numpy float64: the equivalent-rate normal force on every membrane element as 3-D vectors
+    (fin frame), a fine midpoint rule across the span, moments as (P - R) x dF; then the hull's
+    Kirchhoff equations with the fin frame turned to the user frame (forward -x, left -y)."""
+    th, tt, tx = (np.asarray(a[k]) for a in (tb.theta, tb.theta_t, tb.theta_x))
+    span, w, dx = np.asarray(tb.span), np.asarray(tb.weights), np.asarray(tb.dx)
+    u, v, r = state
+    X0, Y0, Z0 = preset.reference
+    rho, cn = preset.water_density, preset.fin_normal_coefficient
+    F, M, P = np.zeros(3), np.zeros(3), 0.0
+    ns = 4000
+    for i in range(th.size):
+        s = (np.arange(ns) + 0.5) / ns * span[i]
+        ds = span[i] / ns
+        e_th = np.array([0.0, np.cos(th[i]), -np.sin(th[i])])
+        normal_area = np.outer(np.ones(ns), e_th) - np.outer(s * tx[i], [1.0, 0.0, 0.0])  # n q
+        q = np.sqrt(1 + (s * tx[i]) ** 2)
+        lateral = -v + r * dx[i]
+        g = tt[i] + (u - r * Y0) * tx[i] + lateral * np.cos(th[i]) / (2 * span[i] / 3)
+        vn = s * g / q
+        dF = -0.5 * rho * cn * (np.abs(vn) * vn)[:, None] * normal_area * ds * w[i]
+        pos = np.stack([np.full(ns, dx[i]), s * np.sin(th[i]) - Y0, s * np.cos(th[i]) - Z0], axis=1)
+        F += dF.sum(0)
+        M += np.cross(pos, dF).sum(0)
+        P += -np.sum(dF @ e_th * s * tt[i])
+    Xf, Yf, Nf = -F[0], -F[1], M[2]
+    M1, M2, J = hull.mass + hull.added_surge, hull.mass + hull.added_sway, hull.inertia + hull.added_inertia
+    du = (Xf + M2 * v * r - hull.drag_factor * u * abs(u)) / M1
+    dv = (Yf - M1 * u * r - hull.sway_drag_factor * v * abs(v)) / M2
+    dr = (Nf + (M1 - M2) * u * v - hull.yaw_drag_factor * r * abs(r)) / J
+    return np.array([du, dv, dr, r, P])
+
+
+def test_rhs_against_a_numpy_oracle(knife):
+    preset = robots.loads(robots.dump(knife).replace("[hydro]", "[hydro]\nreference_point_mm = [100, 5, -10]"))
+    g = _gait(preset, 1.5, 2.0)
+    tb = finbody.fin_tables(preset, g, steps_per_beat=8, subdivisions=2)
+    hull = finbody.preset_hull(preset)
+    state = (0.09, 0.02, -0.4)
+    got = finbody.rhs(tb, 3, jnp.asarray(state + (0.0, 0.0)), preset, hull)
+    want = _oracle_rhs(tb, 3, state, preset, hull)
+    np.testing.assert_allclose(np.asarray(got), want, rtol=2e-6, atol=1e-12)
+
+
+def test_hull_defaults_are_the_ellipsoids_and_a_file_overrides_them(knife):
+    d = finbody.hull_defaults(knife)
+    L, dia = 0.28, math.sqrt(4 * knife.drag_area / math.pi)
+    assert d["hull_sway_drag_area"] == pytest.approx(math.pi * L * dia / 4)
+    assert d["hull_inertia_yaw"] == pytest.approx(knife.mass * (L**2 + dia**2) / 20)
+    # slender-body limits of a prolate spheroid of aspect 3.9: sway near its displaced mass, surge far below
+    displaced = knife.water_density * 4 / 3 * math.pi * (L / 2) * (dia / 2) ** 2
+    assert 0.75 * displaced < d["hull_added_mass_sway"] < displaced
+    assert d["hull_added_mass_surge"] < 0.1 * displaced
+    text = robots.dump(knife)
+    assert "hull_added_mass_sway_kg" in text
+    edited = robots.loads(text.replace("[hydro]", "[hydro]\nhull_added_mass_sway_kg = 2.5", 1)
+                          .replace(f"hull_added_mass_sway_kg = {d['hull_added_mass_sway']!r}\n", ""))
+    assert finbody.preset_hull(edited).added_sway == 2.5
+    assert robots.loads(robots.dump(edited)) == edited
+
+
+@pytest.mark.slow
+def test_speed_gradient_in_frequency(knife):
+    def speed(f):
+        g = knife.gait_params(m=1.5, bias=0.0, frequency=f)
+        return finbody.swim_gait(knife, g, steps_per_beat=8, subdivisions=2).speed
+
+    f = jnp.asarray(1.0)
+    check_grads(speed, (f,), order=1, modes=("fwd", "rev"), eps=1e-4, atol=1e-6, rtol=1e-4)
+    # and the speed grows with the frequency (the fin's loads are f^2 F(U / f))
+    assert float(jax.grad(speed)(f)) > 0
+
+
+def test_evaluate_multibody_on_a_fin_robot_prints_a_heading_rate(capsys, swims):
+    code, out, err = run(capsys, "evaluate", "--preset", "knifefish8", "--model", "multibody", "--m", "1.5",
+                         "--harmonics", "3", "--json")
+    assert code == 0, err
+    doc = json.loads(out)
+    assert doc["model"] == "multibody" and doc["converged"] is True
+    assert doc["heading_rate_rad_s"] < 0 and doc["speed_m_s"] > 0  # m > 1: right, as the exact spline's
+    assert float(swims[1.5].heading_rate) < 0
+    assert doc["stable"] is False and "unstable" in err
+    code, out, err = run(capsys, "evaluate", "--preset", "knifefish8", "--model", "multibody", "--m", "1.5",
+                         "--harmonics", "3")
+    assert code == 0 and "heading rate" in out
+    code, out, err = run(capsys, "simulate", "--preset", "knifefish8", "--engine", "multibody", "--m", "1.5",
+                         "--harmonics", "3", "--json")
+    assert code == 0 and json.loads(out)["heading_rate_rad_s"] == doc["heading_rate_rad_s"]
+
+
+def test_a_negative_hull_key_is_refused_in_one_line(capsys, tmp_path, knife):
+    path = tmp_path / "fin.toml"
+    path.write_text(robots.dump(knife).replace("hull_added_mass_sway_kg = ", "hull_added_mass_sway_kg = -", 1))
+    code, out, err = run(capsys, "evaluate", "--robot", str(path), "--model", "multibody")
+    one_line(code, err, "hull_added_mass_sway_kg = -")
+    chain = robots.dump(robots.get_preset("carangiform4")).replace("[hydro]", "[hydro]\nhull_yaw_drag_arm_mm = 50", 1)
+    with pytest.raises(ValueError, match="fin robot's hull"):
+        robots.loads(chain)
