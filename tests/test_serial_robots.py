@@ -54,8 +54,9 @@ def test_chain_robot_without_sections_is_a_clear_error(tmp_path, capsys):
     # without them the reactive model still serves the robot
     assert main(["evaluate", "--robot", str(tmp_path / "bare.toml"), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["model"] == "reactive"
-    assert main(["evaluate", "--preset", "knifefish8", "--model", "multibody"]) == 2
-    assert "not a serial body" in capsys.readouterr().err
+    # a fin robot's multibody model is its hull swimming free (diffgait.finbody): its own speed, no --speed
+    assert main(["evaluate", "--preset", "knifefish8", "--model", "multibody", "--speed", "0.1"]) == 2
+    assert "takes no --speed" in capsys.readouterr().err
 
 
 @pytest.mark.slow
