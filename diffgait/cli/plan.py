@@ -99,8 +99,8 @@ def run(args) -> int:
         files = f"; the files are written to {args.out} all the same" if written else ""
         print(f"diffgait: waypoint {i + 1} ({1e3 * m.x:g}, {1e3 * m.y:g}) mm is out of reach within the servo limits"
               f"{more}: the closest approach is {1e3 * m.miss:.1f} mm away, at ({1e3 * m.closest[0]:.1f}, "
-              f"{1e3 * m.closest[1]:.1f}) mm, over {planner.REACH:g} body length ({1e3 * planner.REACH * L:g} mm)"
-              f"{files}", file=sys.stderr)
+              f"{1e3 * m.closest[1]:.1f}) mm, over {planner.REACH:g} body length ({1e3 * planner.REACH * L:g} mm); "
+              f"more --steps or --starts, or more segments, may reach it{files}", file=sys.stderr)
         return 1
     return 0
 
