@@ -198,3 +198,17 @@ def test_carangiform4_follows_the_turn_in_mujoco(cmap):
     run = follow.follow_route(route, cmap, "mujoco")
     assert np.all(np.isfinite(run.reached)) and np.all(run.miss < run.radii)
     assert run.cross_track_rms < L
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--preset", "carangiform4"], "--follow takes the robot from the route"),
+    (["--map", "MAP"], "not a command map written by 'diffgait command-map'"),
+    (["--seconds", "-1"], "--seconds -1 must lie in (0, 3600] s"),
+])
+def test_bad_options_with_a_route_are_one_line_and_exit_2(tmp_path, capsys, extra, message):
+    route = _route_file(tmp_path, 'robot = "carangiform4"\n[[waypoint]]\nx_mm = 100\ny_mm = 0\n')
+    (tmp_path / "map.json").write_text('{"speeds": [1]}', encoding="utf-8")
+    extra = [str(tmp_path / "map.json") if a == "MAP" else a for a in extra]
+    assert main(["simulate", "--follow", str(route), "--engine", "multibody", *extra]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
