@@ -1,5 +1,5 @@
 """diffgait.planner: the JAX servo table against the schedule's numpy closed form, gradients of the
-loss, a planned waypoint and the ``diffgait plan`` command (README: Planning a path)."""
+loss, a planned waypoint and the ``diffgait plan`` command (README: Gait schedules, diffgait plan)."""
 
 import json
 import math

@@ -15,7 +15,7 @@ __all__ = ["register", "run"]
 
 def register(sub) -> None:
     p = sub.add_parser("plan", help="plan gait segments that reach waypoints, through the transient model "
-                                    "(README: Planning a path)",
+                                    "(README: Gait schedules, diffgait plan)",
                        description="A TASK (TOML) names a robot, how many segments to plan and [[waypoint]] "
                                    "tables; each segment's bias, m, frequency, envelope scale and duration are "
                                    "tuned by gradient descent through the multibody run from rest.")
