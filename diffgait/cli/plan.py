@@ -73,7 +73,8 @@ def run(args) -> int:
         table = schedule.play(res.plan)
         atomic_write_text(os.path.join(args.out, "table.csv"), servo_text(res.plan, table, "csv", plan_path))
         plot.path_figure(res.path, res.plan, os.path.join(args.out, "path.png"),
-                         title=f"{task.preset.name}: {args.task} (multibody)")
+                         title=f"{task.preset.name}: {args.task} (multibody; x toward the start's heading)",
+                         waypoints=[planner._to_run_frame(task, w.x, w.y) for w in task.waypoints])
         written = [plan_path, os.path.join(args.out, "table.csv"), os.path.join(args.out, "path.png")]
         doc["files"] = written
     if args.json:

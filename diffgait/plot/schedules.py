@@ -80,9 +80,10 @@ def animate_table(preset, t, angles, path, *, title: str = "", fps: float = 12.0
     return write_animation(_gait_images(data, title or preset.name), path, fps)
 
 
-def path_figure(path_run, plan, path, *, title: str = "") -> Path:
+def path_figure(path_run, plan, path, *, title: str = "", waypoints=()) -> Path:
     """A transient run's path from above (``transient.run``), user frame (mm): the centre of
-    mass's path, the body's outline once per beat, each segment's end marked and named."""
+    mass's path, the body's outline once per beat, each segment's end marked and named, and
+    any ``waypoints`` ((x, y) m, the run's frame) marked and numbered."""
     check_figure_path(path)
     plt = _pyplot()
     pts = np.asarray(path_run.points) * 1e3
@@ -102,7 +103,12 @@ def path_figure(path_run, plan, path, *, title: str = "") -> Path:
         ax.plot(pose.x * 1e3, pose.y * 1e3, "o", color="C1", ms=5)
         ax.annotate(seg.name, (pose.x * 1e3, pose.y * 1e3), textcoords="offset points", xytext=(4, 6), fontsize=8)
     ax.plot([0], [0], "k+", ms=10)
-    lo, hi = pts.reshape(-1, 2).min(axis=0), pts.reshape(-1, 2).max(axis=0)
+    marks = np.asarray(waypoints, dtype=float).reshape(-1, 2) * 1e3
+    for i, (wx, wy) in enumerate(marks, 1):
+        ax.plot(wx, wy, "x", color="C2", ms=8, mew=2, label="waypoint" if i == 1 else None)
+        ax.annotate(str(i), (wx, wy), textcoords="offset points", xytext=(5, -10), fontsize=8, color="C2")
+    every = np.concatenate([pts.reshape(-1, 2), marks])
+    lo, hi = every.min(axis=0), every.max(axis=0)
     span = max(float(np.max(hi - lo)), 1e-3)
     mid = 0.5 * (lo + hi)
     half = 0.5 * np.maximum(hi - lo, 0.35 * span) + 0.05 * span  # a straight path keeps some height
