@@ -1,6 +1,7 @@
 """diffgait.planner: the JAX servo table against the schedule's numpy closed form, gradients of the
 loss, a planned waypoint and the ``diffgait plan`` command (README: Gait schedules, diffgait plan)."""
 
+import importlib.util
 import json
 import math
 
@@ -96,7 +97,8 @@ def test_written_plan_reads_back_and_simulate_reproduces_the_final_pose(tmp_path
     assert [dict(s.gait) for s in plan.segments] == [{k: s[k] for k in ("frequency_hz", "m", "envelope_scale",
                                                                          "bias_deg")} for s in doc["segments"]]
     assert rc == (1 if doc["waypoints"][0]["miss_mm"] > 40 else 0)
-    assert "mujoco_waypoints" in doc and len(doc["mujoco_waypoints"]) == 1
+    have_mujoco = importlib.util.find_spec("mujoco") is not None
+    assert ("mujoco_waypoints" in doc) == have_mujoco and len(doc.get("mujoco_waypoints", [0])) == 1
     assert main(["simulate", "--schedule", str(out / "plan.toml"), "--engine", "multibody", "--json"]) == 0
     sim = json.loads(capsys.readouterr().out)
     for key in ("x_mm", "y_mm", "heading_deg"):
