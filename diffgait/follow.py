@@ -29,18 +29,18 @@ The loop, once per beat (a beat: one period of the generator's frequency when it
    and past it, to the waypoint itself). The waypoint is reached when the centre of mass comes
    within its radius (``reached_s``); a waypoint before the last is given up (missed) when the
    robot has passed the end of its leg by more than the radius; either way the next leg
-   begins. The last is chased until it is reached or the time is up. ``miss_mm`` is the closest approach over the whole run.
-3. **Control**: ``r = Kp err + Ki integral(err)``, ``err`` the heading error wrapped to
-   (-pi, pi], taken on the heading predicted ``LEAD`` blend times ahead at the heading rate
-   measured over the last beat (a lead against the blend's lag), the integral held while the command saturates (anti-windup); the speed command is
-   the leg's cruise speed times ``max(cos(err), 0)`` (slower in a sharp turn, a tighter
-   circle), raised or lowered to what the map reaches at that heading rate (its
-   ``speed_range``). The map's heading rates are a few columns: the turn a cell leaves undone
+   begins. The last is chased until it is reached or the time is up.
+3. **Control**: ``r = Kp err + Ki integral(err)``, ``err`` the heading error wrapped to (-pi, pi],
+   taken on the heading predicted ``LEAD`` blend times ahead at the heading rate measured over the
+   last beat (a lead against the blend's lag), the integral held while the command saturates
+   (anti-windup); the speed command is the leg's cruise speed times ``max(cos(err), 0)`` (slower in
+   a sharp turn, a tighter circle), raised or lowered to what the map reaches at that heading rate
+   (its ``speed_range``). The map's heading rates are a few columns: the turn a cell leaves undone
    (the command less the cell's predicted rate, times the beat) is carried to the next beat's
-   command (sigma-delta, at most one column's worth), so over a few beats the cells swim the
-   asked rate on average. ``commandmap.lookup`` picks the cell; a command outside the map (a turn
-   sharper than the map's, a cruise speed it does not reach) is clamped, counted (``clamped``
-   beats) and said once per run (``message``).
+   command (sigma-delta, at most one column's worth), so over a few beats the cells swim the asked
+   rate on average. ``commandmap.lookup`` picks the cell; a command outside the map (a turn sharper
+   than the map's, a cell it cannot reach) is clamped, counted (``clamped`` beats) and
+   said once per run (``message``).
 4. **Drive**: the gait generator of ``commandmap.to_c_header`` blends toward the cell's drive:
    the phase accumulator and the first-order blend of the frequency and the frequency-weighted
    harmonic parts, taken in continuous time (``generator``: the limit of the header's
@@ -54,7 +54,8 @@ position servos, the generator's angles their targets at every step, one ``MjDat
 between beats; ``diffgait.mujoco_sim``'s model).
 
 Reported (``Followed``): per waypoint ``reached_s`` (None when never within its radius) and
-``miss`` (closest approach, m), ``cross_track_rms`` (m; the RMS distance of the beat-end
+``miss`` (closest approach, m), both counted from the time its leg began (a route may end at its
+start, or pass a later waypoint early), ``cross_track_rms`` (m; the RMS distance of the beat-end
 positions from the route's polyline), the path at every step and the beats' commands.
 """
 
@@ -248,11 +249,11 @@ class Controller(NamedTuple):
 def guidance(points, radii, state: Controller, position, heading, dt, gains: Gains, heading_rate=0.0):
     """One beat of the guidance (module doc, 2 and 3): ``(rate, state, reached, err)``, the
     heading rate command (rad/s; beyond ``gains.rate_limit`` the integral holds, and the map
-    clamps the command, ``choose``), the next state, the index of a
-    waypoint reached or given up this beat (None) and the heading error (rad), on the heading
-    predicted ``gains.lead`` ahead at the measured ``heading_rate`` (rad/s). ``points`` (W + 1, 2) m: the start, then the
-    waypoints; ``radii`` (W,) m; ``heading`` rad; ``dt`` the beat's duration, s. Past the last
-    waypoint the command holds the last leg's line."""
+    clamps the command, ``choose``), the next state, the index of a waypoint reached or given
+    up this beat (None) and the heading error (rad), on the heading predicted ``gains.lead``
+    ahead at the measured ``heading_rate`` (rad/s). ``points`` (W + 1, 2) m: the start, then
+    the waypoints; ``radii`` (W,) m; ``heading`` rad; ``dt`` the beat's duration, s. The last
+    waypoint is never given up."""
     leg, integral = state
     W = len(points) - 1
     passed = None
@@ -465,11 +466,13 @@ class _Mujoco:
 class Followed:
     """A closed-loop run (module doc). ``points`` (W + 1, 2) m: the start and the waypoints;
     ``radii`` (W,) m; ``reached`` (W,) s (nan: never within the radius); ``miss`` (W,) m, the
-    closest approach; ``cross_track_rms`` m; the path at every step: ``times`` (S,) s, ``x``,
-    ``y`` m, ``heading`` rad (user frame); per beat: ``beat_times`` (B + 1,) s, ``beat_xy`` (B + 1,
-    2) m, ``beat_heading`` (B + 1,) rad (the beat-mean heading), ``commands`` (B, 2) (m/s,
-    rad/s, as asked), ``cells`` (B, 2); ``clamped`` beats whose command was clamped and the first
-    ``message`` saying so; ``lookahead`` m, ``body_length`` m."""
+    closest approach (both from the time the waypoint's leg began: a route may pass a later
+    waypoint, or end at its start; nan: the run ended before its leg); ``cross_track_rms`` m; the
+    path at every step: ``times`` (S,) s, ``x``, ``y`` m, ``heading`` rad (user frame); per beat:
+    ``beat_times`` (B + 1,) s, ``beat_xy`` (B + 1, 2) m, ``beat_heading`` (B + 1,) rad (the
+    beat-mean heading), ``commands`` (B, 2) (m/s, rad/s, as asked), ``cells`` (B, 2); ``clamped``
+    beats whose command was clamped and the first ``message`` saying so; ``lookahead`` m,
+    ``body_length`` m."""
 
     engine: str
     points: np.ndarray
@@ -500,14 +503,14 @@ def body_length(preset) -> float:
     return float(np.sum(np.asarray(multibody.preset_body(preset).lengths)))
 
 
-def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: float | None = None, gains: Gains | None = None,
-           tau: float | None = None, **mujoco_options) -> Followed:
+def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: float | None = None,
+                 gains: Gains | None = None, tau: float | None = None, **mujoco_options) -> Followed:
     """Follow ``route`` in ``engine`` with the command map ``cmap`` (the route's robot's), for at
     most ``seconds`` s (default: ten times the route's length at the slowest cruise speed, plus
-    10 s: an engine may swim slower than the map's model says); the run stops once the last waypoint is reached or given up. ``tau``: the blend time
-    (default ``commandmap.blend_time``); ``gains``: default ``Gains(lookahead)`` (``KP``, ``KI``,
-    the lead ``LEAD`` blend times). ``ValueError`` for an unknown engine, a map of another
-    robot, or a bad ``seconds``."""
+    10 s: an engine may swim slower than the map's model says); the run stops once the last
+    waypoint is reached. ``tau``: the blend time (default ``commandmap.blend_time``);
+    ``gains``: default ``Gains(lookahead)`` (``KP``, ``KI``, the lead ``LEAD`` blend times).
+    ``ValueError`` for an unknown engine, a map of another robot, or a bad ``seconds``."""
     from diffgait import commandmap
 
     if engine not in ENGINES:
@@ -548,14 +551,17 @@ def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: floa
     times, coms, heads = [], [], []
     beat_t, beat_xy, beat_h, commands, cells = [0.0], [np.zeros(2)], [0.0], [], []
     clamped, message, carry = 0, "", 0.0
+    active = np.full(len(route.waypoints), np.inf)  # when each waypoint's leg began
+    active[0] = 0.0
     W = len(route.waypoints)
     while t0 < seconds - 1e-9 and ctrl.leg < W:
         period = min(1.0 / now.f, seconds - t0)
         if beat_t[-1] > 0:  # after the first beat (the robot still at rest before it)
             measured = (beat_h[-1] - beat_h[-2]) / (beat_t[-1] - beat_t[-2]) if len(beat_t) > 2 else 0.0
-            rate, ctrl, _, err = guidance(points, radii, ctrl, beat_xy[-1], beat_h[-1], period,
-                                          dataclasses.replace(gains, lead=lead(period)),
-                                          measured)
+            rate, ctrl, passed, err = guidance(points, radii, ctrl, beat_xy[-1], beat_h[-1], period,
+                                               dataclasses.replace(gains, lead=lead(period)), measured)
+            if passed is not None and passed + 1 < W:
+                active[passed + 1] = beat_t[-1]
             if ctrl.leg >= W:
                 break
             speed = cruise[ctrl.leg] * max(math.cos(err), 0.0)  # slower in a sharp turn: a tighter circle
@@ -592,7 +598,8 @@ def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: floa
     heads.append(np.array([heads[-1][-1] if heads else 0.0]))
     T, XY, H = np.concatenate(times), np.concatenate(coms), np.concatenate(heads)
     dist = np.hypot(XY[:, None, 0] - points[None, 1:, 0], XY[:, None, 1] - points[None, 1:, 1])  # (S, W)
-    miss = dist.min(axis=0)
+    dist = np.where(T[:, None] >= active[None, :], dist, np.inf)  # from the time its leg began
+    miss = np.where(np.isfinite(active), dist.min(axis=0), np.nan)
     reached = np.array([T[np.argmax(dist[:, w] <= radii[w])] if np.any(dist[:, w] <= radii[w]) else np.nan
                         for w in range(W)])
     bxy = np.array(beat_xy)
