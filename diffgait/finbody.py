@@ -124,7 +124,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from diffgait import gaits, hydro, nonharmonic
+from diffgait import gaits, hydro, nonharmonic, robots
 
 __all__ = ["Hull", "FinTables", "FinSwim", "STEPS_PER_BEAT", "NEWTON", "RELAX", "RTOL", "hull_defaults",
            "preset_hull", "check_fin_robot", "fin_tables", "instant_loads", "rhs", "swim_gait", "gait_objective",
@@ -216,26 +216,13 @@ def check_fin_robot(preset) -> None:
                          "hull carries a fin of at least 2 rays (a serial robot swims in diffgait.multibody)")
 
 
-def _ellipsoid(preset):
-    d = math.sqrt(4 * float(preset.drag_area) / math.pi)
-    length = max(float(preset.body_length), d)
-    return length, d
-
-
 def hull_defaults(preset) -> dict:
     """The default hull coefficients of a fin robot (module doc, "Hull"), by ``Preset`` field:
     ``hull_added_mass_surge``, ``hull_added_mass_sway`` (kg), ``hull_inertia_yaw``,
     ``hull_added_inertia_yaw`` (kg m^2), ``hull_sway_drag_area`` (m^2), ``hull_yaw_drag_arm`` (m).
-    Plain floats (numpy), from the fin's length, the drag area, the mass and the water density."""
-    from diffgait import mujoco_sim
-
-    length, d = _ellipsoid(preset)
-    added, added_inertia = mujoco_sim.ellipsoid_added_mass([length / 2, d / 2, d / 2], float(preset.water_density))
-    return {"hull_added_mass_surge": float(added[0]), "hull_added_mass_sway": float(added[1]),
-            "hull_inertia_yaw": float(preset.mass) * (length**2 + d**2) / 20,
-            "hull_added_inertia_yaw": float(added_inertia[2]),
-            "hull_sway_drag_area": math.pi * length * d / 4,
-            "hull_yaw_drag_arm": length / (15 * math.pi) ** (1 / 3)}
+    Plain floats, from the fin's length, the drag area, the mass and the water density
+    (``robots.hull_defaults``: the robot file's loader writes them out)."""
+    return robots.hull_defaults(preset)
 
 
 def preset_hull(preset) -> Hull:

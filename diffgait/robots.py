@@ -501,6 +501,25 @@ HYDRO_BOUNDS = {field: bound for field, _, bound in _HYDRO.values()} | {"mass": 
 """The one rule for each hydrodynamic field of a ``Preset`` (and its mass): the loader and
 ``hydro.check_hydro`` both apply it. "pos": > 0 (a zero drag, area or normal coefficient leaves the
 self-propelled speed undefined or infinite), "nonneg": >= 0, "speed": a speed within ``MAX_SPEED``."""
+
+
+def hull_defaults(preset) -> dict:
+    """A fin robot's default hull coefficients (``diffgait.finbody``, module doc "Hull"), by ``Preset``
+    field, SI: a prolate ellipsoid as long as the fin (at least as long as wide) whose circular
+    section has the drag area; Tuckerman's added masses (``mujoco_sim.ellipsoid_added_mass``), a
+    solid ellipsoid's yaw inertia of the robot's mass, its side area, and the yaw drag's lever
+    ``(L^3 / (15 pi))^(1/3)`` (strip theory on the ellipse's depth)."""
+    from diffgait import mujoco_sim
+
+    d = math.sqrt(4 * float(preset.drag_area) / math.pi)
+    length = max(float(preset.body_length), d)
+    added, added_inertia = mujoco_sim.ellipsoid_added_mass([length / 2, d / 2, d / 2], float(preset.water_density))
+    return {"hull_added_mass_surge": float(added[0]), "hull_added_mass_sway": float(added[1]),
+            "hull_inertia_yaw": float(preset.mass) * (length**2 + d**2) / 20,
+            "hull_added_inertia_yaw": float(added_inertia[2]), "hull_sway_drag_area": math.pi * length * d / 4,
+            "hull_yaw_drag_arm": length / (15 * math.pi) ** (1 / 3)}
+
+
 _TYPES = {"str": "a string", "num": "a number", "numish": "a number or a list of numbers", "int": "a whole number", "nums": "a list of numbers",
           "strs": "a list of strings", "pair": "a list of two numbers [low, high]", "table": "a table"}
 _UNIT_SUFFIXES = ("_mm", "_m", "_cm", "_deg", "_rad", "_hz", "_rad_s", "_deg_s", "_n_m", "_kg", "_g", "_mm2", "_m2",
@@ -1009,9 +1028,7 @@ def dump(preset: Preset) -> str:
             continue
         value = getattr(preset, field)
         if value is None:  # a fin robot's hull: its ellipsoid's default, written out
-            from diffgait import finbody
-
-            value = finbody.hull_defaults(preset)[field]
+            value = hull_defaults(preset)[field]
         inverse = {_same: _same, _mm: mm[0], _mm2: lambda v: v * 1e6}[conv]
         out.append(f"{key} = {_number(value, inverse, conv)}")
     if preset.reference_point is not None:
