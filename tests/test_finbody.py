@@ -144,8 +144,9 @@ def test_speed_gradient_in_frequency(knife):
 
     f = jnp.asarray(1.0)
     check_grads(speed, (f,), order=1, modes=("fwd", "rev"), eps=1e-4, atol=1e-6, rtol=1e-4)
-    # and the speed grows with the frequency (the fin's loads are f^2 F(U / f))
-    assert float(jax.grad(speed)(f)) > 0
+    # quasi-steady loads and quadratic drag scale as f^2 F(U / f), and the added-mass terms as the
+    # accelerations: time scales with 1 / f, so U = c f and dU/df = U / f (closed form)
+    assert float(jax.grad(speed)(f)) == pytest.approx(float(speed(f)) / 1.0, rel=1e-6)
 
 
 def test_evaluate_multibody_on_a_fin_robot_prints_a_heading_rate(capsys, swims):

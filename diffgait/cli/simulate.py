@@ -26,7 +26,8 @@ def register(sub) -> None:
     _common.add_robot_options(p, required=False)  # --schedule: the plan names the robot
     _common.add_gait_options(p, robot=False)
     p.add_argument("--engine", choices=ENGINES, default="mujoco",
-                   help="mujoco (default; the independent check) or multibody (diffgait's own model)")
+                   help="mujoco (default; the independent check) or multibody (diffgait's own model; for a fin "
+                        "robot its hull swimming free under the fin, diffgait.finbody)")
     p.add_argument("--mjcf", default=None, metavar="FILE.xml", help="also write the MJCF model (MuJoCo's viewer opens it)")
     p.add_argument("--seconds", type=float, default=None, metavar="S",
                    help="the most simulated time (default the longer of 60 s and 40 periods; stops once settled)")
