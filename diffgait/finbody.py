@@ -84,8 +84,8 @@ tables rolled by ``steps_per_beat`` instants, exactly), and the two reports aver
 mirror maps one start onto the other, so the gait 1/m gives the gait m's speed and power and
 the opposite heading rate and sway to round-off, converged or not, and m = 1 a heading rate of
 round-off (``tests/test_finbody.py``). It costs two solves. The mirror symmetry holds for a
-fin and hull symmetric about the x-z plane (``Y = 0``, no bias; a bias is an asymmetry of the
-gait and turns the robot).
+fin and hull symmetric about the x-z plane (``Y = 0``); a bias's mirror is the opposite bias
+(``-(W + b) = W(t + T/2) - b``), so a bias b and -b turn the robot opposite ways at one speed.
 
 Stability. Newton finds a periodic state whether or not it attracts; ``multiplier`` is the
 largest modulus of its Floquet multipliers (the eigenvalues of the beat map's Jacobian there),
