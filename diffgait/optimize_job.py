@@ -413,9 +413,7 @@ def _build_problem(config: JobConfig):
             if name == "thrust":
                 return hydro.evaluate(preset, p, speed=speed, model=model).power
             return hydro.evaluate(preset, p, self_propelled=True, model=model).power
-    elif free:  # a free body turns by its heading rate; the scale is its speed over its length
-        from diffgait import multibody
-
+    elif free:  # a free body turns by its heading rate; its scale: speed over length (multibody: imported above)
         base = multibody.swim_gait(preset, baseline, config.angle)
         scales = dict(power_scale=max(abs(float(base.power)), 1e-12),
                       moment_scale=max(abs(float(base.speed)) / max(preset.body_length, 1e-3), 1e-6))
