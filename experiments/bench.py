@@ -46,7 +46,7 @@ rate is the best of several repeats (``reps``; the machine may be shared with ot
   The references in the same run: ``python -c pass`` (``python_s``), the interpreter's own
   start, and ``python_loop_1e7_s``, a 10^7-step Python loop (about 0.6 s on a current x86
   core): the machine's speed, to compare runs on different machines by.
-* ``calibration``: ``calibrate`` on 12 trials (6 with --quick) of ``carangiform4`` (the
+* ``calibration`` (full runs): ``calibrate`` on 12 trials of ``carangiform4`` (the
   multibody model's four coefficients; the trials made by the model at known coefficients with
   5 % noise, ``calibration_trials``) and ``suggest --n 4`` with those trials, each in a fresh
   process, cold and warm cache. Targets on two cores, warm: calibrate < 60 s, suggest < 30 s.
@@ -561,12 +561,13 @@ def run(quick: bool) -> dict:
     res.update(bench_commands(["gait", "evaluate"] if quick else None))
     res["command_phases_s"] = bench_phases(("fit",) if quick else ("fit", "main_job"))
     sections["commands"] = time.perf_counter() - t1
-    t1 = time.perf_counter()
-    res["calibration"] = bench_calibration(6 if quick else 12)
-    sections["calibration"] = time.perf_counter() - t1
-    for name, c in res["calibration"]["command_s"].items():
-        checks[f"{name}_{res['calibration']['trials']}_trials_warm_s"] = {
-            "value": c["warm"], "target": f"< {c['target_warm']:g}", "met": bool(c["warm"] < c["target_warm"])}
+    if not quick:  # six fresh processes of a minute or less each: full runs only
+        t1 = time.perf_counter()
+        res["calibration"] = bench_calibration(12)
+        sections["calibration"] = time.perf_counter() - t1
+        for name, c in res["calibration"]["command_s"].items():
+            checks[f"{name}_{res['calibration']['trials']}_trials_warm_s"] = {
+                "value": c["warm"], "target": f"< {c['target_warm']:g}", "met": bool(c["warm"] < c["target_warm"])}
     if not quick:  # the free-swimming serial body (experiments/bench_multibody.py; its --quick alone for a check)
         sys.path.insert(0, str(Path(__file__).resolve().parent))
         import bench_multibody
