@@ -78,3 +78,25 @@ def finite_json(obj):
     if isinstance(obj, (list, tuple)):
         return [finite_json(v) for v in obj]
     return obj
+
+
+def read_toml(path, what: str) -> tuple[dict, str]:
+    """A TOML file's table and its label (``"<what> <path>"``, for messages); ``ValueError`` in
+    one line for a file that cannot be read, is not text, or is not valid TOML."""
+    from pathlib import Path
+
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python < 3.11
+        import tomli as tomllib
+
+    p = Path(path)
+    where = f"{what} {p}"
+    try:
+        return tomllib.loads(p.read_text(encoding="utf-8")), where
+    except OSError as e:
+        raise ValueError(f"{where}: {e.strerror or e}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{where}: not a text file (TOML expected)") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ValueError(f"{where}: not valid TOML: {e}") from None

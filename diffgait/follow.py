@@ -63,7 +63,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from pathlib import Path
 from typing import NamedTuple
 
@@ -190,16 +189,10 @@ def route_from_dict(doc: dict, where: str = "route", base: Path | None = None, *
 
 def load_route(path) -> Route:
     """Read a route file (module doc); ``ValueError`` naming the bad key or waypoint."""
-    p = Path(path)
-    try:
-        doc = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as e:
-        raise ValueError(f"route {p}: {e.strerror or e}") from None
-    except UnicodeDecodeError:
-        raise ValueError(f"route {p}: not a text file (TOML expected)") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"route {p}: not valid TOML: {e}") from None
-    return route_from_dict(doc, f"route {p}", p.parent)
+    from diffgait._io import read_toml
+
+    doc, where = read_toml(path, "route")
+    return route_from_dict(doc, where, Path(path).parent)
 
 
 # ----------------------------------------------------------------------------- guidance and control

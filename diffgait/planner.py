@@ -78,11 +78,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
-
 from diffgait import robots, schedule
 
 __all__ = ["Waypoint", "Task", "Space", "RawPlan", "Miss", "Result", "load_task", "task_from_dict", "space_for",
@@ -205,16 +200,10 @@ def task_from_dict(doc: dict, where: str = "task", base: Path | None = None) -> 
 
 def load_task(path) -> Task:
     """Read a TASK file (module doc); ``ValueError`` naming the bad key or waypoint."""
-    p = Path(path)
-    try:
-        doc = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as e:
-        raise ValueError(f"task {p}: {e.strerror or e}") from None
-    except UnicodeDecodeError:
-        raise ValueError(f"task {p}: not a text file (TOML expected)") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"task {p}: not valid TOML: {e}") from None
-    return task_from_dict(doc, f"task {p}", p.parent)
+    from diffgait._io import read_toml
+
+    doc, where = read_toml(path, "task")
+    return task_from_dict(doc, where, Path(path).parent)
 
 
 # ----------------------------------------------------------------------------- the space

@@ -59,11 +59,6 @@ from pathlib import Path
 
 import numpy as np
 
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
-
 from diffgait import robots
 
 __all__ = ["HARMONICS", "Segment", "Plan", "load_plan", "plan_from_dict", "Table", "play", "segment_series",
@@ -179,16 +174,10 @@ def plan_from_dict(doc: dict, where: str = "plan", base: Path | None = None) -> 
 
 def load_plan(path) -> Plan:
     """Read a plan file (module doc); ``ValueError`` naming the bad key or segment."""
-    p = Path(path)
-    try:
-        doc = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as e:
-        raise ValueError(f"plan {p}: {e.strerror or e}") from None
-    except UnicodeDecodeError:
-        raise ValueError(f"plan {p}: not a text file (TOML expected)") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"plan {p}: not valid TOML: {e}") from None
-    return plan_from_dict(doc, f"plan {p}", p.parent)
+    from diffgait._io import read_toml
+
+    doc, where = read_toml(path, "plan")
+    return plan_from_dict(doc, where, Path(path).parent)
 
 
 # ----------------------------------------------------------------------------- series
