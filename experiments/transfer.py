@@ -61,7 +61,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import hashlib
 import json
 import math
 import sys
@@ -81,6 +80,9 @@ from scipy.stats import spearmanr  # noqa: E402
 
 from diffgait import _cache, calibrate, chain, design, mujoco_sim, multibody, optimize_job, robots, trials  # noqa: E402
 from diffgait._io import atomic_write_bytes, atomic_write_text, finite_json  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _parts import Parts  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 TUNA3 = """name = "tuna3"
@@ -131,27 +133,6 @@ class Settings:
 
 QUICK = Settings(robots=("carangiform4",), engines=("complete",), trials=6, sweep=8, opt_steps=5, opt_starts=1,
                  robust_samples=2, coverage_trials=8, coverage_seeds=3, bootstrap_seeds=0, seconds=30.0)
-
-
-class Parts:
-    """Each stage's result as JSON in ``parts/``, named by the stage and a hash of its inputs."""
-
-    def __init__(self, folder: Path):
-        self.folder = folder
-        self.seconds = {}  # stage -> seconds it took in this run (0 where it was kept from an earlier one)
-        folder.mkdir(parents=True, exist_ok=True)
-
-    def get(self, name: str, key: dict, make):
-        digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
-        path = self.folder / f"{name}_{digest}.json"
-        if path.exists():
-            self.seconds[name] = 0.0
-            return json.loads(path.read_text())
-        t0 = time.time()
-        value = make()
-        self.seconds[name] = round(time.time() - t0, 1)
-        atomic_write_text(path, json.dumps(finite_json(value), allow_nan=False) + "\n")
-        return json.loads(path.read_text())
 
 
 def robot_file(name: str) -> str:
