@@ -130,6 +130,9 @@ def test_robot_show_json(capsys):
     doc = json.loads(capsys.readouterr().out)
     assert doc == tomllib.loads(robots.dump(dg.get_preset("manta")))
     assert doc["chain"]["on_ray"] == 2 and doc["rays"]["positions_mm"] == [0.0, 100.0, 200.0]
+    # the options may come before the robot, as in every other command
+    assert main(["robot", "show", "--json", "manta"]) == 0
+    assert json.loads(capsys.readouterr().out) == doc
 
 
 # ----------------------------------------------------------------------------- the one wavelength check

@@ -19,14 +19,25 @@ def register(sub) -> None:
     p = sub.add_parser("robot", help="list, show or check robot files (TOML; README: Your robot)",
                        description="Robot files describe your own robot: fin rays or a serial body, its default "
                                    "wave and servo limits, in mm, degrees and Hz.")
-    p.add_argument("action", choices=("list", "show", "check"),
-                   help="list: the built-in robots; show NAME|FILE: print it as a complete robot file; "
-                        "check NAME|FILE: validate it and print its derived numbers")
-    p.add_argument("robot", nargs="?", default=None, metavar="NAME|FILE",
-                   help="a built-in robot's name or a robot file (.toml)")
-    p.add_argument("--json", action="store_true",
-                   help="show: print the robot file's content as JSON; check: print the derived numbers as JSON")
-    p.add_argument("--out", default=None, metavar="FILE", help="show: write the file here (atomically)")
+    # one sub-command per action, so options and the robot may come in any order ("show --json NAME")
+    actions = p.add_subparsers(dest="action", metavar="ACTION", required=True)
+    helps = {"list": "the built-in robots", "show": "print a robot as a complete robot file (NAME|FILE)",
+             "check": "validate a robot file and print its derived numbers (NAME|FILE)"}
+    for action, text in helps.items():
+        a = actions.add_parser(action, help=text, description=text[0].upper() + text[1:] + ".")
+        if action == "list":
+            a.set_defaults(robot=None, json=False, out=None)
+        else:
+            a.add_argument("robot", nargs="?", default=None, metavar="NAME|FILE",
+                           help="a built-in robot's name or a robot file (.toml)")
+            a.add_argument("--json", action="store_true",
+                           help="print the robot file's content as JSON" if action == "show"
+                           else "print the derived numbers as JSON")
+        if action == "show":
+            a.add_argument("--out", default=None, metavar="FILE", help="write the file here (atomically)")
+        elif action == "check":
+            a.set_defaults(out=None)
+        a.set_defaults(run=run)
     p.set_defaults(run=run)
 
 
