@@ -1,4 +1,6 @@
-"""``diffgait simulate``: a serial robot swimming in an independent engine (MuJoCo), playing a gait.
+"""``diffgait simulate``: a robot swimming in an independent engine (MuJoCo), playing a gait: a
+serial robot's head and links (``diffgait.mujoco_sim``), or a fin robot's hull and fin plates
+(``diffgait.mujoco_fin``).
 
 With ``--trials plan.csv --out trials.csv`` it rehearses a plan of tank trials: each row's gait
 swum in MuJoCo, the measured columns (speed, heading rate, mechanical power) written into a
@@ -18,10 +20,11 @@ ENGINES = ("mujoco", "multibody")
 
 
 def register(sub) -> None:
-    p = sub.add_parser("simulate", help="a serial robot swimming in MuJoCo (or diffgait's multibody model), "
+    p = sub.add_parser("simulate", help="a robot swimming in MuJoCo (or diffgait's multibody model), "
                                         "its servos playing the gait",
                        description="Builds an MJCF model of the robot (ellipsoid segments in MuJoCo's fluid model, "
-                                   "position servos on the joints), plays the gait's joint table and reports what "
+                                   "position servos on the joints; a fin robot's hull with one thin plate per panel "
+                                   "of its fin, diffgait.mujoco_fin), plays the gait's joint table and reports what "
                                    "the simulation measured. Needs pip install 'diffgait[mujoco]'.")
     _common.add_robot_options(p, required=False)  # --schedule: the plan names the robot
     _common.add_gait_options(p, robot=False)
@@ -81,13 +84,18 @@ def run(args) -> int:
         _common.check_writable(args.animate, "--animate")
     check_distinct(("--mjcf", args.mjcf), ("--animate", args.animate))
     preset, params = _common.gait_setup(args)
-    if args.engine == "mujoco" and preset.chain is not None:  # the run's size, before any work
+    fin = preset.kind != "serial"
+    if args.engine == "mujoco" and fin:  # the run's size, before any work
+        from diffgait import mujoco_fin
+
+        mujoco_fin.check_size(preset, float(params.frequency), args.seconds)
+    elif args.engine == "mujoco" and preset.chain is not None:
         from diffgait import mujoco_sim
 
         mujoco_sim.check_size(float(params.frequency), args.seconds, len(preset.chain.link_lengths))
     _common.check_gait(preset, params, args.angle)
-    if args.engine == "multibody" and preset.kind != "serial":
-        return _fin(args, preset, params)
+    if fin:
+        return _fin(args, preset, params) if args.engine == "multibody" else _fin_mujoco(args, preset, params)
     body = multibody.preset_body(preset)
     harmonics = multibody.gait_harmonics(preset, params, args.angle)
     meta = _common.params_json(preset, params, args)
@@ -317,6 +325,45 @@ def _fin(args, preset, params) -> int:
             ("power", f"{doc['power_w']:.4g} W"),
             ("recoil", f"{doc['sway_m_s']:.3g} m/s side-slip, {doc['yaw_recoil_deg']:.3g} deg yaw"),
             ("stability", f"Floquet multiplier {doc['floquet_multiplier']:.3g}")]
+    width = max(len(k) for k, _ in rows)
+    sys.stdout.write("".join(f"{k:<{width}}  {v}\n" for k, v in rows))
+    return 0
+
+
+def _fin_mujoco(args, preset, params) -> int:
+    """``simulate --engine mujoco`` on a fin robot: the hull and its fin's plates in MuJoCo
+    (``diffgait.mujoco_fin``)."""
+    import math
+
+    import numpy as np
+
+    from diffgait import mujoco_fin, mujoco_sim
+
+    if args.animate:
+        raise _common.UsageError("--animate draws the multibody model's swimming: give --engine multibody")
+    mujoco_sim.check_available()
+    res = mujoco_fin.simulate(preset, params, seconds=args.seconds, angle=args.angle, strict=args.strict,
+                              mjcf_out=args.mjcf, torque_limit=preset.torque_limit)
+    doc = {"engine": "mujoco", "body": "hull carrying the fin's plates (diffgait.mujoco_fin)",
+           "speed_m_s": res.speed, "heading_rate_rad_s": res.heading_rate, "sway_m_s": res.sway,
+           "yaw_recoil_deg": math.degrees(res.yaw_recoil), "power_w": res.power,
+           "tracking_rms_deg": np.asarray(res.tracking_rms_deg).tolist(), "converged": bool(res.settled),
+           "seconds": res.seconds, "timestep_s": res.timestep, "mjcf": args.mjcf, "warnings": list(res.warnings),
+           "params": _common.params_json(preset, params, args)}
+    for w in doc["warnings"]:
+        print(f"diffgait: warning: {w}", file=sys.stderr)
+    if args.json:
+        sys.stdout.write(json.dumps(_common.finite_json(doc), allow_nan=False) + "\n")
+        return 0
+    rows = [("engine", "mujoco (the hull and its fin's plates)"), ("speed", f"{doc['speed_m_s']:.5g} m/s"),
+            ("heading rate", f"{doc['heading_rate_rad_s']:.4g} rad/s (+: counter-clockwise)"),
+            ("power", f"{doc['power_w']:.4g} W"),
+            ("recoil", f"{doc['sway_m_s']:.3g} m/s side-slip, {doc['yaw_recoil_deg']:.3g} deg yaw"),
+            ("servo tracking", f"{max(doc['tracking_rms_deg']):.2f} deg RMS at worst"),
+            ("simulated", f"{doc['seconds']:.3g} s at {1e3 * doc['timestep_s']:.3g} ms steps"
+             + ("" if doc["converged"] else " (not settled)"))]
+    if args.mjcf:
+        rows.append(("model", f"wrote {args.mjcf}"))
     width = max(len(k) for k, _ in rows)
     sys.stdout.write("".join(f"{k:<{width}}  {v}\n" for k, v in rows))
     return 0
