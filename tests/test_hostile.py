@@ -184,3 +184,16 @@ def test_ctrl_c_ends_in_one_line_with_the_resume_command(command, tmp_path):
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("diffgait: interrupted; "), err
     assert "--resume" in lines[0] and "Traceback" not in err
+
+
+def test_a_terminal_escape_in_a_path_is_refused_or_shown_escaped(tmp_path, capsys):
+    """An output path with a control character is refused before any work; an input path with one
+    is named in the error as its escape, so nothing a user typed can drive the terminal."""
+    out = tmp_path / "a\x1b[31mred.csv"
+    assert main(["gait", "--preset", "knifefish8", "--out", str(out)]) == 2
+    err = _err(capsys)
+    assert "\x1b" not in err and "\\x1b[31mred.csv" in err and "control character" in err
+    assert not out.exists()
+    assert main(["robot", "check", str(tmp_path / "\x1b[2Jx.toml")]) == 2
+    err = _err(capsys)
+    assert "\x1b" not in err and "\\x1b[2Jx.toml" in err and len(err.strip().splitlines()) == 1

@@ -31,6 +31,7 @@ import argparse  # noqa: E402
 
 from diffgait.cli import (animate, calibrate, command_map, evaluate, export, fit, gait, optimize, plan, robot,  # noqa: E402
                           schedule, simulate, suggest, sweep)
+from diffgait.cli import _common  # noqa: E402
 from diffgait.cli._common import UsageError  # noqa: E402
 
 __all__ = ["main", "build_parser", "UsageError", "COMMANDS"]
@@ -68,7 +69,7 @@ def main(argv=None) -> int:
         return status
     except (ValueError, OSError) as e:
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
-        print(f"diffgait: error: {msg}", file=sys.stderr)
+        print(f"diffgait: error: {_common.printable(msg)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"diffgait: interrupted; {_resume_hint(args, argv)}", file=sys.stderr)

@@ -228,8 +228,12 @@ def check_writable(path, what: str = "--out") -> None:
     """
     if path is None:
         return
-    p = Path(path)
     flag = what.split()[0]
+    odd = next((c for c in str(path) if not c.isprintable()), None)
+    if odd is not None:
+        raise UsageError(f"{flag} {printable(str(path))}: the path holds the control character {odd!r}; "
+                         "give a name of printable characters")
+    p = Path(path)
     if what.endswith("DIR"):
         if p.exists() and not p.is_dir():
             raise UsageError(f"{flag} {path} is a file, not a folder")
@@ -244,6 +248,12 @@ def check_writable(path, what: str = "--out") -> None:
             raise UsageError(f"{flag} {path}: the folder {probe} does not exist")
     if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
         raise UsageError(f"{flag} {path}: {probe} is not a writable folder")
+
+
+def printable(text: str) -> str:
+    """``text`` with every character that is not printable (terminal escapes, control characters,
+    line breaks) written as its Python escape, for one line on a terminal."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
 
 
 def emit(text: str, out) -> None:
