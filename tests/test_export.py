@@ -171,6 +171,7 @@ def test_cli_gait_serial_presets(capsys):
     assert doc["params"]["direction"] == "backward"
 
 
+@pytest.mark.slow
 def test_subprocess_export_check():
     r = subprocess.run([sys.executable, "-m", "diffgait", "export", "--preset", "paper-serial", "--check"],
                        capture_output=True, text=True, cwd=ROOT, timeout=120)

@@ -8,7 +8,6 @@ Every fit here has 20 stations and 65-96 frames, so all of them share one compil
 import dataclasses
 import json
 import math
-import subprocess
 import sys
 from pathlib import Path
 
@@ -269,14 +268,12 @@ def test_cli_errors(tmp_path, capsys):
     assert "--frames" in _err(["fit", str(LAMPREY), "--frames", "9:3"], capsys)
 
 
-def test_cli_subprocess_error_exit_code(tmp_path):
+def test_cli_error_exit_code_names_the_line(tmp_path, capsys):
     p = tmp_path / "trunc.csv"
     p.write_text("track,frame_idx,instance.score,a.x,a.y,a.score,b.x,b.y,b.score\n,0,1,1,2,0.9,3,4,0.9\n,1,1,1\n")
-    r = subprocess.run([sys.executable, "-m", "diffgait", "fit", str(p), "--fps", "50"], capture_output=True,
-                       text=True, timeout=120)
-    assert r.returncode == 2
-    assert r.stderr.strip() == ("diffgait: error: trunc.csv: line 3 has 4 fields, the header has 9 "
-                                "(truncated file?)")
+    assert cli.main(["fit", str(p), "--fps", "50"]) == 2  # (the exit status of a process: tests/test_cli.py)
+    assert capsys.readouterr().err.strip() == ("diffgait: error: trunc.csv: line 3 has 4 fields, the header has 9 "
+                                               "(truncated file?)")
 
 
 def test_experiment_quick(lamprey, tmp_path, capsys):

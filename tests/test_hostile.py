@@ -161,7 +161,7 @@ def test_small_hostile_files(tmp_path, capsys):
         bad.chmod(0o700)
 
 
-@pytest.mark.parametrize("command", ["optimize", "sweep"])
+@pytest.mark.parametrize("command", [pytest.param("optimize", marks=pytest.mark.slow), "sweep"])
 def test_ctrl_c_ends_in_one_line_with_the_resume_command(command, tmp_path):
     if command == "optimize":
         argv = ["optimize", "--steps", "100000", "--checkpoint", str(tmp_path / "ck"), "--quiet"]

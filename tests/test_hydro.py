@@ -9,8 +9,6 @@ span-integrated formulas in hydro), scipy quadrature of the span integrals, fini
 import dataclasses
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import jax
@@ -495,11 +493,9 @@ def test_cli_evaluate_table_and_errors(capsys):
         assert err.startswith("diffgait: error:") and msg in err and err.count("\n") == 1
 
 
-def test_cli_evaluate_subprocess():
-    out = subprocess.run([sys.executable, "-m", "diffgait", "evaluate", "--preset", "manta", "--json"],
-                         capture_output=True, text=True, cwd=ROOT, timeout=120)
-    assert out.returncode == 0, out.stderr
-    doc = json.loads(out.stdout)
+def test_cli_evaluate_json(capsys):
+    assert main(["evaluate", "--preset", "manta", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
     assert doc["model"] == "fin" and doc["speed_m_s"] == MANTA.nominal_speed and doc["thrust_N"] > 0
 
 

@@ -381,6 +381,7 @@ def _cli_env(**extra):
     return dict(os.environ, JAX_PLATFORMS="cpu", **extra)
 
 
+@pytest.mark.slow
 def test_two_devices_in_a_subprocess_give_the_same_numbers(tmp_path):
     out = tmp_path / "two.npz"
     env = _cli_env(XLA_FLAGS="--xla_force_host_platform_device_count=2")
