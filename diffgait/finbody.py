@@ -108,6 +108,23 @@ the peak-to-peak of delta (rad); ``power`` the mean actuator power (W, the energ
 with the state); ``efficiency`` the towed hull's drag times U over P (0 where U <= 0 or P <= 0);
 ``cost_of_transport`` ``P / (m g |U|)``.
 
+Transient runs (``transient``). The hull swum from a given state (default: at rest at the
+origin, heading 0) while the rays play a table of angles and rates at every RK4 half step
+``k dt / 2`` (a schedule's servo table, ``diffgait.transient``): the ``FinTables`` of each row
+built as ``fin_tables`` builds them (``tables_of``: the rays' angles, rates and lengths
+interpolated linearly between neighbours, the slope their difference over the spacing), RK4
+whose stages fall on rows 2i, 2i + 1, 2i + 2, the hull's ``rhs`` and the reference point's
+kinematics in the user frame, ``dx/dt = u cos psi - v sin psi``, ``dy/dt = u sin psi + v cos
+psi``; one ``lax.scan``, jitted and differentiable in the table, the step, the start and the hull.
+Started from ``FinSwim.state`` with the gait's own table it swims the steady beat
+(``tests/test_finbody.py``). The manta's table (``ray_columns``) gives its middle ray the
+angle of the servo at its root, the chain's first joint: the undulation plus the flapping,
+where ``swim_gait`` (``fin_tables``) plays the undulation alone, so a schedule on the manta
+swims a little differently from the periodic solve of its gait. Knifefish8's straight swimming
+is unstable (below): a transient from rest drifts into a turn within some beats, whichever
+way its start's asymmetry pushes it (measured: the default gait from rest, 12 s, -1.4 deg;
+m = 1.5, +37 deg, a left turn, where the periodic solve's unstable branch turns right).
+
 Locked sway and yaw (``locked=True``): the hull surges only (v = r = 0), the loads still
 instantaneous. Its mean speed differs from the force balance (thrust of the mean loads at a
 constant speed = drag) only by the loads' variation over the beat and the surge's oscillation
@@ -126,9 +143,9 @@ import numpy as np
 
 from diffgait import gaits, hydro, nonharmonic, robots
 
-__all__ = ["Hull", "FinTables", "FinSwim", "STEPS_PER_BEAT", "NEWTON", "RELAX", "RTOL", "hull_defaults",
-           "preset_hull", "check_fin_robot", "fin_tables", "instant_loads", "rhs", "swim_gait", "gait_objective",
-           "UNCONVERGED"]
+__all__ = ["Hull", "FinTables", "FinSwim", "FinState", "FinTransient", "STEPS_PER_BEAT", "NEWTON", "RELAX", "RTOL",
+           "hull_defaults", "preset_hull", "check_fin_robot", "fin_tables", "instant_loads", "rhs", "swim_gait",
+           "gait_objective", "ray_columns", "tables_of", "transient", "state_at", "UNCONVERGED"]
 
 STEPS_PER_BEAT = 32
 """Default RK4 steps per beat (the fin's kinematics tabulated at twice as many instants)."""
@@ -191,7 +208,9 @@ class FinSwim(NamedTuple):
     seen from above: left); sway m/s (mean side-slip, + left); yaw_recoil rad; power W;
     efficiency; cost_of_transport; residual (the reported beat's largest scaled periodicity
     error); ok (finite and periodic within ``RTOL``); multiplier (the largest modulus of the
-    beat map's Floquet multipliers there: above 1 the steady swimming is unstable, module doc).
+    beat map's Floquet multipliers there: above 1 the steady swimming is unstable, module doc);
+    state (3,) the periodic ``(u, v, r)`` (m/s, m/s, rad/s) at the gait's phase 0, the solve
+    started there (the start of a ``transient`` that swims the steady beat, module doc).
     """
 
     speed: jax.Array
@@ -204,6 +223,7 @@ class FinSwim(NamedTuple):
     residual: jax.Array
     ok: jax.Array
     multiplier: jax.Array
+    state: jax.Array
 
 
 # ---- the hull ---------------------------------------------------------------------------------
@@ -420,11 +440,11 @@ def _swim(preset, params, hull, angle, steps, newton, relax, subdivisions, locke
 
     def one(tb):
         x = _solve_one(tb, preset, hull, locked, dt, u0, jax.lax.stop_gradient(scale), relax, newton)
-        return _report(tb, preset, hull, locked, dt, x)
+        return _report(tb, preset, hull, locked, dt, x) + (x,)
 
     rolled = jax.tree_util.tree_map(lambda a: jnp.roll(a, -steps, axis=0) if a.ndim == 2 else a, tables)
     both = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), tables, rolled)
-    speed, omega, sway, recoil, power, err, multiplier = jax.vmap(one)(both)
+    speed, omega, sway, recoil, power, err, multiplier, state = jax.vmap(one)(both)
     L = _length(preset)
     # the two starts must have found one periodic state (several exist where it is unstable)
     apart = jnp.maximum(jnp.abs(speed[0] - speed[1]), L * jnp.abs(omega[0] - omega[1]))
@@ -436,7 +456,7 @@ def _swim(preset, params, hull, angle, steps, newton, relax, subdivisions, locke
     eff = jnp.where(good, drag * speed / jnp.where(good, power, 1.0), 0.0)
     moving = jnp.abs(speed) > 0
     cot = jnp.where(moving, power / (hull.mass * hydro.GRAVITY * jnp.where(moving, jnp.abs(speed), 1.0)), jnp.inf)
-    return FinSwim(speed, omega, sway, recoil, power, eff, cot, err, ok, multiplier)
+    return FinSwim(speed, omega, sway, recoil, power, eff, cot, err, ok, multiplier, state[0])
 
 
 def swim_gait(preset, params: gaits.GaitParams, *, angle: str = "paper", steps_per_beat: int = STEPS_PER_BEAT,
@@ -479,3 +499,138 @@ def gait_objective(name: str, preset, params, *, unconverged=None):
     value = {"speed": res.speed, "efficiency": res.efficiency, "turn": res.heading_rate,
              "cost_of_transport": -res.power / (preset.mass * hydro.GRAVITY * jnp.maximum(res.speed, 1e-3))}[name]
     return value if unconverged is None else jnp.where(res.ok, value, jnp.asarray(unconverged, value.dtype))
+
+
+# ---- transient runs from a table of ray angles ---------------------------------------------------
+
+
+class FinState(NamedTuple):
+    """The hull's pose and velocities, user frame (module doc, "Transient runs"): ``x``, ``y`` m
+    the reference point's position, ``heading`` rad (counter-clockwise seen from above), ``u``
+    surge and ``v`` sway m/s (forward, to the left), ``r`` yaw rate rad/s (> 0 left)."""
+
+    x: jax.Array | float
+    y: jax.Array | float
+    heading: jax.Array | float
+    u: jax.Array | float
+    v: jax.Array | float
+    r: jax.Array | float
+
+
+class FinTransient(NamedTuple):
+    """A transient run (``transient``): ``times`` (S + 1,) s, the step starts and the end; ``x``,
+    ``y`` m (the reference point, user frame), ``heading`` rad, ``u``, ``v`` m/s, ``r`` rad/s and
+    ``work`` J (the actuators' work since the start), (S + 1,) each."""
+
+    times: jax.Array
+    x: jax.Array
+    y: jax.Array
+    heading: jax.Array
+    u: jax.Array
+    v: jax.Array
+    r: jax.Array
+    work: jax.Array
+
+
+def state_at(tr: FinTransient, k) -> FinState:
+    """The run's ``FinState`` at its ``k``-th recorded instant (``-1``: the end)."""
+    return FinState(tr.x[k], tr.y[k], tr.heading[k], tr.u[k], tr.v[k], tr.r[k])
+
+
+def ray_columns(preset) -> list[int]:
+    """The columns of the robot's rays (``preset.rays()``, in order) in its joint table
+    (``chain.preset_joint_names``): a rays robot's are its columns; the manta's (a chain on ray k)
+    are the rays before it, the carrying ray (the chain's first joint, the ray's own servo: its
+    angle plays the undulation plus the flapping), then the rays after the chain's other joints."""
+    check_fin_robot(preset)
+    R = len(preset.ray_positions)
+    if preset.kind == "parallel":
+        return list(range(R))
+    if preset.kind != "hybrid":
+        raise ValueError(f"robot {preset.name!r} (kind {preset.kind!r}) has no rays' columns")
+    k, n_chain = int(preset.chain_on_ray), len(preset.chain.joint_names)
+    return list(range(k + 1)) + [k + n_chain + i for i in range(R - k - 1)]
+
+
+def tables_of(preset, q, qd, *, subdivisions: int = hydro.SUBDIVISIONS) -> FinTables:
+    """``FinTables`` at the rows of a table of ray angles ``q`` (n, R) rad and rates ``qd`` (n, R)
+    rad/s: between neighbouring rays the angles, rates and lengths interpolated linearly and the
+    slope ``theta_x`` their difference over the spacing, as ``hydro.fin_kinematics`` with
+    ``membrane="rays"``; the span integrals at every row (module doc, "Transient runs")."""
+    rays = preset.rays()
+    xi, nodes, weights = hydro._cell_nodes(rays.positions, subdivisions)
+    q, qd = jnp.asarray(q), jnp.asarray(qd)
+    xi = xi.astype(q.dtype)
+
+    def lerp(a):
+        return (a[..., :-1, None] * (1 - xi) + a[..., 1:, None] * xi).reshape(a.shape[:-1] + (-1,))
+
+    dx = jnp.diff(jnp.asarray(rays.positions, dtype=q.dtype))
+    th_x = jnp.repeat(jnp.diff(q, axis=-1) / dx, int(subdivisions), axis=-1)
+    span = lerp(jnp.asarray(rays.lengths, dtype=q.dtype))
+    i3, j2 = hydro.span_integrals(span, th_x)
+    k4 = hydro.span_moment_integral(span, th_x)
+    return FinTables(lerp(q), lerp(qd), th_x, i3, j2, k4, span, weights.astype(q.dtype),
+                     (nodes - preset.reference[0]).astype(q.dtype))
+
+
+def _full_rhs(tables, k, y, preset, hull):
+    """``d/dt (u, v, r, psi, E, x, y)``: ``rhs`` and the position's kinematics in the user frame."""
+    d = rhs(tables, k, y, preset, hull)
+    c, s = jnp.cos(y[3]), jnp.sin(y[3])
+    return jnp.concatenate([d, jnp.stack([y[0] * c - y[1] * s, y[0] * s + y[1] * c])])
+
+
+@functools.partial(jax.jit, static_argnums=(0, 6))
+def _transient(preset, q, qd, dt, y0, hull, subdivisions):
+    tables = tables_of(preset, q, qd, subdivisions=subdivisions)
+    steps = (q.shape[0] - 1) // 2
+    rows = 2 * jnp.arange(steps)[:, None] + jnp.arange(3)[None, :]  # (S, 3): the stages' instants
+    per_step = tables._replace(**{f: getattr(tables, f)[rows] for f in ("theta", "theta_t", "theta_x", "i3", "j2",
+                                                                        "k4")})
+    fixed = {f: getattr(tables, f) for f in ("span", "weights", "dx")}
+
+    def step(y, tb):
+        tb = tb._replace(**fixed)
+        k1 = _full_rhs(tb, 0, y, preset, hull)
+        k2 = _full_rhs(tb, 1, y + 0.5 * dt * k1, preset, hull)
+        k3 = _full_rhs(tb, 1, y + 0.5 * dt * k2, preset, hull)
+        k4 = _full_rhs(tb, 2, y + dt * k3, preset, hull)
+        y_next = y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return y_next, y_next
+
+    moving = per_step._replace(span=None, weights=None, dx=None)
+    _, ys = jax.lax.scan(step, y0, moving)
+    ys = jnp.concatenate([y0[None], ys])
+    times = dt * jnp.arange(steps + 1, dtype=q.dtype)
+    return FinTransient(times, ys[:, 5], ys[:, 6], ys[:, 3], ys[:, 0], ys[:, 1], ys[:, 2], ys[:, 4])
+
+
+def transient(preset, q, qd, dt, *, initial: FinState | None = None, hull: Hull | None = None,
+              subdivisions: int = hydro.SUBDIVISIONS) -> FinTransient:
+    """A fin robot's hull swum from ``initial`` (default: at rest at the origin, heading 0) while its
+    rays play the table ``q`` (2S + 1, R) rad, ``qd`` (2S + 1, R) rad/s, the rays' angles and
+    rates (``preset.rays()``'s order; ``ray_columns`` picks them from a joint table) at every RK4
+    half step ``k dt / 2`` (module doc, "Transient runs"): ``FinTransient``. RK4 in one
+    ``lax.scan``, jitted; differentiable in the table, ``dt``, the start and the hull."""
+    check_fin_robot(preset)
+    hydro.check_hydro(preset)
+    R = len(preset.ray_positions)
+    shape_q, shape_qd = tuple(np.shape(q)), tuple(np.shape(qd))
+    if len(shape_q) != 2 or shape_q[1] != R or shape_q[0] < 3 or shape_q[0] % 2 == 0:
+        raise ValueError(f"ray table of shape {shape_q} must be (2S + 1, {R}) with S >= 1 steps (one column a ray)")
+    if shape_qd != shape_q:
+        raise ValueError(f"ray rates of shape {shape_qd} must match the angles' {shape_q}")
+    step = nonharmonic._concrete(dt)
+    if step is not None and not (np.ndim(step) == 0 and math.isfinite(float(step)) and float(step) > 0):
+        raise ValueError(f"dt = {step} s must be one finite number > 0")
+    hull = preset_hull(preset) if hull is None else hull
+    q = jnp.asarray(q)
+    dtype = q.dtype if jnp.issubdtype(q.dtype, jnp.floating) else jnp.result_type(float)
+    q = q.astype(dtype)
+    start = FinState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0) if initial is None else FinState(*initial)
+    y0 = jnp.stack([jnp.asarray(v, dtype=dtype) for v in (start.u, start.v, start.r, start.heading, 0.0, start.x,
+                                                          start.y)])
+    hull = Hull(*(jnp.asarray(v, dtype=dtype) for v in hull))
+    return _transient(preset, q, jnp.asarray(qd).astype(dtype), jnp.asarray(dt, dtype=dtype), y0, hull,
+                      int(subdivisions))

@@ -190,9 +190,16 @@ def task_from_dict(doc: dict, where: str = "task", base: Path | None = None) -> 
         raise ValueError(f"{where}: max_segment_s = {limit:g} must lie in ({need:g}, {MAX_SEGMENT_S:g}] s "
                          "(a segment's transitions plus half a second, up to the most)")
     preset = robots.resolve(name)
-    if preset.chain is None or preset.kind != "serial":
+    if preset.kind != "serial":  # a fin robot: its hull swims (diffgait.finbody)
+        from diffgait import finbody
+
+        try:
+            finbody.check_fin_robot(preset)
+        except ValueError as e:
+            raise ValueError(f"{where}: {e}") from None
+    elif preset.chain is None:
         raise ValueError(f"{where}: robot {preset.name!r} has no serial body to swim (kind {preset.file_kind!r}); "
-                         "plan needs a chain robot")
+                         "plan needs a chain or a fin robot")
     return Task(preset, int(n), tuple(points), transition,
                 (start.get("x_mm", 0.0) / 1e3, start.get("y_mm", 0.0) / 1e3, math.radians(start.get("heading_deg", 0.0))),
                 None if limit is None else float(limit), name)
@@ -390,9 +397,13 @@ def joint_table(preset, values: dict, transition: float, dt: float, n: int):
 
 def _swim(preset, space: Space, values):
     """``(times (S + 1,), x, y, heading, q, qd)``: the run frame path of the plan (module doc)."""
-    from diffgait import multibody
+    from diffgait import finbody, multibody
 
     q, qd, qdd = joint_table(preset, values, space.transition, space.dt, 2 * space.steps + 1)
+    if preset.kind != "serial":  # a fin robot's hull, already in the run frame (the reference point)
+        cols = finbody.ray_columns(preset)
+        tr = finbody.transient(preset, q[:, cols], qd[:, cols], space.dt)
+        return tr.times, tr.x, tr.y, tr.heading, q, qd
     tr = multibody.transient(multibody.preset_body(preset), q, qd, qdd, space.dt, fluid=multibody.preset_fluid(preset))
     com, heading = tr.com, tr.states.heading
     return tr.times, -(com[:, 0] - com[0, 0]), -(com[:, 1] - com[0, 1]), heading - heading[0], q, qd

@@ -145,23 +145,58 @@ def _user_frame(times, com, heading, points):
     return np.asarray(times, dtype=float), x, y, heading - heading[0], pts
 
 
+def _fin_outline(preset, x, y, heading):
+    """A fin robot's hull drawn as the line from its first ray's base to its last's (S, 2, 2) m,
+    user frame: the base line lies at ``(X - x_ray, Y)`` forward and left of the reference point
+    ``(X, Y, Z)`` (``finbody`` module doc: forward = the fin's -x, left = its -y)."""
+    X, Y, _ = preset.reference
+    ends = np.asarray([preset.ray_positions[0], preset.ray_positions[-1]], dtype=float)
+    fwd, left = X - ends, np.full(2, float(Y))  # (2,) each, in the hull's own axes
+    c, s = np.cos(heading)[:, None], np.sin(heading)[:, None]
+    px = x[:, None] + c * fwd - s * left
+    py = y[:, None] + s * fwd + c * left
+    return np.stack([px, py], axis=-1)
+
+
+def _fin_run(plan, preset, engine, angle, steps_per_beat):
+    """``(times, x, y, heading, points)`` of a fin robot's hull swum from rest (``finbody.transient``)."""
+    from diffgait import finbody
+
+    q, qd, _, dt = joint_table(plan, angle, steps_per_beat)
+    cols = finbody.ray_columns(preset)
+    tr = finbody.transient(preset, q[:, cols], qd[:, cols], dt)
+    times, x, y = (np.asarray(a, dtype=float) for a in (tr.times, tr.x, tr.y))
+    heading = np.asarray(tr.heading, dtype=float)
+    return times, x, y, heading, _fin_outline(preset, x, y, heading)
+
+
 def run(plan: schedule.Plan, engine: str = "multibody", *, angle: str = "paper", steps_per_beat: int = STEPS_PER_BEAT,
         **mujoco_options) -> Path:
-    """Swim the plan from rest in ``engine`` (module doc); ``ValueError`` for a plan whose robot
-    has no free-swimming body (a fin robot: no hull yet), an unknown engine, or a plan that
-    breaks a servo limit (naming the segment, as ``schedule.play`` does)."""
+    """Swim the plan from rest in ``engine`` (module doc); ``ValueError`` for an unknown engine, a
+    fin robot in an engine other than ``multibody``, or a plan that breaks a servo limit (naming
+    the segment, as ``schedule.play`` does)."""
     from diffgait import multibody
 
     if engine not in ENGINES:
         raise ValueError(f"engine {engine!r} is not one of {', '.join(ENGINES)}")
     preset = plan.preset
-    if preset.chain is None:
+    fin = preset.kind != "serial"
+    if fin:
+        from diffgait import finbody
+
+        finbody.check_fin_robot(preset)
+        if engine != "multibody":
+            raise ValueError(f"robot {preset.name!r} is a fin robot (kind {preset.file_kind!r}): engine {engine!r} "
+                             "swims serial bodies only; a fin's hull swims in engine 'multibody'")
+    elif preset.chain is None:
         raise ValueError(f"robot {preset.name!r} has no serial body to swim (kind {preset.file_kind!r}): a transient "
                          "run needs a head and links")
-    body = multibody.preset_body(preset)
     table = schedule.play(plan, angle=angle)  # the servo table: every limit checked, a segment named
     frequency_at, beat_ends = _beats(table)
-    if engine == "multibody":
+    if fin:
+        times, x, y, heading, points = _fin_run(plan, preset, engine, angle, steps_per_beat)
+    elif engine == "multibody":
+        body = multibody.preset_body(preset)
         q, qd, qdd, dt = joint_table(plan, angle, steps_per_beat)
         tr = multibody.transient(body, q, qd, qdd, dt, fluid=multibody.preset_fluid(preset))
         com, psi = np.asarray(tr.com), np.asarray(tr.states.heading)
@@ -170,6 +205,7 @@ def run(plan: schedule.Plan, engine: str = "multibody", *, angle: str = "paper",
     else:
         from diffgait import mujoco_sim
 
+        body = multibody.preset_body(preset)
         played = mujoco_sim.play_table(body, table.time_s, table.angles, torque_limit=preset.torque_limit,
                                        **mujoco_options)
         times, x, y, heading, points = _user_frame(played.times, played.com, played.heading,

@@ -174,3 +174,79 @@ def test_a_negative_hull_key_is_refused_in_one_line(capsys, tmp_path, knife):
     chain = robots.dump(robots.get_preset("carangiform4")).replace("[hydro]", "[hydro]\nhull_yaw_drag_arm_mm = 50", 1)
     with pytest.raises(ValueError, match="fin robot's hull"):
         robots.loads(chain)
+
+
+# ---- transient runs -----------------------------------------------------------------------------
+
+
+def _ray_table(preset, params, steps, beats=1):
+    """Ray angles and rates (rad, rad/s) at the ``2 S + 1`` half steps of ``beats`` beats, S =
+    ``steps`` a beat, from the gait's own law (forward mode in time), and the step ``dt`` s."""
+    from diffgait import gaits
+
+    f = float(params.frequency)
+    dt = 1 / (steps * f)
+    t = jnp.arange(2 * steps * beats + 1, dtype=float) * (dt / 2)
+    q, qd = jax.jvp(lambda tt: gaits._ray_angles(tt, preset.rays(), params, "paper"), (t,), (jnp.ones_like(t),))
+    return q, qd, dt
+
+
+@pytest.fixture(scope="module")
+def periodic_run(swims, knife):
+    """One beat of the transient from the periodic state ``swim_gait`` reports (m = 1.5)."""
+    g = _gait(knife, 1.5)
+    q, qd, dt = _ray_table(knife, g, finbody.STEPS_PER_BEAT)
+    res = swims[1.5]
+    u, v, r = (float(a) for a in res.state)
+    return q, qd, dt, res, finbody.transient(knife, q, qd, dt, initial=finbody.FinState(0.0, 0.0, 0.0, u, v, r))
+
+
+def test_a_transient_from_the_periodic_state_swims_the_periodic_beat(periodic_run, knife):
+    """The steady beat: back to its state after one beat (the solve's tolerance), the heading
+    turned by the reported rate times the period, and the reference point carried along the
+    mean path at the reported speed (the chord of one beat's arc: within 1 %)."""
+    q, qd, dt, res, tr = periodic_run
+    T = dt * (q.shape[0] - 1) / 2
+    scale = abs(float(res.speed)) + 0.1 * float(knife.frequency_range[0]) * knife.body_length
+    end = finbody.state_at(tr, -1)
+    for a, b, L in zip((end.u, end.v, end.r), res.state, (1.0, 1.0, knife.body_length)):
+        assert abs(float(a) - float(b)) * L < 1e-6 * scale
+    assert float(tr.heading[-1]) / T == pytest.approx(float(res.heading_rate), rel=1e-6)
+    assert math.hypot(float(end.x), float(end.y)) / T == pytest.approx(float(res.speed), rel=0.01)
+    assert float(tr.work[-1]) / T == pytest.approx(float(res.power), rel=0.01)
+    assert tr.times.shape == (q.shape[0] // 2 + 1,) and float(tr.times[-1]) == pytest.approx(T, rel=1e-12)
+
+
+def test_the_negated_table_swims_the_mirrored_path(periodic_run, knife):
+    """Every ray angle negated, from rest: y -> -y, heading -> -heading, sway and yaw rate
+    negated, surge and work unchanged, to round-off (the fin and hull are symmetric, Y = 0)."""
+    q, qd, dt, _, _ = periodic_run
+    a, b = finbody.transient(knife, q, qd, dt), finbody.transient(knife, -q, -qd, dt)
+    for name, sign in (("x", 1), ("y", -1), ("heading", -1), ("u", 1), ("v", -1), ("r", -1), ("work", 1)):
+        np.testing.assert_allclose(sign * np.asarray(getattr(b, name)), np.asarray(getattr(a, name)), atol=1e-14,
+                                   rtol=1e-12, err_msg=name)
+    assert abs(float(a.y[-1])) > 1e-6 and abs(float(a.heading[-1])) > 1e-6 and float(a.x[-1]) > 0
+
+
+def test_gradients_of_the_final_pose_reach_the_ray_table(knife):
+    g = _gait(knife, 1.5)
+    q, qd, dt = _ray_table(knife, g, 2, beats=2)  # 4 steps, a coarse fin (the gradients are exact anyway)
+    ramp = jnp.linspace(0.5, 1.0, q.shape[0])[:, None]
+
+    def final(scale, bias):
+        tr = finbody.transient(knife, scale * ramp * q + bias, scale * ramp * qd, dt,
+                               initial=finbody.FinState(0.0, 0.0, 0.0, 0.05, 0.0, 0.0), subdivisions=2)
+        return jnp.stack([tr.x[-1], tr.y[-1], tr.heading[-1]])
+
+    check_grads(final, (jnp.asarray(1.0), jnp.asarray(0.05)), order=1, modes=["fwd", "rev"], atol=1e-7, rtol=1e-4)
+
+
+@pytest.mark.parametrize("name", ["knifefish8", "manta"])
+def test_ray_columns_pick_the_rays_from_the_joint_table(name):
+    from diffgait import chain
+
+    preset = robots.get_preset(name)
+    names = chain.preset_joint_names(preset)
+    cols = finbody.ray_columns(preset)
+    assert [names[c] for c in cols] == list(preset.ray_names)
+    assert len(cols) == len(preset.ray_positions) == len(set(cols))

@@ -142,3 +142,19 @@ def test_start_pose_maps_waypoints_into_the_run_frame():
     x, y = planner._to_run_frame(t, t.waypoints[0].x, t.waypoints[0].y)
     assert math.isclose(x, 1.0) and abs(y) < 1e-12
     assert np.allclose(planner._from_run_frame(t, x, y), (0.1, 1.2))
+
+
+@pytest.mark.slow
+def test_a_fin_robot_s_hull_reaches_a_waypoint_one_body_length_ahead(tmp_path, capsys):
+    """knifefish8's hull (diffgait.finbody), unstable straight swimming and all: the plan's miss,
+    verified by ``transient.run`` of the rounded schedule (numpy's table), under 0.1 L."""
+    (tmp_path / "task.toml").write_text('robot = "knifefish8"\nsegments = 1\nmax_segment_s = 6\n[[waypoint]]\n'
+                                        'x_mm = 280\ny_mm = 0\n')
+    out = tmp_path / "out"
+    rc = main(["plan", str(tmp_path / "task.toml"), "--steps", "16", "--starts", "1", "--out", str(out), "--json"])
+    doc = json.loads(capsys.readouterr().out)
+    assert rc == 0 and doc["robot"] == "knifefish8"
+    w = doc["waypoints"][0]
+    assert w["miss_mm"] < 0.1 * doc["body_length_mm"] < doc["start_waypoints"][0]["miss_mm"]
+    assert "mujoco_waypoints" not in doc  # the fin's hull swims in the multibody model alone
+    assert (out / "path.png").stat().st_size > 5000

@@ -151,11 +151,30 @@ def test_options_the_plan_holds_are_refused_in_one_line(tmp_path, capsys, extra,
     one_line(code, err, says)
 
 
-def test_a_fin_robot_s_plan_is_refused_in_one_line(tmp_path, capsys):
+def test_a_fin_plan_turns_the_way_its_m_says():
+    """The manta's hull (diffgait.finbody) from rest: m > 1 turns a fin left, m < 1 right
+    (docs/turning.md: its fin sits off the reference point), forward along +x."""
+    plans = [_plan({"duration_s": 8, "m": m}, robot="manta") for m in (1.5, 1 / 1.5)]
+    left, right = (transient.run(p) for p in plans)
+    assert right.final.heading < -math.radians(5) and left.final.heading > math.radians(5)
+    assert left.final.x > 0 and right.final.x > 0  # (its side force slips it the other way first: y not asserted)
+    assert left.points.shape == (left.times.size, 2, 2)  # the hull: its first ray to its last
+    manta = robots.get_preset("manta")
+    length = np.hypot(*(left.points[:, 0] - left.points[:, 1]).T)
+    np.testing.assert_allclose(length, manta.ray_positions[-1] - manta.ray_positions[0], rtol=1e-12)
+
+
+def test_a_fin_robot_s_plan_swims_in_the_command_and_mujoco_is_refused(tmp_path, capsys):
     plan = tmp_path / "plan.toml"
     plan.write_text('robot = "knifefish8"\n[[segment]]\nduration_s = 3\n')
-    code, _, err = run(capsys, "simulate", "--schedule", str(plan), "--engine", "multibody")
-    one_line(code, err, "has no serial body")
+    fig = tmp_path / "path.png"
+    code, out, err = run(capsys, "simulate", "--schedule", str(plan), "--engine", "multibody", "--json",
+                         "--figure", str(fig))
+    assert code == 0, err
+    doc = json.loads(out)
+    assert doc["final_pose"]["x_mm"] > 0 and doc["path"][0]["x_mm"] == 0.0 and fig.stat().st_size > 5000
+    code, _, err = run(capsys, "simulate", "--schedule", str(plan), "--engine", "mujoco")
+    one_line(code, err, "is a fin robot")
 
 
 def test_a_figure_without_a_schedule_is_refused(capsys):

@@ -48,13 +48,15 @@ def run(args) -> int:
            "segments": [{"name": s.name, "duration_s": s.duration, **dict(s.gait)} for s in res.plan.segments],
            "loss_start": float(res.history[res.best_start, 0]),
            "loss_final": float(min(res.history[res.best_start])), "body_length_mm": 1e3 * L}
-    try:
-        from diffgait import mujoco_sim
+    have_mujoco = False
+    if task.preset.kind == "serial":  # a fin robot's hull swims in the multibody model alone
+        try:
+            from diffgait import mujoco_sim
 
-        mujoco_sim.check_available()
-        have_mujoco = True
-    except (ImportError, ValueError):
-        have_mujoco = False
+            mujoco_sim.check_available()
+            have_mujoco = True
+        except (ImportError, ValueError):
+            pass
     if have_mujoco:
         _, replay = planner.verify(task, res.plan, "mujoco")
         doc["mujoco_waypoints"] = [m.as_json() for m in replay]

@@ -213,7 +213,7 @@ def animate_swim(preset, trajectory, path, *, title: str = "", fps: float = 18.0
     t = np.asarray(trajectory.times)
     step = max(1, int(math.ceil(t.size / max_frames)))
     ks = np.arange(0, t.size, step)
-    widths = preset.chain.widths
+    widths = preset.chain.widths if preset.kind == "serial" else None  # a fin's hull: a line, first ray to last
     lo, hi = pts.reshape(-1, 2).min(axis=0), pts.reshape(-1, 2).max(axis=0)
     pad = 0.08 * max(hi - lo)
     fig = plt.figure(figsize=(FRAME_SIZE[0], FRAME_SIZE[1] * 1.3), dpi=DPI)
