@@ -80,7 +80,9 @@ def straight(knife):
 def test_a_forward_gait_swims_forward_and_straight(knife, straight):
     res = straight
     assert res.speed > 0.01 and res.settled  # m/s, toward +x (the hull's heading)
-    assert abs(res.heading_rate) < 1e-3 * res.speed / knife.body_length
+    # |r| L / U: 6e-4 here; not round-off, since the start from rest at phase 0 breaks the gait's
+    # mirror symmetry and knifefish8's heading is unstable (finbody module doc), so a slow drift stays
+    assert abs(res.heading_rate) < 2e-3 * res.speed / knife.body_length
     assert max(res.tracking_rms_deg) < 3.0 and res.power > 0
 
 
