@@ -537,7 +537,7 @@ def play_table(preset, times, angles, *, initial_speed: float = 0.0, **model) ->
     fm = FinModel(preset, **model)
     dt = fm.dt
     steps = int(math.ceil(float(times[-1]) / dt - 1e-9))
-    check_size(preset, 1.0 / max(float(times[-1]), dt), steps * dt, dt)
+    check_size(preset, 1.0 / max(float(times[-1]), dt), steps * dt, dt, need_cycles=1)  # one "beat": the table
     if initial_speed:
         fm.set_speed(float(initial_speed))
     t = np.arange(steps + 1) * dt
