@@ -14,15 +14,23 @@ The gait family: a table of candidates, one row per gait, columns ``FAMILY`` (SI
   symmetric in log m (the mirror pair m, 1/m turns opposite ways);
 * ``bias`` (rad): ``GaitParams.bias``, one offset of every joint angle, the mean bend of a
   rudder (Yu, Tan, Wang and Chen 2004; a positive bend turns the body clockwise,
-  ``diffgait.multibody``), ``BIAS_LEVELS_DEG`` on a serial robot, 0 on a fin.
+  ``diffgait.multibody``), ``BIAS_LEVELS_DEG`` on a serial robot; on a fin robot one offset of
+  every ray (and of the manta's chain), ``FIN_BIAS_LEVELS_DEG``: a ray offset turns the free hull
+  (measured in ``diffgait.finbody`` at m = 1, 1 Hz on knifefish8 and 0.5 Hz on the manta: 10 deg
+  turns knifefish8 at -0.021 rad/s, a fifth of m = 2's -0.110, and the manta at +0.085 rad/s,
+  more than m = 2's +0.077; -10 deg the opposite way at the same speed).
 
 The rest of the wave is the robot file's (wavelength, direction).
 
 Each candidate is evaluated once, vmapped and compiled once per robot (``evaluate``): a serial
 robot in the free-swimming multibody model (``multibody.swim``: speed, heading rate, the
-servos' mean mechanical power, the peak joint torques, ``ok``), a fin robot in the fin model
-(self-propelled speed and power; the fin model has no hull, so no heading rate: a fin robot's
-map is over speed only, one column at heading rate 0, and says so in ``note``). A candidate is
+servos' mean mechanical power, the peak joint torques, ``ok``), a fin robot in the free-swimming
+hull of ``diffgait.finbody`` (``finbody.swim_gait``: speed, heading rate, the actuators' mean
+power, ``ok``, and the Floquet ``multiplier`` of the periodic state, kept in the map). The
+periodic state of a fin may be unstable (multiplier above 1: knifefish8's straight swimming,
+``diffgait.finbody``, "Stability"); Newton finds it all the same, and the map keeps such a gait
+(what it predicts is the periodic state a controller holds the robot on, ``diffgait.follow``)
+and says how many in ``note``. A candidate is
 kept when the solve converged and every servo margin (angle, angular speed, a ray's reach, the
 stall torque where the model predicts a torque; ``losses.constraint_margins`` on the angles the
 drive plays) keeps ``HEADROOM`` of its limit to spare (``RATE_RESERVE`` of the servos' speed, for
@@ -67,10 +75,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["FAMILY", "FREQUENCIES", "SCALES", "M_LEVELS", "BIAS_LEVELS_DEG", "HARMONICS", "HEADROOM", "RATE_RESERVE",
-           "MAX_GRID", "MATCH", "STRAIGHT_TOLERANCE", "MIN_TURN", "SAMPLES", "BLEND_STEPS", "MAX_BLEND_GAITS",
-           "BLEND_LADDER_S", "Evaluated", "CommandMap", "Lookup", "candidate_table", "evaluate", "command_map",
-           "lookup", "blend_peak_rate", "blend_time", "drive_angles", "to_json", "to_c_header"]
+__all__ = ["FAMILY", "FREQUENCIES", "SCALES", "M_LEVELS", "BIAS_LEVELS_DEG", "FIN_BIAS_LEVELS_DEG", "HARMONICS",
+           "HEADROOM", "RATE_RESERVE", "MAX_GRID", "MATCH", "STRAIGHT_TOLERANCE", "MIN_TURN", "SAMPLES", "BLEND_STEPS",
+           "MAX_BLEND_GAITS", "BLEND_LADDER_S", "Evaluated", "CommandMap", "Lookup", "candidate_table", "evaluate",
+           "command_map", "lookup", "blend_peak_rate", "blend_time", "drive_angles", "to_json", "to_c_header"]
 
 FAMILY = ("frequency", "envelope_scale", "m", "bias")
 """Columns of a candidate table (Hz, a multiplier, dimensionless, rad)."""
@@ -81,7 +89,10 @@ SCALES = (0.5, 0.75, 1.0, 1.25, 1.5)
 M_LEVELS = (0.5, 2 ** -0.5, 1.0, 2 ** 0.5, 2.0)
 """m levels of the default family (symmetric in log m, inside ``nonharmonic.M_RANGE``)."""
 BIAS_LEVELS_DEG = (-20.0, -10.0, 0.0, 10.0, 20.0)
-"""Joint-angle offsets of the default family on a serial robot, deg (a fin robot: 0 alone)."""
+"""Joint-angle offsets of the default family on a serial robot, deg."""
+FIN_BIAS_LEVELS_DEG = (-10.0, 0.0, 10.0)
+"""Ray-angle offsets of the default family on a fin robot, deg (the module doc's measurement;
+fewer levels than a chain's: each fin candidate costs two periodic solves of the hull)."""
 HARMONICS = 3
 """Terms of eq (11) every candidate plays (the command line's default with --m)."""
 HEADROOM = 0.01
@@ -109,11 +120,13 @@ SAMPLES = 64
 @dataclasses.dataclass(frozen=True)
 class Evaluated:
     """Candidates and what the model predicts for each. ``table`` (K, 4) in ``FAMILY`` order (SI);
-    ``speed`` m/s, ``heading_rate`` rad/s (counter-clockwise seen from above, left, positive; 0 on
-    a fin robot), ``power`` W, ``margin`` the worst servo margin as a fraction of its limit, ``ok``
+    ``speed`` m/s, ``heading_rate`` rad/s (counter-clockwise seen from above, left, positive),
+    ``power`` W, ``margin`` the worst servo margin as a fraction of its limit, ``ok``
     the solve converged, all (K,); ``mean`` (K, J), ``amplitude``, ``phase`` (K, J, H): the joint
     drive ``theta_j = mean_j + sum_k A_jk sin(k 2 pi f t + phi_jk)``, rad; ``rate_margin`` (K,) the
-    servos' speed margin alone, a fraction of it."""
+    servos' speed margin alone, a fraction of it; ``multiplier`` (K,) the largest Floquet
+    multiplier's modulus of a fin's periodic state (``FinSwim.multiplier``; above 1: unstable),
+    NaN on a serial robot (the multibody model does not report one)."""
 
     table: np.ndarray
     speed: np.ndarray
@@ -125,6 +138,7 @@ class Evaluated:
     amplitude: np.ndarray
     phase: np.ndarray
     rate_margin: np.ndarray
+    multiplier: np.ndarray
 
     @property
     def kept(self) -> np.ndarray:
@@ -146,7 +160,9 @@ class CommandMap:
     worst servo margin (a fraction of the limit); ``mean`` (N, M, J), ``amplitude``, ``phase``
     (N, M, J, H) its joint drive, rad. ``speed_range`` (M, 2) m/s: the reachable boundary
     (NaN where a column reaches nothing). ``joints`` the joint names, ``limits`` (J,) rad,
-    ``speed_limit`` rad/s; ``model`` "multibody" or "fin"; ``note``: what the map leaves out."""
+    ``speed_limit`` rad/s; ``model`` "multibody" or "fin"; ``note``: what the map leaves out or
+    warns of; ``multiplier`` (N, M) the cells' Floquet multipliers on a fin robot (``Evaluated``;
+    None where the model reports none)."""
 
     robot: str
     source: str
@@ -174,6 +190,7 @@ class CommandMap:
     candidates: int
     kept: int
     note: str = ""
+    multiplier: np.ndarray | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -202,7 +219,7 @@ def candidate_table(preset, frequencies=None, scales=None, m_levels=None, bias_d
     """The family's candidates (module doc): (K, 4) in ``FAMILY`` order, SI. ``frequencies``: a
     count of levels over the robot's ``frequency_range`` or the levels (Hz); ``bias_deg``: the
     offsets (deg); each None: the module's default (``FREQUENCIES``, ``SCALES``, ``M_LEVELS``,
-    ``BIAS_LEVELS_DEG`` on a serial robot, (0,) on a fin)."""
+    ``BIAS_LEVELS_DEG`` on a serial robot, ``FIN_BIAS_LEVELS_DEG`` on a fin)."""
     from diffgait import nonharmonic
 
     frequencies = FREQUENCIES if frequencies is None else frequencies
@@ -218,7 +235,7 @@ def candidate_table(preset, frequencies=None, scales=None, m_levels=None, bias_d
     else:
         freqs = np.asarray(frequencies, float)
     if bias_deg is None:
-        bias_deg = BIAS_LEVELS_DEG if _model(preset) == "multibody" else (0.0,)
+        bias_deg = BIAS_LEVELS_DEG if _model(preset) == "multibody" else FIN_BIAS_LEVELS_DEG
     scales, m_levels, bias = (np.asarray(v, float).ravel() for v in (scales, m_levels, bias_deg))
     for name, v, ok in (("frequency", freqs, (freqs >= f0 * (1 - 1e-12)) & (freqs <= f1 * (1 + 1e-12))),
                         ("envelope scale", scales, (scales > 0) & (scales <= 10)),
@@ -228,8 +245,6 @@ def candidate_table(preset, frequencies=None, scales=None, m_levels=None, bias_d
             raise ValueError(f"{name} levels {v.tolist()} must be finite and in range (frequency in the robot's "
                              f"{f0:g} to {f1:g} Hz, envelope scale in (0, 10], m in {nonharmonic.M_RANGE}, "
                              "|bias| < 90 deg)")
-    if _model(preset) == "fin" and np.any(bias != 0):
-        raise ValueError("a fin robot's map has no bias levels: the fin model predicts no heading rate to steer")
     grid = np.meshgrid(freqs, scales, m_levels, np.radians(bias), indexing="ij")
     return np.stack([g.ravel() for g in grid], axis=1)
 
@@ -240,15 +255,15 @@ def _base(preset):
 
 
 def _gait(preset, base, row):
-    """The ``GaitParams`` of one candidate row (traceable): on a serial robot the row's bias, one
-    value for every joint, is ``GaitParams.bias`` (in place of the robot file's); a fin keeps its file's."""
+    """The ``GaitParams`` of one candidate row (traceable): the row's bias, one value for every
+    joint (every column of a fin robot's table), is ``GaitParams.bias``, in place of the robot file's."""
     import jax.numpy as jnp
 
     from diffgait.sweep import scale_envelope
 
     return dataclasses.replace(base, envelope=scale_envelope(base.envelope, row[1]), frequency=row[0],
                                m=row[2], wavelength=jnp.asarray(base.wavelength, dtype=row.dtype),
-                               bias=row[3] if preset.kind == "serial" else base.bias)
+                               bias=row[3])
 
 
 def _drive(preset, params):
@@ -269,11 +284,12 @@ def _drive(preset, params):
 
 @functools.lru_cache(maxsize=8)
 def _program(preset, model: str):
-    """``rows (K, 4) -> (speed, heading rate, power, margin, ok, mean, amplitude, phase)``, vmapped, compiled once."""
+    """``rows (K, 4) -> (speed, heading rate, power, margin, ok, mean, amplitude, phase, rate margin,
+    multiplier)``, vmapped, compiled once."""
     import jax
     import jax.numpy as jnp
 
-    from diffgait import chain, hydro, losses, multibody
+    from diffgait import chain, finbody, losses, multibody
 
     limits = losses.ServoLimits.from_preset(preset)
     rays = preset.rays()
@@ -297,11 +313,11 @@ def _program(preset, model: str):
             if torque is not None:
                 worst = jnp.minimum(worst, jnp.min(1.0 - res.torque_peak / torque))
             speed, rate, power, ok = res.speed, res.heading_rate, res.power, res.ok
-        else:
-            at = hydro.performance_fn(preset, p, model="fin")
-            speed = hydro.self_propelled_speed_of(at, preset)
-            power, rate, ok = at(speed).power, jnp.zeros_like(speed), jnp.isfinite(speed)
-        return speed, rate, power, worst, ok, h.mean, h.amplitude, h.phase, scaled[1]
+            multiplier = jnp.full_like(speed, jnp.nan)
+        else:  # the hull swimming free under the fin (diffgait.finbody)
+            res = finbody.swim_gait(preset, p)
+            speed, rate, power, ok, multiplier = res.speed, res.heading_rate, res.power, res.ok, res.multiplier
+        return speed, rate, power, worst, ok, h.mean, h.amplitude, h.phase, scaled[1], multiplier
 
     return jax.jit(jax.vmap(one))
 
@@ -324,7 +340,11 @@ def evaluate(preset, table) -> Evaluated:
                 chain.check_fits(chain.preset_chain(preset), chain.chain_params(preset, p))
             except ValueError as e:
                 raise ValueError(f"envelope scale {s:g}, m {m:g}: {e}") from None
-    out = [np.asarray(v) for v in _program(preset, model)(jnp.asarray(table))]
+    from diffgait import _aot
+
+    # traced once per machine (a fin's hull solve takes seconds to trace), compiled once per process
+    out = [np.asarray(v) for v in _aot.call("commandmap-evaluate", _program(preset, model), (jnp.asarray(table),),
+                                             static=f"{preset.fingerprint}|{model}")]
     return Evaluated(table, *(np.asarray(v, float) for v in out[:4]), np.asarray(out[4], bool),
                      *(np.asarray(v, float) for v in out[5:]))
 
@@ -350,27 +370,35 @@ def _check_count(n, flag):
     return int(n)
 
 
-def command_map(preset, n_speeds: int = 5, n_turns: int = 5, *, table=None, frequencies=None) -> CommandMap:
+def command_map(preset, n_speeds: int = 5, n_turns: int = 5, *, table=None, frequencies=None,
+                evaluated: Evaluated | None = None) -> CommandMap:
     """The command map of ``preset`` on an ``n_speeds`` x ``n_turns`` grid (module doc).
 
-    ``table``: the candidates (default ``candidate_table(preset, frequencies)``). A fin robot maps speed
-    only (``n_turns`` becomes 1; ``note`` says so). ``ValueError`` for a grid size outside 1 to
-    ``MAX_GRID``, a robot with no model to swim in, or no candidate within the limits."""
+    ``table``: the candidates (default ``candidate_table(preset, frequencies)``); ``evaluated``:
+    ``evaluate(preset, table)`` already at hand (then ``table`` is its). On a fin robot
+    ``note`` says how many kept gaits swim an unstable periodic state (module doc). ``ValueError``
+    for a grid size outside 1 to ``MAX_GRID``, a robot with no model to swim in, or no candidate
+    within the limits."""
     from diffgait import chain
 
     n_speeds, n_turns = _check_count(n_speeds, "--speeds"), _check_count(n_turns, "--turn-rates")
     model = _model(preset)
     note = ""
-    if model == "fin":
-        note = ("speed only: the fin model has no hull yet, so it predicts no heading rate; the map is one column "
-                "at heading rate 0")
-        n_turns = 1
-    ev = evaluate(preset, candidate_table(preset, frequencies) if table is None else table)
+    if evaluated is not None:
+        ev = evaluated
+    else:
+        ev = evaluate(preset, candidate_table(preset, frequencies) if table is None else table)
     keep = np.flatnonzero(ev.kept)
     if keep.size == 0:
         raise ValueError(f"none of the {len(ev.table)} candidate gaits of {preset.name} is within every servo limit "
                          "and swims forward: the map is empty")
     u, r, w = ev.speed[keep], ev.heading_rate[keep], ev.power[keep]
+    if model == "fin":
+        mult = ev.multiplier[keep]
+        unstable = int(np.sum(mult > 1))
+        note = (f"{unstable} of the {keep.size} kept gaits swim an unstable periodic state (Floquet multiplier up to "
+                f"{np.max(mult):.3g} > 1): a disturbance grows over the beats, so the robot holds such a gait only "
+                "under feedback (diffgait.follow)") if unstable else ""
     if n_speeds > 1 and not np.ptp(u) > 1e-9 * float(np.max(np.abs(u))):
         raise ValueError(f"--speeds {n_speeds}: the {keep.size} gait(s) within the limits all swim one speed; use "
                          "--speeds 1")
@@ -416,7 +444,8 @@ def command_map(preset, n_speeds: int = 5, n_turns: int = 5, *, table=None, freq
                       gait=ev.table[c],
                       power=ev.power[c], speed=ev.speed[c], heading_rate=ev.heading_rate[c], margin=ev.margin[c],
                       mean=ev.mean[c], amplitude=ev.amplitude[c], phase=ev.phase[c], speed_range=speed_range,
-                      candidates=len(ev.table), kept=int(keep.size), note=note)
+                      candidates=len(ev.table), kept=int(keep.size), note=note,
+                      multiplier=ev.multiplier[c] if model == "fin" else None)
 
 
 def _nearest(axis, tol, x):
@@ -564,6 +593,7 @@ def to_json(cmap: CommandMap, tau_s: float | None = None) -> dict:
                 "wavelength_mm": cmap.wavelength * 1e3,
                 "power_w": float(cmap.power[i, j]), "speed_m_s": float(cmap.speed[i, j]),
                 "heading_rate_rad_s": float(cmap.heading_rate[i, j]), "servo_margin": float(cmap.margin[i, j]),
+                **({} if cmap.multiplier is None else {"floquet_multiplier": float(cmap.multiplier[i, j])}),
                 "joints": [{"joint": name, "mean_deg": math.degrees(cmap.mean[i, j, q]),
                             "amplitude_deg": np.degrees(cmap.amplitude[i, j, q]).tolist(),
                             "phase_deg": np.degrees(cmap.phase[i, j, q]).tolist()}

@@ -21,7 +21,9 @@ the point before it (a leg shorter than 1 mm).
 The loop, once per beat (a beat: one period of the generator's frequency when it starts):
 
 1. **Measure** the pose in the user frame (``diffgait.transient``'s: the centre of mass, and
-   the heading averaged over the beat just swum; the engines' body swims toward its -x).
+   the heading averaged over the beat just swum; a chain engine's body swims toward its -x, so
+   its path is turned half a turn about the start; a fin robot's hull, ``diffgait.finbody``, is
+   in the user frame already, its reference point the position).
 2. **Guidance** (line of sight, Fossen 2011 ch. 10): on the leg from the previous point to the
    active waypoint, with ``e`` the cross-track distance (positive to the leg's left) and
    ``Delta`` the lookahead, the desired heading is ``chi_d = leg + atan(-e / Delta)`` (the
@@ -47,11 +49,15 @@ The loop, once per beat (a beat: one period of the generator's frequency when it
    recurrences as the tick shrinks; the tests compare the two). The engine swims one beat of
    those joint angles.
 
-Engines: ``multibody`` (``multibody.transient`` continued from the last beat's state: one RK4
-``lax.scan`` of ``STEPS_PER_BEAT`` steps per beat, the joint rates and accelerations of the
-generator exact, compiled once since every beat has the same shape) and ``mujoco`` (MuJoCo's
+Engines: ``multibody`` (a serial robot: ``multibody.transient`` continued from the last beat's
+state: one RK4 ``lax.scan`` of ``STEPS_PER_BEAT`` steps per beat, the joint rates and
+accelerations of the generator exact, compiled once since every beat has the same shape; a fin
+robot: its hull swimming free, ``finbody.transient`` continued likewise, the rays' columns of
+the generator's table, ``finbody.ray_columns``) and ``mujoco`` (a serial robot: MuJoCo's
 position servos, the generator's angles their targets at every step, one ``MjData`` kept
-between beats; ``diffgait.mujoco_sim``'s model).
+between beats; ``diffgait.mujoco_sim``'s model). A fin robot's map comes from the same hull
+(``commandmap``); knifefish8's straight swimming is unstable there (``diffgait.finbody``,
+"Stability"), which the loop's feedback has to hold.
 
 Reported (``Followed``): per waypoint ``reached_s`` (None when never within its radius) and
 ``miss`` (closest approach, m), both counted from the time its leg began (a route may end at its
@@ -181,9 +187,18 @@ def route_from_dict(doc: dict, where: str = "route", base: Path | None = None, *
         if name.lower().endswith(".toml") and base is not None and not Path(name).is_absolute():
             name = str(base / name)
         preset = robots.resolve(name)
-    if preset.chain is None or preset.chain.widths is None or preset.chain.heights is None:
-        raise ValueError(f"{where}: robot {preset.name!r} has no free-swimming serial body (kind "
-                         f"{preset.file_kind!r}): a route is followed by a head and links")
+    if preset.kind == "serial":
+        if preset.chain is None or preset.chain.widths is None or preset.chain.heights is None:
+            raise ValueError(f"{where}: robot {preset.name!r} has no free-swimming serial body (kind "
+                             f"{preset.file_kind!r}): a route is followed by a head and links with their widths "
+                             "and heights, or by a fin's hull")
+    else:
+        from diffgait import finbody
+
+        try:
+            finbody.check_fin_robot(preset)
+        except ValueError as e:
+            raise ValueError(f"{where}: {e}") from None
     return Route(preset, tuple(points), lookahead, where)
 
 
@@ -386,7 +401,26 @@ def choose(cmap, speed, rate):
 # ----------------------------------------------------------------------------- engines
 
 
-class _Multibody:
+# Every engine's ``beat(period, now, target, tau)`` swims one beat of the generator blending
+# ``now`` toward ``target`` and returns ``(t (S + 1,) s from the beat's start, xy (S + 1, 2) m and
+# heading (S + 1,) rad in the user frame, the joint angles at t, the generator's state at the
+# end)``: the start at the origin heading +x (module doc, 1).
+
+
+class _ChainFrame:
+    """A chain engine's body swims toward its -x: its centre of mass turned half a turn about the
+    start's, its heading counted from the start's (the user frame)."""
+
+    origin = None
+
+    def _user(self, com, heading):
+        if self.origin is None:
+            self.origin = (np.array(com[0], float), float(heading[0]))
+        c0, h0 = self.origin
+        return -(np.asarray(com, float) - c0), np.asarray(heading, float) - h0
+
+
+class _Multibody(_ChainFrame):
     """The free-swimming multibody model, one beat at a time (``multibody.transient`` from the
     last beat's state; every beat the same shape, so compiled once)."""
 
@@ -405,11 +439,36 @@ class _Multibody:
         tr = self.mb.transient(self.body, q, qd, qdd, dt, fluid=self.fluid, initial=self.state)
         S = STEPS_PER_BEAT
         self.state = self.mb.State(*(np.asarray(x)[S] for x in tr.states))
-        com, heading = np.asarray(tr.com), np.asarray(tr.states.heading)
-        return dt * np.arange(S + 1), com[:S + 1], heading[:S + 1], q[0:2 * S + 1:2], _at(gen, 2 * S)
+        xy, heading = self._user(np.asarray(tr.com)[:S + 1], np.asarray(tr.states.heading)[:S + 1])
+        return dt * np.arange(S + 1), xy, heading, q[0:2 * S + 1:2], _at(gen, 2 * S)
 
 
-class _Mujoco:
+class _FinHull:
+    """A fin robot's hull swimming free under its rays, one beat at a time (``finbody.transient``
+    from the last beat's state, the rays' columns of the generator's joint table at every RK4
+    half step; every beat the same shape, so compiled once). Its pose (the reference point) is in
+    the user frame already, from rest at the origin."""
+
+    def __init__(self, preset):
+        from diffgait import finbody
+
+        self.fb = finbody
+        self.preset = preset
+        self.columns = np.asarray(finbody.ray_columns(preset))
+        self.state = None
+
+    def beat(self, period, now, target, tau):
+        S = STEPS_PER_BEAT
+        dt = period / S
+        t = 0.5 * dt * np.arange(2 * S + 1)
+        q, qd, _, gen = generator(t, now, target, tau)
+        tr = self.fb.transient(self.preset, q[:, self.columns], qd[:, self.columns], dt, initial=self.state)
+        tr = self.fb.FinTransient(*(np.asarray(v, float) for v in tr))
+        self.state = self.fb.FinState(*(float(v[-1]) for v in (tr.x, tr.y, tr.heading, tr.u, tr.v, tr.r)))
+        return dt * np.arange(S + 1), np.stack([tr.x, tr.y], axis=-1), tr.heading, q[0:2 * S + 1:2], _at(gen, 2 * S)
+
+
+class _Mujoco(_ChainFrame):
     """MuJoCo's position servos following the generator, one ``MjData`` kept between beats
     (``mujoco_sim``'s model and added-mass forces, as ``mujoco_sim.play_table``)."""
 
@@ -449,7 +508,8 @@ class _Mujoco:
             mujoco.mj_step(m, d)
         if not (np.all(np.isfinite(com)) and np.all(np.isfinite(d.qpos))):
             raise ValueError("the MuJoCo state became non-finite; lower the timestep or the servo gains")
-        return t, com, heading, q, _at(gen, n)
+        xy, heading = self._user(com, heading)
+        return t, xy, heading, q, _at(gen, n)
 
 
 # ----------------------------------------------------------------------------- the loop
@@ -490,9 +550,12 @@ class Followed:
 
 
 def body_length(preset) -> float:
-    """The robot's length, m (the multibody body's segments)."""
+    """The robot's length, m: a chain's multibody body (its segments), a fin robot's hull (the
+    fin's length, ``Preset.body_length``, the length ``diffgait.finbody`` scales by)."""
     from diffgait import multibody
 
+    if preset.kind != "serial":
+        return float(preset.body_length)
     return float(np.sum(np.asarray(multibody.preset_body(preset).lengths)))
 
 
@@ -503,18 +566,25 @@ def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: floa
     10 s: an engine may swim slower than the map's model says); the run stops once the last
     waypoint is reached. ``tau``: the blend time (default ``commandmap.blend_time``);
     ``gains``: default ``Gains(lookahead)`` (``KP``, ``KI``, the lead ``LEAD`` blend times).
-    ``ValueError`` for an unknown engine, a map of another robot, or a bad ``seconds``."""
-    from diffgait import commandmap
+    ``ValueError`` for an unknown engine, a map of another robot or of speed alone, an engine the
+    robot has not, or a bad ``seconds``."""
+    from diffgait import chain, commandmap
 
     if engine not in ENGINES:
         raise ValueError(f"engine {engine!r} is not one of {', '.join(ENGINES)}")
     preset = route.preset
-    if cmap.robot != preset.name or len(cmap.joints) != len(preset.chain.link_lengths):
+    model = commandmap._model(preset)
+    joints = len(chain.preset_joint_names(preset))
+    if cmap.robot != preset.name or len(cmap.joints) != joints:
         raise ValueError(f"the command map is of robot {cmap.robot!r} ({len(cmap.joints)} joints), the route's is "
-                         f"{preset.name!r}")
-    if cmap.model != "multibody":
-        raise ValueError(f"the command map of {cmap.robot!r} is over speed only (model {cmap.model!r}): a route needs "
-                         "turning commands")
+                         f"{preset.name!r} ({joints})")
+    if cmap.model != model or len(cmap.heading_rates) < 2 or not np.max(np.abs(cmap.heading_rates)) > 0:
+        raise ValueError(f"the command map of {cmap.robot!r} (model {cmap.model!r}, {len(cmap.heading_rates)} "
+                         "heading-rate column(s)) is over speed only: a route needs turning commands; build it "
+                         "again with 'diffgait command-map --turn-rates 5' or more")
+    if model == "fin" and engine == "mujoco":
+        raise ValueError(f"engine mujoco: robot {preset.name!r} is a fin robot, which MuJoCo does not swim here yet; "
+                         "use --engine multibody (its hull swimming free, diffgait.finbody)")
     L = body_length(preset)
     points = np.concatenate([np.zeros((1, 2)), np.array([[w.x, w.y] for w in route.waypoints])])
     radii = np.array([RADIUS_L * L if w.radius is None else w.radius for w in route.waypoints])
@@ -534,13 +604,16 @@ def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: floa
 
     def lead(period):  # default: half the blend's lag
         return fixed_lead if fixed_lead > 0 else LEAD * tau
-    sim = _Multibody(preset) if engine == "multibody" else _Mujoco(preset, **mujoco_options)
+    if model == "fin":
+        sim = _FinHull(preset)
+    else:
+        sim = _Multibody(preset) if engine == "multibody" else _Mujoco(preset, **mujoco_options)
 
     (i0, j0), _, _ = choose(cmap, cruise[0], 0.0)
     now = cell_drive(cmap, i0, j0)
     now = now._replace(wm=0 * now.wm, wa=0 * now.wa, wb=0 * now.wb)  # from rest: the drive blends in from zero
     ctrl = Controller()
-    t0, com0, head0 = 0.0, None, None
+    t0 = 0.0
     times, coms, heads = [], [], []
     beat_t, beat_xy, beat_h, commands, cells = [0.0], [np.zeros(2)], [0.0], [], []
     clamped, message, carry = 0, "", 0.0
@@ -571,11 +644,8 @@ def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: floa
         commands.append((speed, rate))
         cells.append((i, j))
         target = cell_drive(cmap, i, j)
-        t, com, heading, _, now = sim.beat(period, now, target, tau)
-        if com0 is None:
-            com0, head0 = com[0].copy(), float(heading[0])
-        xy = -(com - com0)  # the engines' body swims toward its -x: half a turn about the start
-        h = np.unwrap(np.concatenate([[head0], heading]))[1:] - head0
+        t, xy, heading, _, now = sim.beat(period, now, target, tau)  # the user frame
+        h = np.unwrap(np.concatenate([[0.0], heading]))[1:]
         if heads:
             h += 2 * np.pi * np.round((heads[-1][-1] - h[0]) / (2 * np.pi))
         keep = slice(0, -1)
@@ -643,7 +713,9 @@ def map_from_json(doc: dict, speed_limit: float, where: str = "map"):
             power=grid(lambda c: c["power_w"]), speed=grid(lambda c: c["speed_m_s"]),
             heading_rate=grid(lambda c: c["heading_rate_rad_s"]), margin=grid(lambda c: c["servo_margin"]),
             mean=mean, amplitude=amp, phase=ph, speed_range=rng, candidates=int(doc["candidates"]),
-            kept=int(doc["kept"]), note=doc.get("note", ""))
+            kept=int(doc["kept"]), note=doc.get("note", ""),
+            multiplier=grid(lambda c: c["floquet_multiplier"]) if all("floquet_multiplier" in c for c in cells)
+            else None)
     except (KeyError, TypeError, IndexError) as e:
         raise ValueError(f"{where}: not a command map written by 'diffgait command-map' (missing or bad {e})") from None
     if mean.shape != (N, M, J) or amp.shape[:3] != (N, M, J):
@@ -669,4 +741,4 @@ def mirror_map(cmap):
         choice=cmap.choice[:, rev], gait=gait, power=cmap.power[:, rev], speed=cmap.speed[:, rev],
         heading_rate=-cmap.heading_rate[:, rev], margin=cmap.margin[:, rev], mean=-cmap.mean[:, rev],
         amplitude=cmap.amplitude[:, rev], phase=np.mod(cmap.phase[:, rev] + np.pi, 2 * np.pi),
-        speed_range=cmap.speed_range[::-1])
+        speed_range=cmap.speed_range[::-1], multiplier=None if cmap.multiplier is None else cmap.multiplier[:, rev])

@@ -116,7 +116,7 @@ import numpy as np
 from diffgait import mujoco_sim
 
 __all__ = ["PLATE_THICKNESS", "MEMBRANE_DENSITY", "SPAN_CENTRE", "HULL_FLUIDCOEF", "panel_angles", "mjcf",
-           "FinModel", "FinPlayed", "play_table", "FinMujocoResult", "check_size", "simulate", "ray_columns"]
+           "FinModel", "FinPlayed", "play_table", "FinMujocoResult", "check_size", "simulate", "gait_table"]
 
 PLATE_THICKNESS = 1e-3
 """m, the fin plates' thickness (module doc)."""
@@ -488,20 +488,6 @@ class FinModel:
 # ---- a ray table played from rest ---------------------------------------------------------------
 
 
-def ray_columns(preset) -> list[int]:
-    """The columns of the robot's joint table (``chain.preset_joint_names``) that are its rays' (a
-    ray carrying a chain plays its column, the chain's first joint with it; its further joints
-    are not in this model)."""
-    from diffgait import chain
-
-    names = chain.preset_joint_names(preset)
-    if preset.kind == "parallel":
-        return list(range(len(names)))
-    k = preset.chain_on_ray
-    n_chain = len(preset.chain.link_lengths)
-    return list(range(k + 1)) + list(range(k + n_chain, len(names)))
-
-
 class FinPlayed(NamedTuple):
     """A ray table played from rest (``play_table``), user frame: ``times`` (S,) s, the reference
     point's ``x``, ``y`` (S,) m and ``heading`` (S,) rad, the rays' targets ``angles`` (S, R) rad."""
@@ -525,13 +511,16 @@ def _table(preset, times, angles):
                          f"{angles.shape}")
     if not (np.all(np.isfinite(times)) and np.all(np.isfinite(angles)) and np.all(np.diff(times) > 0)):
         raise ValueError("the table's times must increase and every time and angle be finite")
-    return times, angles[:, ray_columns(preset)]
+    from diffgait import finbody
+
+    return times, angles[:, finbody.ray_columns(preset)]
 
 
 def play_table(preset, times, angles, *, initial_speed: float = 0.0, **model) -> FinPlayed:
     """Swim a fin robot from rest in MuJoCo, its servos following a joint table: ``times`` (T,) s
     increasing, ``angles`` (T, J) rad in ``chain.preset_joint_names`` order (the ray columns are
-    played, ``ray_columns``), interpolated linearly, held at the ends, until the last time.
+    played, ``finbody.ray_columns``: the manta's carrying ray its column, flapping included; the
+    chain's further joints are not in this model), interpolated linearly, held at the ends, until the last time.
     ``**model``: ``mjcf``'s options. Returns ``FinPlayed`` in the user frame, sampled each step."""
     times, rays = _table(preset, times, angles)
     fm = FinModel(preset, **model)

@@ -16,12 +16,19 @@ A TASK (TOML, ``load_task``) names a robot, how many gait segments to plan and t
     heading_deg = 30           # optional: the heading wanted there
     by_s = 6                   # optional: be there at this time (else: the closest approach)
 
+Robots: a chain (``diffgait.multibody.transient``) or a fin robot, whose hull swims under its
+rays' columns of the same table (``diffgait.finbody.transient``; the run frame is the user
+frame directly, the hull's reference point at the origin). A fin's bias is a ray offset and
+its m steers it too (``docs/turning.md``). Knifefish8's straight swimming is unstable in the
+model (``finbody`` module doc, "Stability"): the plan is open loop through that model, and
+the planner steers it all the same (a waypoint 1 L ahead missed by 2 mm).
+
 Frame: the task's own, the one user frame of every path (``diffgait.transient``): +y to the
 left of +x, headings counter-clockwise seen from above. The robot starts at ``[start]``.
 
 What is tuned, per segment, from unconstrained values ``u`` (so any Adam step stays in range):
 
-* bias ``b = b_max tanh(u)`` rad, one offset of every joint; ``b_max`` is the smallest servo
+* bias ``b = b_max tanh(u)`` rad, one offset of every joint (a fin: of every ray); ``b_max`` is the smallest servo
   limit less the peak of the robot's own wave, at least a tenth of the limit (the penalty below
   keeps the offset plus the wave inside the limits);
 * ``m = optimize.bounded(u, 0.5, 2)`` (log-uniform, ``u = 0`` is m = 1);
@@ -48,7 +55,7 @@ looks only at the plan's own time (below), so the coast never counts.
 
 Loss (``loss``), in body lengths L:
 
-* each waypoint's miss: the centre of mass's closest approach over the plan's time (the
+* each waypoint's miss: the centre of mass's (a fin's: the reference point's) closest approach over the plan's time (the
   position at the plan's end, interpolated, stands for every later instant, so a longer plan
   that would come closer pulls the end later), or its position at ``by_s`` (clamped to the
   plan's end), ``|p - w|^2 / L^2``;

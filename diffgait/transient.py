@@ -15,9 +15,14 @@ Engines:
   ``STEPS_PER_BEAT`` steps per beat at the plan's highest frequency, as the periodic solve's
   default, so a long enough segment reaches the periodic solve's speed (the tests check it
   within 2 %).
+  A fin robot (knifefish8, the manta) swims its hull (``diffgait.finbody.transient``): the
+  rays' columns of the same table (``finbody.ray_columns``; the manta's middle ray plays its
+  root servo, the chain's first joint), RK4 on the same half steps, the hull's reference point
+  (its centre of mass) and heading already in the user frame; its outline is the fin's base
+  line, two points, the first ray's (the nose) and the last's.
 * ``mujoco`` (``diffgait.mujoco_sim.play_table``): MuJoCo's position servos following the
   plan's servo table itself (at its ``rate_hz``, linearly interpolated), the table the robot
-  would receive.
+  would receive. Serial robots only: a fin robot there is refused in one line.
 
 Reported (``Path``): the centre of mass's position, and the heading averaged over the beat
 before each instant (the head's yaw oscillates within a beat; its beat mean is where the robot
@@ -60,7 +65,7 @@ class Pose:
 class Path:
     """A transient run: ``times`` (S,) s, ``x``, ``y`` (S,) m and ``heading`` (S,) rad in the user
     frame (module doc), the body's outline ``points`` (S, N + 1, 2) m (nose, joints, tail tip, user
-    frame), the ``engine``, each segment's end ``segments`` (``Pose``), the ``final``
+    frame; a fin robot's (S, 2, 2): its first ray's base and its last's), the ``engine``, each segment's end ``segments`` (``Pose``), the ``final``
     pose, ``distance`` and ``displacement`` m."""
 
     engine: str

@@ -5,7 +5,9 @@ the nearly as near (brute force),
 the compiled generator plays the drive to 1e-4 deg and blends a command change with no jump
 (against a numpy replay of its recurrences), a command outside the map is clamped and said once.
 
-One tiny family (54 candidates) and a 3 x 3 grid on carangiform4, evaluated once per run."""
+One tiny family (54 candidates) and a 3 x 3 grid on carangiform4, evaluated once per run; on
+knifefish8 (its hull swimming free, ``diffgait.finbody``) 18 candidates: both turning sides, the
+mirror pairs, the header playing the rays."""
 
 import json
 import shutil
@@ -283,18 +285,65 @@ def test_a_header_with_hostile_names_compiles_and_holds_them_byte_for_byte(cmap,
     assert out == [n.encode("utf-8").hex() for n in HOSTILE + [odd.robot]]
 
 
-def test_a_fin_robot_maps_speed_only_and_its_drive_is_its_ray_table():
-    k8 = robots.resolve("knifefish8", None)
-    table = commandmap.candidate_table(k8, frequencies=2, scales=(1.0,), m_levels=(0.5, 1.0, 2.0))
-    fin = commandmap.command_map(k8, 3, 3, table=table)
-    assert fin.heading_rates.tolist() == [0.0] and fin.shape == (3, 1) and "speed only" in fin.note
-    assert np.all(fin.gait[..., 3] == 0) and fin.reachable[0, 0] and fin.reachable[-1, 0]
-    i = int(np.argmax(fin.gait[:, 0, 2] != 1.0))  # a non-harmonic gait: three harmonics
-    f, s, m, _ = fin.gait[i, 0]
-    g = commandmap._gait(k8, commandmap._base(k8), jnp.asarray(fin.gait[i, 0]))
-    t = np.linspace(0.0, 2.3, 77)
-    np.testing.assert_allclose(commandmap.drive_angles(t, fin.mean[i, 0], fin.amplitude[i, 0], fin.phase[i, 0], f),
-                               np.asarray(gaits.ray_angles(jnp.asarray(t), k8.rays(), g, "paper")), atol=1e-10)
+K8 = robots.resolve("knifefish8", None)
+FIN_TABLE = commandmap.candidate_table(K8, frequencies=(0.5, 1.0), scales=(1.0,), m_levels=(0.5, 1.0, 2.0),
+                                       bias_deg=(-10.0, 0.0, 10.0))
+"""18 candidates of knifefish8 in its free-swimming hull (tests/test_follow.py follows a route with them)."""
+
+
+@pytest.fixture(scope="module")
+def fin_ev():
+    return commandmap.evaluate(K8, FIN_TABLE)
+
+
+def test_a_fin_robots_map_turns_both_ways_and_its_mirror_pairs_mirror(fin_ev):
+    """The hull's heading rate (``finbody.swim_gait``) fills columns left and right; the mirror
+    (m, b) <-> (1/m, -b) swims the same speed at the opposite heading rate (finbody's mirror
+    symmetry, to 1e-9); each cell's prediction is its candidate's; a gait whose solve is not
+    ``ok`` is not kept; the multiplier is the hull's (knifefish8's straight swimming unstable)."""
+    ev = fin_ev
+    f, m, b = FIN_TABLE[:, 0], FIN_TABLE[:, 2], FIN_TABLE[:, 3]
+    for k in range(len(FIN_TABLE)):
+        (twin,) = np.flatnonzero((f == f[k]) & np.isclose(m, 1 / m[k]) & np.isclose(b, -b[k]))
+        assert ev.ok[k] == ev.ok[twin]
+        assert ev.speed[twin] == pytest.approx(ev.speed[k], rel=1e-9)
+        assert ev.heading_rate[twin] == pytest.approx(-ev.heading_rate[k], rel=1e-9, abs=1e-12)
+        assert ev.power[twin] == pytest.approx(ev.power[k], rel=1e-9)
+    straight = (m == 1) & (b == 0)
+    assert np.all(np.abs(ev.heading_rate[straight]) < 1e-12) and np.all(ev.multiplier[straight] > 1)
+    assert not np.all(ev.ok) and not np.any(ev.kept & ~ev.ok)  # some combinations do not converge: left out
+    fin = commandmap.command_map(K8, 3, 3, evaluated=ev)
+    assert fin.model == "fin" and fin.shape == (3, 3) and "unstable periodic state" in fin.note
+    assert fin.heading_rates[0] < 0 == fin.heading_rates[1] < fin.heading_rates[2]
+    assert fin.heading_rates[2] == pytest.approx(np.max(np.abs(ev.heading_rate[ev.kept])))
+    for j, side in ((0, -1), (2, 1)):  # right and left columns, each reached
+        assert fin.reachable[:, j].any() and np.all(np.sign(fin.heading_rate[fin.reachable[:, j], j]) == side)
+    np.testing.assert_array_equal(fin.reachable, fin.reachable[:, ::-1])
+    c = fin.choice
+    assert np.all(ev.kept[c])
+    for name in ("speed", "heading_rate", "power", "multiplier"):
+        np.testing.assert_array_equal(getattr(fin, name), getattr(ev, name)[c], err_msg=name)
+    doc = json.loads(json.dumps(commandmap.to_json(fin)))
+    assert doc["cells"][2]["floquet_multiplier"] == pytest.approx(fin.multiplier[0, 2])
+
+
+def test_a_fin_maps_header_plays_the_rays_table_with_its_bias(fin_ev, tmp_path):
+    """The C generator of a fin robot's map plays a cell's ray angles to 1e-4 deg of
+    ``gaits.ray_angles`` (the robot's own ray table, no harmonics in it) plus the cell's bias."""
+    import dataclasses
+
+    ev = fin_ev
+    k = int(np.flatnonzero(ev.kept & (FIN_TABLE[:, 3] != 0) & (FIN_TABLE[:, 2] != 1))[0])
+    one = commandmap.command_map(K8, 1, 1, evaluated=dataclasses.replace(
+        ev, ok=np.arange(len(FIN_TABLE)) == k))  # a map of that one gait
+    assert one.choice[0, 0] == k
+    out = _compile(tmp_path, commandmap.to_c_header(one), MAIN_FIXED % (float(one.speeds[0]), 0.0, DT))
+    assert out[0].split() == ["0", "0"]
+    got = np.array([[float(v) for v in line.split()] for line in out[1:]])
+    row = FIN_TABLE[k]
+    g = dataclasses.replace(commandmap._gait(K8, commandmap._base(K8), jnp.asarray(row)), bias=None)
+    want = np.degrees(np.asarray(gaits.ray_angles(jnp.asarray(np.arange(800) * DT), K8.rays(), g, "paper")) + row[3])
+    assert abs(row[3]) > 0.1 and np.max(np.abs(got - want)) < 1e-4
 
 
 def test_the_command_writes_standard_json_and_says_a_clamped_query_once(tmp_path, capsys, monkeypatch, cmap):

@@ -1,7 +1,7 @@
 """Closed loop in simulation (``diffgait.follow``): the guidance law on a kinematic unicycle
 against its closed-form decay, the generator against the header's recurrences replayed in
-numpy, a route followed in the multibody model (and its mirror), MuJoCo's closed loop, and bad
-input."""
+numpy, a route followed in the multibody model (and its mirror), a fin robot's hull following a
+short route (and its mirror), MuJoCo's closed loop, and bad input."""
 
 import json
 import math
@@ -139,7 +139,7 @@ def _route_file(tmp_path, text, name="route.toml"):
     ('robot = "carangiform4"\n[[waypoint]]\nx_mm = 100\nz_mm = 0\ny_mm = 0\n', "waypoint 1: unknown key 'z_mm'"),
     ('robot = "carangiform4"\n[[waypoint]]\nx_mm = 0.5\ny_mm = 0\n', "within 1 mm of the point before it"),
     ('robot = "carangiform4"\n[[waypoint]]\nx_mm = 100\ny_mm = 0\nradius_mm = -1\n', "radius_mm = -1 must be > 0"),
-    ('robot = "knifefish8"\n[[waypoint]]\nx_mm = 100\ny_mm = 0\n', "no free-swimming serial body"),
+    ('robot = "paper-serial"\n[[waypoint]]\nx_mm = 100\ny_mm = 0\n', "no free-swimming serial body"),
 ])
 def test_bad_routes_are_one_line_and_exit_2(tmp_path, capsys, text, message):
     route = _route_file(tmp_path, text)
@@ -161,6 +161,58 @@ def test_a_command_clamped_is_said_once_per_run(tmp_path, capsys):
     said = [line for line in err.splitlines() if "outside the map" in line]
     assert len(said) == 1 and f"{doc['clamped']} beat(s)" in said[0]
     assert doc["waypoints"][0]["reached_s"] is None and doc["waypoints"][0]["miss_mm"] > 500
+
+
+def test_a_map_over_speed_alone_or_of_another_robot_is_refused():
+    route = follow.route_from_dict({"robot": "carangiform4", "waypoint": [{"x_mm": 100.0, "y_mm": 0.0}]})
+    with pytest.raises(ValueError, match=r"1 heading-rate column\(s\)\) is over speed only"):
+        follow.follow_route(route, _toy_map(rates=(0.0,)), "multibody")
+    fin_route = follow.route_from_dict({"robot": "knifefish8", "waypoint": [{"x_mm": 100.0, "y_mm": 0.0}]})
+    with pytest.raises(ValueError, match="the command map is of robot 'carangiform4' \\(4 joints\\), the route's is "
+                                         "'knifefish8' \\(8\\)"):
+        follow.follow_route(fin_route, _toy_map(), "multibody")
+
+
+# ----------------------------------------------------------------------------- a fin robot's hull
+
+K8 = robots.resolve("knifefish8", None)
+FIN_TABLE = commandmap.candidate_table(K8, frequencies=(0.5, 1.0), scales=(1.0,), m_levels=(0.5, 1.0, 2.0),
+                                       bias_deg=(-10.0, 0.0, 10.0))
+"""tests/test_commandmap.py's 18 candidates (one traced program for both)."""
+
+
+@pytest.fixture(scope="module")
+def fin_map():
+    return commandmap.command_map(K8, 3, 3, table=FIN_TABLE)
+
+
+def test_knifefish8_reaches_a_waypoint_ahead_and_left_in_its_hull_and_the_mirror_route_the_mirror_way(fin_map):
+    """One waypoint a body length ahead and 0.3 L to the left: the hull (``finbody.transient``,
+    from rest at the origin) swims forward and left into its radius; the mirrored route with the
+    mirrored map swims the mirrored path (the hull's left-right symmetry, to round-off)."""
+    L = follow.body_length(K8)
+    assert L == pytest.approx(0.28)  # the fin's length, finbody's length scale
+
+    def route(sign):
+        return follow.route_from_dict({"robot": "knifefish8", "waypoint": [{"x_mm": 1e3 * L, "y_mm": sign * 300 * L}]})
+
+    run = follow.follow_route(route(1), fin_map, "multibody", seconds=20.0)
+    assert run.x[0] == 0 and run.y[0] == 0 and run.heading[0] == 0
+    assert np.isfinite(run.reached[0]) and run.miss[0] < run.radii[0] == pytest.approx(0.5 * L)
+    assert run.x[-1] > 0.5 * L and run.y[-1] > 0  # forward and to the left
+    assert np.any(run.cells[:, 1] == 2)  # a left-turning cell was asked
+    mirror = follow.follow_route(route(-1), follow.mirror_map(fin_map), "multibody", seconds=20.0)
+    assert mirror.times.shape == run.times.shape
+    np.testing.assert_allclose(mirror.x, run.x, atol=1e-9 * L)
+    np.testing.assert_allclose(mirror.y, -run.y, atol=1e-9 * L)
+    np.testing.assert_allclose(mirror.heading, -run.heading, atol=1e-9)
+    np.testing.assert_array_equal(mirror.cells[:, 1], 2 - run.cells[:, 1])
+
+
+def test_a_fin_robot_is_refused_in_mujoco_in_one_line(fin_map):
+    route = follow.route_from_dict({"robot": "knifefish8", "waypoint": [{"x_mm": 100.0, "y_mm": 0.0}]})
+    with pytest.raises(ValueError, match="engine mujoco: robot 'knifefish8' is a fin robot"):
+        follow.follow_route(route, fin_map, "mujoco")
 
 
 # ----------------------------------------------------------------------------- end to end (slow)

@@ -25,18 +25,18 @@ def register(sub) -> None:
     """Add the ``command-map`` sub-command to an argparse sub-parser set."""
     p = sub.add_parser("command-map", help="a (speed, turn-rate) command map of least-power gaits within the servo "
                                            "limits, as JSON or a C header with a gait generator",
-                       description="Evaluates a family of gaits (frequency x envelope scale x m x joint bias) in the "
-                                   "robot's model, keeps those within every servo limit (angle, speed, torque where "
-                                   "the model predicts it), and for each command of an N x M grid of speeds and "
+                       description="Evaluates a family of gaits (frequency x envelope scale x m x joint or ray bias) "
+                                   "in the robot's model, keeps those within every servo limit (angle, speed, torque "
+                                   "where the model predicts it), and for each command of an N x M grid of speeds and "
                                    "heading rates picks the least-power gait within the cell, with the reachable "
                                    "boundary. --out map.h writes the map and a C99 gait generator (phase accumulator, "
-                                   "first-order blending between cells). A fin robot maps speed only (its model "
-                                   "predicts no heading rate yet).")
+                                   "first-order blending between cells). A fin robot's gaits swim its hull free "
+                                   "(diffgait.finbody), m and a ray offset steering it.")
     _common.add_robot_options(p)
     p.add_argument("--speeds", type=int, default=5, metavar="N",
                    help=f"speeds on the grid, 1 to {MAX_GRID} (default 5)")
     p.add_argument("--turn-rates", type=int, default=5, metavar="M",
-                   help=f"heading rates on the grid, 1 to {MAX_GRID} (default 5; a fin robot: 1)")
+                   help=f"heading rates on the grid, 1 to {MAX_GRID} (default 5)")
     p.add_argument("--frequencies", type=int, default=None, metavar="K",
                    help="frequency levels of the gait family over the robot's frequency range (default 6)")
     p.add_argument("--out", required=True, metavar="map.json|map.h",

@@ -1,6 +1,7 @@
 """``diffgait plan TASK.toml``: gait segments planned through the transient multibody model to reach
-waypoints (``diffgait.planner``), verified by a multibody run of the rounded plan (and, with
-MuJoCo installed, its open-loop replay there)."""
+waypoints (``diffgait.planner``), verified by a multibody run of the rounded plan (and, for a chain
+robot with MuJoCo installed, its open-loop replay there; a fin robot's hull swims in the multibody
+model alone)."""
 
 from __future__ import annotations
 
