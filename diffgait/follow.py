@@ -55,7 +55,8 @@ accelerations of the generator exact, compiled once since every beat has the sam
 robot: its hull swimming free, ``finbody.transient`` continued likewise, the rays' columns of
 the generator's table, ``finbody.ray_columns``) and ``mujoco`` (a serial robot: MuJoCo's
 position servos, the generator's angles their targets at every step, one ``MjData`` kept
-between beats; ``diffgait.mujoco_sim``'s model). A fin robot's map comes from the same hull
+between beats; ``diffgait.mujoco_sim``'s model; a fin robot: ``mujoco_fin.FinModel``, the hull
+and the fin's plates, its servos following the rays' columns likewise). A fin robot's map comes from the same hull
 (``commandmap``); knifefish8's straight swimming is unstable there (``diffgait.finbody``,
 "Stability"), which the loop's feedback has to hold.
 
@@ -512,6 +513,31 @@ class _Mujoco(_ChainFrame):
         return t, xy, heading, q, _at(gen, n)
 
 
+class _FinMujoco:
+    """A fin robot in MuJoCo (``mujoco_fin.FinModel``: the hull and the fin's plates on their
+    hinges), the servos following the rays' columns of the generator's joint table at every step,
+    one model kept between beats; its pose is in the user frame already."""
+
+    def __init__(self, preset, **model):
+        from diffgait import finbody, mujoco_fin
+
+        self.fm = mujoco_fin.FinModel(preset, **model)
+        self.columns = np.asarray(finbody.ray_columns(preset))
+
+    def beat(self, period, now, target, tau):
+        fm = self.fm
+        n = max(1, int(round(period / fm.dt)))
+        t = fm.dt * np.arange(n + 1)
+        q, _, _, gen = generator(t, now, target, tau)
+        pose = np.empty((n + 1, 3))
+        for k in range(n + 1):
+            pose[k] = fm.pose()
+            if k < n:
+                fm.step(q[k, self.columns])
+        fm.check()
+        return t, pose[:, :2], pose[:, 2], q, _at(gen, n)
+
+
 # ----------------------------------------------------------------------------- the loop
 
 
@@ -566,8 +592,8 @@ def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: floa
     10 s: an engine may swim slower than the map's model says); the run stops once the last
     waypoint is reached. ``tau``: the blend time (default ``commandmap.blend_time``);
     ``gains``: default ``Gains(lookahead)`` (``KP``, ``KI``, the lead ``LEAD`` blend times).
-    ``ValueError`` for an unknown engine, a map of another robot or of speed alone, an engine the
-    robot has not, or a bad ``seconds``."""
+    ``ValueError`` for an unknown engine, a map of another robot or of speed alone, or a bad
+    ``seconds``."""
     from diffgait import chain, commandmap
 
     if engine not in ENGINES:
@@ -582,9 +608,6 @@ def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: floa
         raise ValueError(f"the command map of {cmap.robot!r} (model {cmap.model!r}, {len(cmap.heading_rates)} "
                          "heading-rate column(s)) is over speed only: a route needs turning commands; build it "
                          "again with 'diffgait command-map --turn-rates 5' or more")
-    if model == "fin" and engine == "mujoco":
-        raise ValueError(f"engine mujoco: robot {preset.name!r} is a fin robot, which MuJoCo does not swim here yet; "
-                         "use --engine multibody (its hull swimming free, diffgait.finbody)")
     L = body_length(preset)
     points = np.concatenate([np.zeros((1, 2)), np.array([[w.x, w.y] for w in route.waypoints])])
     radii = np.array([RADIUS_L * L if w.radius is None else w.radius for w in route.waypoints])
@@ -605,7 +628,7 @@ def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: floa
     def lead(period):  # default: half the blend's lag
         return fixed_lead if fixed_lead > 0 else LEAD * tau
     if model == "fin":
-        sim = _FinHull(preset)
+        sim = _FinHull(preset) if engine == "multibody" else _FinMujoco(preset, **mujoco_options)
     else:
         sim = _Multibody(preset) if engine == "multibody" else _Mujoco(preset, **mujoco_options)
 

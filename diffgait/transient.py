@@ -22,7 +22,8 @@ Engines:
   line, two points, the first ray's (the nose) and the last's.
 * ``mujoco`` (``diffgait.mujoco_sim.play_table``): MuJoCo's position servos following the
   plan's servo table itself (at its ``rate_hz``, linearly interpolated), the table the robot
-  would receive. Serial robots only: a fin robot there is refused in one line.
+  would receive. A fin robot: ``diffgait.mujoco_fin.play_table``, its hull and the fin's plates
+  on their hinges, the servos following the table's ray columns, the pose in the user frame.
 
 Reported (``Path``): the centre of mass's position, and the heading averaged over the beat
 before each instant (the head's yaw oscillates within a beat; its beat mean is where the robot
@@ -178,8 +179,9 @@ def _fin_run(plan, preset, engine, angle, steps_per_beat):
 def run(plan: schedule.Plan, engine: str = "multibody", *, angle: str = "paper", steps_per_beat: int = STEPS_PER_BEAT,
         **mujoco_options) -> Path:
     """Swim the plan from rest in ``engine`` (module doc); ``ValueError`` for an unknown engine, a
-    fin robot in an engine other than ``multibody``, or a plan that breaks a servo limit (naming
-    the segment, as ``schedule.play`` does)."""
+    robot with nothing to swim, or a plan that breaks a servo limit (naming the segment, as
+    ``schedule.play`` does). ``**mujoco_options``: the MuJoCo model's (``mujoco_sim.play_table``
+    on a chain, ``mujoco_fin.mjcf`` on a fin)."""
     from diffgait import multibody
 
     if engine not in ENGINES:
@@ -190,16 +192,20 @@ def run(plan: schedule.Plan, engine: str = "multibody", *, angle: str = "paper",
         from diffgait import finbody
 
         finbody.check_fin_robot(preset)
-        if engine != "multibody":
-            raise ValueError(f"robot {preset.name!r} is a fin robot (kind {preset.file_kind!r}): engine {engine!r} "
-                             "swims serial bodies only; a fin's hull swims in engine 'multibody'")
     elif preset.chain is None:
         raise ValueError(f"robot {preset.name!r} has no serial body to swim (kind {preset.file_kind!r}): a transient "
                          "run needs a head and links")
     table = schedule.play(plan, angle=angle)  # the servo table: every limit checked, a segment named
     frequency_at, beat_ends = _beats(table)
-    if fin:
+    if fin and engine == "multibody":
         times, x, y, heading, points = _fin_run(plan, preset, engine, angle, steps_per_beat)
+    elif fin:
+        from diffgait import mujoco_fin
+
+        played = mujoco_fin.play_table(preset, table.time_s, table.angles, **mujoco_options)
+        times, x, y, heading = (np.asarray(a, dtype=float) for a in played[:4])
+        heading = np.unwrap(heading)
+        points = _fin_outline(preset, x, y, heading)
     elif engine == "multibody":
         body = multibody.preset_body(preset)
         q, qd, qdd, dt = joint_table(plan, angle, steps_per_beat)

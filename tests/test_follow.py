@@ -1,7 +1,7 @@
 """Closed loop in simulation (``diffgait.follow``): the guidance law on a kinematic unicycle
 against its closed-form decay, the generator against the header's recurrences replayed in
 numpy, a route followed in the multibody model (and its mirror), a fin robot's hull following a
-short route (and its mirror), MuJoCo's closed loop, and bad input."""
+short route (and its mirror) in both engines, MuJoCo's closed loop, and bad input."""
 
 import json
 import math
@@ -209,10 +209,24 @@ def test_knifefish8_reaches_a_waypoint_ahead_and_left_in_its_hull_and_the_mirror
     np.testing.assert_array_equal(mirror.cells[:, 1], 2 - run.cells[:, 1])
 
 
-def test_a_fin_robot_is_refused_in_mujoco_in_one_line(fin_map):
-    route = follow.route_from_dict({"robot": "knifefish8", "waypoint": [{"x_mm": 100.0, "y_mm": 0.0}]})
-    with pytest.raises(ValueError, match="engine mujoco: robot 'knifefish8' is a fin robot"):
-        follow.follow_route(route, fin_map, "mujoco")
+def test_knifefish8_reaches_the_waypoint_in_mujoco_and_the_mirror_route_the_mirror_way(fin_map):
+    """The same map in MuJoCo (``mujoco_fin.FinModel``: the hull and the fin's plates, an engine
+    the map's model is not): the closed loop reaches the waypoint ahead and to the left; the
+    mirrored route with the mirrored map swims the mirrored path (MuJoCo's model is mirror-symmetric)."""
+    L = follow.body_length(K8)
+
+    def route(sign):
+        return follow.route_from_dict({"robot": "knifefish8", "waypoint": [{"x_mm": 1e3 * L, "y_mm": sign * 300 * L}]})
+
+    run = follow.follow_route(route(1), fin_map, "mujoco", seconds=20.0)
+    assert run.x[0] == pytest.approx(0, abs=1e-12) and run.y[0] == pytest.approx(0, abs=1e-12)
+    assert np.isfinite(run.reached[0]) and run.miss[0] < run.radii[0]
+    assert run.x[-1] > 0.3 * L and run.y[-1] > 0 and np.any(run.cells[:, 1] == 2)
+    mirror = follow.follow_route(route(-1), follow.mirror_map(fin_map), "mujoco", seconds=20.0)
+    assert mirror.times.shape == run.times.shape
+    np.testing.assert_allclose(mirror.x, run.x, atol=1e-9 * L)
+    np.testing.assert_allclose(mirror.y, -run.y, atol=1e-9 * L)
+    np.testing.assert_array_equal(mirror.cells[:, 1], 2 - run.cells[:, 1])
 
 
 # ----------------------------------------------------------------------------- end to end (slow)

@@ -156,5 +156,6 @@ def test_a_fin_robot_s_hull_reaches_a_waypoint_one_body_length_ahead(tmp_path, c
     assert rc == 0 and doc["robot"] == "knifefish8"
     w = doc["waypoints"][0]
     assert w["miss_mm"] < 0.1 * doc["body_length_mm"] < doc["start_waypoints"][0]["miss_mm"]
-    assert "mujoco_waypoints" not in doc  # the fin's hull swims in the multibody model alone
+    have_mujoco = importlib.util.find_spec("mujoco") is not None  # the open loop replayed on the fin's plates
+    assert ("mujoco_waypoints" in doc) == have_mujoco and len(doc.get("mujoco_waypoints", [0])) == 1
     assert (out / "path.png").stat().st_size > 5000

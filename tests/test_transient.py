@@ -164,7 +164,18 @@ def test_a_fin_plan_turns_the_way_its_m_says():
     np.testing.assert_allclose(length, manta.ray_positions[-1] - manta.ray_positions[0], rtol=1e-12)
 
 
-def test_a_fin_robot_s_plan_swims_in_the_command_and_mujoco_is_refused(tmp_path, capsys):
+def test_a_fin_plan_in_mujoco_turns_the_way_the_hull_model_says():
+    """The manta's plates in MuJoCo (``mujoco_fin.play_table``, an engine independent of the hull
+    model) from rest: forward along +x, m > 1 left and m < 1 right, as in ``finbody``
+    (docs/mujoco_fin.md: the two agree on the manta's turning sign)."""
+    plans = [_plan({"duration_s": 6, "m": m}, robot="manta") for m in (1.5, 1 / 1.5)]
+    left, right = (transient.run(p, "mujoco") for p in plans)
+    assert left.engine == "mujoco" and left.x[0] == pytest.approx(0, abs=1e-12)
+    assert left.final.heading > math.radians(5) and right.final.heading < -math.radians(5)
+    assert left.final.x > 0 and right.final.x > 0 and left.points.shape == (left.times.size, 2, 2)
+
+
+def test_a_fin_robot_s_plan_swims_in_the_command_in_both_engines(tmp_path, capsys):
     plan = tmp_path / "plan.toml"
     plan.write_text('robot = "knifefish8"\n[[segment]]\nduration_s = 3\n')
     fig = tmp_path / "path.png"
@@ -173,8 +184,10 @@ def test_a_fin_robot_s_plan_swims_in_the_command_and_mujoco_is_refused(tmp_path,
     assert code == 0, err
     doc = json.loads(out)
     assert doc["final_pose"]["x_mm"] > 0 and doc["path"][0]["x_mm"] == 0.0 and fig.stat().st_size > 5000
-    code, _, err = run(capsys, "simulate", "--schedule", str(plan), "--engine", "mujoco")
-    one_line(code, err, "is a fin robot")
+    code, out, err = run(capsys, "simulate", "--schedule", str(plan), "--engine", "mujoco", "--json")
+    assert code == 0, err
+    doc = json.loads(out)
+    assert doc["engine"] == "mujoco" and doc["final_pose"]["x_mm"] > 0 and doc["path"][0]["x_mm"] == 0.0
 
 
 def test_a_figure_without_a_schedule_is_refused(capsys):

@@ -1,7 +1,6 @@
 """``diffgait plan TASK.toml``: gait segments planned through the transient multibody model to reach
-waypoints (``diffgait.planner``), verified by a multibody run of the rounded plan (and, for a chain
-robot with MuJoCo installed, its open-loop replay there; a fin robot's hull swims in the multibody
-model alone)."""
+waypoints (``diffgait.planner``), verified by a multibody run of the rounded plan (and, with
+MuJoCo installed, its open-loop replay there: a chain's links, or a fin robot's hull and plates)."""
 
 from __future__ import annotations
 
@@ -50,14 +49,13 @@ def run(args) -> int:
            "loss_start": float(res.history[res.best_start, 0]),
            "loss_final": float(min(res.history[res.best_start])), "body_length_mm": 1e3 * L}
     have_mujoco = False
-    if task.preset.kind == "serial":  # a fin robot's hull swims in the multibody model alone
-        try:
-            from diffgait import mujoco_sim
+    try:
+        from diffgait import mujoco_sim
 
-            mujoco_sim.check_available()
-            have_mujoco = True
-        except (ImportError, ValueError):
-            pass
+        mujoco_sim.check_available()
+        have_mujoco = True
+    except (ImportError, ValueError):
+        pass
     if have_mujoco:
         _, replay = planner.verify(task, res.plan, "mujoco")
         doc["mujoco_waypoints"] = [m.as_json() for m in replay]
