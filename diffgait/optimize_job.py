@@ -33,7 +33,9 @@ for a turn; ``bias_fixed_deg = 0`` holds it, as ``m_fixed = 1`` holds m) and, wi
 ``compare_m1``, runs the job again with m held at 1 and with the bias held at 0, side by side
 (``contributions``: each one's objective, m, bias and, for a free-swimming robot, its heading
 rate and turning radius in body lengths). A free-swimming robot's baseline and optimised gaits
-carry ``heading_rate_rad_s`` (+ left, counter-clockwise seen from above; docs/turning.md).
+carry ``heading_rate_rad_s`` (+ left, counter-clockwise seen from above; docs/turning.md): a
+serial body's in the multibody model, a fin robot's from its hull swimming free under the fin
+(``diffgait.finbody``, with the hull's ``speed_m_s`` and ``floquet_multiplier``).
 
 ``robust = true`` (``--robust``) optimises the mean of the objective over ``robust_samples``
 (``--samples``, 2 to 256) sets of water coefficients drawn with the job's seed: from the
@@ -772,7 +774,7 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
         doc["robust"] = robust_report(config, problem, final, nominal["final"])
         doc["robust"]["nominal_run"] = {"objective": nominal["json"]["optimised"]["objective"],
                                         "params": nominal["json"]["optimised"]["params"]}
-    if doc["model"] == "multibody":  # a free body: its turning, in the user's frame (docs/turning.md)
+    if _free(preset, doc["model"]):  # a free body: its turning, in the user's frame (docs/turning.md)
         for key, gait in (("baseline", baseline), ("optimised", final)):
             doc[key].update(_turning(preset, gait, config.angle))
     man = config.manoeuvre()
@@ -806,24 +808,52 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
             for key, (j, gait) in parts.items():
                 row = {"objective": j, "m": None if gait.m is None else float(gait.m),
                        "bias_deg": None if gait.bias is None else np.degrees(np.asarray(gait.bias, dtype=float)).tolist()}
-                if doc["model"] == "multibody":
+                if _free(preset, doc["model"]):
                     row.update(_turning(preset, gait, config.angle))
                 doc["contributions"][key] = row
     return {"json": doc, "preset": preset, "problem": problem, "baseline": baseline, "final": final,
             "result": result}
 
 
+def _free(preset, model: str) -> bool:
+    """Whether the job's robot swims free in its model: a serial body in ``multibody``, or a fin
+    robot whose hull ``diffgait.finbody`` swims (the fixed-fin ``fin`` model's loads drive it)."""
+    if model == "multibody":
+        return True
+    if model != "fin" or preset.kind == "serial":
+        return False
+    from diffgait import finbody
+
+    try:
+        finbody.check_fin_robot(preset)
+    except ValueError:
+        return False
+    return True
+
+
 def _turning(preset, params, angle: str) -> dict:
     """A free body's steady turning: ``heading_rate_rad_s`` (+ counter-clockwise seen from above, a
     left turn), ``speed_m_s`` and the turning radius in body lengths, ``U / |heading rate| / L``
-    (None for a straight course, a radius beyond 1e6 L)."""
-    from diffgait import multibody
-
-    res = multibody.swim_gait(preset, params, angle)
-    rate, u = float(res.heading_rate), float(res.speed)
+    (None for a straight course, a radius beyond 1e6 L). A serial body in the multibody model; a
+    fin robot's hull swimming free under the fin (``finbody.swim_gait``: its own speed, which is
+    not the fixed fin's, and ``floquet_multiplier``, above 1 where that steady swimming is
+    unstable); None values where its solve did not converge."""
     L = max(preset.body_length, 1e-9)
+    if preset.kind == "serial":
+        from diffgait import multibody
+
+        res = multibody.swim_gait(preset, params, angle)
+        extra = {}
+    else:
+        from diffgait import finbody
+
+        res = finbody.swim_gait(preset, params, angle=angle)
+        extra = {"floquet_multiplier": float(res.multiplier), "turning_model": "finbody (the hull swimming free)"}
+        if not bool(res.ok):
+            return {"heading_rate_rad_s": None, "speed_m_s": None, "turning_radius_body_lengths": None, **extra}
+    rate, u = float(res.heading_rate), float(res.speed)
     radius = abs(u) / abs(rate) / L if abs(rate) * 1e6 * L > abs(u) else None
-    return {"heading_rate_rad_s": rate, "speed_m_s": u, "turning_radius_body_lengths": radius}
+    return {"heading_rate_rad_s": rate, "speed_m_s": u, "turning_radius_body_lengths": radius, **extra}
 
 
 def objective_label(config: JobConfig, preset, free: bool) -> str:
@@ -882,6 +912,12 @@ def summary_table(doc: dict) -> str:
         change = f"improvement {doc['improvement']['absolute']:+.5g}{f' {unit}' if unit else ''}" + (
             " (no percentage: the baseline's score is about zero)" if rel is None else f" ({100 * rel:+.1f} %)")
     lines.append(f"{change}; servo limits {'all met' if doc['constraints']['satisfied'] else 'NOT met'}")
+    if "heading_rate_rad_s" in b and "manoeuvre" not in doc:
+        rates = ", ".join(f"{name} " + ("not converged" if d["heading_rate_rad_s"] is None
+                                        else f"{d['heading_rate_rad_s']:+.4g} rad/s")
+                          for name, d in (("baseline", b), ("optimised", o)))
+        where = "the hull swimming free" if "floquet_multiplier" in b else "the free body"
+        lines.append(f"heading rate ({where}; + left): {rates}")
     if "manoeuvre" in doc:
         got = doc["manoeuvre"]["optimised_loads"]
         if "heading_rate_rad_s" in got:
@@ -924,6 +960,7 @@ def summary_table(doc: dict) -> str:
             m = "none" if row["m"] is None else f"{row['m']:.3f}"
             radius = row.get("turning_radius_body_lengths")
             extra = "" if "heading_rate_rad_s" not in row else (
+                "; the free hull's solve did not converge" if row["heading_rate_rad_s"] is None else
                 "; straight" if radius is None else f"; turning radius {radius:.3g} body lengths")
             lines.append(f"  {label:18s} {row['objective']:11.5g}  (bias {bias}, m {m}{extra})")
     return "\n".join(lines) + "\n"

@@ -26,8 +26,9 @@ MuJoCo passes every waypoint of the square within 0.5 L (the route's acceptance 
 open-loop MuJoCo misses are reported as they are.
 
 Robots: ``carangiform4`` (a head and four links, 0.40 m) and ``knifefish8`` (a ribbon fin of
-eight rays under a hull, ``diffgait.finbody``). An engine a robot cannot yet be swum in (a fin
-robot without its MuJoCo model) is recorded as skipped with the reason, never as a number.
+eight rays under a hull: ``diffgait.finbody`` in the multibody stages, the hull and the fin's
+plates of ``diffgait.mujoco_fin`` in MuJoCo). A stage that cannot run (MuJoCo not installed) is
+recorded as skipped with the reason, never as a number.
 
 Each stage is kept in ``parts/`` under a hash of its inputs: a stopped run resumes with the
 same command. Writes ``--out`` (default ``results/paths``): ``paths.json``, one figure per
@@ -164,7 +165,8 @@ def _try(what: str, make):
 def run_robot(name: str, settings: Settings, parts: Parts, out: Path) -> dict:
     preset = robots.get_preset(name)
     L = float(preset.body_length)
-    key0 = {"robot": preset.fingerprint, "settings": dataclasses.asdict(settings)}
+    # the stages' key: this robot's settings alone (a run of one robot and a run of both share them)
+    key0 = {"robot": preset.fingerprint, "settings": dataclasses.asdict(dataclasses.replace(settings, robots=(name,)))}
     entry = {"body_length_mm": 1e3 * L, "tasks": {}}
     cmap = None
     for tname in settings.tasks:

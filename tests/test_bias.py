@@ -239,6 +239,38 @@ def test_a_turn_job_tunes_the_bias_unless_it_is_held():
     assert optimize_job._turning(FISH, FISH.gait_params(), "paper")["turning_radius_body_lengths"] is None
 
 
+def test_a_fin_robot_s_turning_is_its_free_hull_s_and_its_mirror_turns_the_other_way():
+    """``optimize --json``'s turning keys on a fin robot: ``finbody.swim_gait`` (the manta's hull
+    is stable, multiplier below 1); m and 1/m swim the same speed at opposite heading rates, m = 1
+    swims straight; the radius is U / |r| / L."""
+    from diffgait import finbody, optimize_job
+
+    assert optimize_job._free(MANTA, "fin") and optimize_job._free(FISH, "multibody")
+    assert not optimize_job._free(MANTA, "reactive")
+    left, right, straight = (optimize_job._turning(MANTA, MANTA.gait_params(m=m, harmonics=3), "paper")
+                             for m in (1.5, 1 / 1.5, 1.0))
+    res = finbody.swim_gait(MANTA, MANTA.gait_params(m=1.5, harmonics=3))
+    assert left["heading_rate_rad_s"] == pytest.approx(float(res.heading_rate), rel=1e-12)
+    assert left["heading_rate_rad_s"] > 0.01 and left["floquet_multiplier"] < 1
+    assert right["heading_rate_rad_s"] == pytest.approx(-left["heading_rate_rad_s"], rel=1e-9)
+    assert right["speed_m_s"] == pytest.approx(left["speed_m_s"], rel=1e-9)
+    assert abs(straight["heading_rate_rad_s"]) < 1e-12 and straight["turning_radius_body_lengths"] is None
+    assert left["turning_radius_body_lengths"] == pytest.approx(
+        left["speed_m_s"] / left["heading_rate_rad_s"] / MANTA.body_length)
+
+
+@pytest.mark.slow
+def test_optimize_on_a_fin_robot_reports_its_hulls_heading_rates():
+    from diffgait import optimize_job
+
+    doc = optimize_job.run_job(optimize_job.JobConfig(preset="manta", steps=2, starts=1))["json"]
+    assert doc["model"] == "fin"
+    for key in ("baseline", "optimised"):
+        assert np.isfinite(doc[key]["heading_rate_rad_s"]) and doc[key]["turning_model"].startswith("finbody")
+    assert abs(doc["baseline"]["heading_rate_rad_s"]) < 1e-9  # the paper's harmonic gait swims straight
+    assert "heading rate (the hull swimming free" in optimize_job.summary_table(doc)
+
+
 @pytest.mark.slow
 def test_optimize_turn_left_on_a_chain_bends_it_left_and_reports_its_heading_rates():
     from diffgait import optimize_job
