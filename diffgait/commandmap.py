@@ -28,9 +28,14 @@ servos' mean mechanical power, the peak joint torques, ``ok``), a fin robot in t
 hull of ``diffgait.finbody`` (``finbody.swim_gait``: speed, heading rate, the actuators' mean
 power, ``ok``, and the Floquet ``multiplier`` of the periodic state, kept in the map). The
 periodic state of a fin may be unstable (multiplier above 1: knifefish8's straight swimming,
-``diffgait.finbody``, "Stability"); Newton finds it all the same, and the map keeps such a gait
-(what it predicts is the periodic state a controller holds the robot on, ``diffgait.follow``)
-and says how many in ``note``. A candidate is
+``diffgait.finbody``, "Stability"); Newton finds it all the same, but the hull never stays on
+it: swum from rest it drifts off within some beats, often into the opposite turn (measured on
+knifefish8: m = 2 at 1 Hz, whose periodic state turns right at -0.11 rad/s, swims left at
++0.10 rad/s over beats 6 to 10). Such a gait's speed and heading rate in the map are therefore
+what it does as swum (``finbody.as_swum``: the mean over beats 6 to 10 of a run from rest,
+averaged over two starts half a beat apart, so mirror pairs stay exact mirrors), the time scale
+on which ``diffgait.follow`` holds a gait; its power is the periodic state's. The map says how
+many in ``note``. A candidate is
 kept when the solve converged and every servo margin (angle, angular speed, a ray's reach, the
 stall torque where the model predicts a torque; ``losses.constraint_margins`` on the angles the
 drive plays) keeps ``HEADROOM`` of its limit to spare (``RATE_RESERVE`` of the servos' speed, for
@@ -316,7 +321,12 @@ def _program(preset, model: str):
             multiplier = jnp.full_like(speed, jnp.nan)
         else:  # the hull swimming free under the fin (diffgait.finbody)
             res = finbody.swim_gait(preset, p)
-            speed, rate, power, ok, multiplier = res.speed, res.heading_rate, res.power, res.ok, res.multiplier
+            swum = finbody.as_swum(preset, p)  # what an unstable gait does (module doc)
+            unstable = res.multiplier > 1
+            speed = jnp.where(unstable, swum.speed, res.speed)
+            rate = jnp.where(unstable, swum.heading_rate, res.heading_rate)
+            power, multiplier = res.power, res.multiplier
+            ok = res.ok & jnp.isfinite(swum.speed) & jnp.isfinite(swum.heading_rate)
         return speed, rate, power, worst, ok, h.mean, h.amplitude, h.phase, scaled[1], multiplier
 
     return jax.jit(jax.vmap(one))
@@ -397,8 +407,8 @@ def command_map(preset, n_speeds: int = 5, n_turns: int = 5, *, table=None, freq
         mult = ev.multiplier[keep]
         unstable = int(np.sum(mult > 1))
         note = (f"{unstable} of the {keep.size} kept gaits swim an unstable periodic state (Floquet multiplier up to "
-                f"{np.max(mult):.3g} > 1): a disturbance grows over the beats, so the robot holds such a gait only "
-                "under feedback (diffgait.follow)") if unstable else ""
+                f"{np.max(mult):.3g} > 1): the hull drifts off it, so their speed and heading rate are what they do "
+                "as swum from rest over beats 6 to 10 (finbody.as_swum)") if unstable else ""
     if n_speeds > 1 and not np.ptp(u) > 1e-9 * float(np.max(np.abs(u))):
         raise ValueError(f"--speeds {n_speeds}: the {keep.size} gait(s) within the limits all swim one speed; use "
                          "--speeds 1")

@@ -145,7 +145,8 @@ from diffgait import gaits, hydro, nonharmonic, robots
 
 __all__ = ["Hull", "FinTables", "FinSwim", "FinState", "FinTransient", "STEPS_PER_BEAT", "NEWTON", "RELAX", "RTOL",
            "hull_defaults", "preset_hull", "check_fin_robot", "fin_tables", "instant_loads", "rhs", "swim_gait",
-           "gait_objective", "ray_columns", "tables_of", "transient", "state_at", "UNCONVERGED"]
+           "gait_objective", "ray_columns", "tables_of", "transient", "state_at", "as_swum", "FinAsSwum", "AS_SWUM_BEATS",
+           "UNCONVERGED"]
 
 STEPS_PER_BEAT = 32
 """Default RK4 steps per beat (the fin's kinematics tabulated at twice as many instants)."""
@@ -634,3 +635,56 @@ def transient(preset, q, qd, dt, *, initial: FinState | None = None, hull: Hull 
     hull = Hull(*(jnp.asarray(v, dtype=dtype) for v in hull))
     return _transient(preset, q, jnp.asarray(qd).astype(dtype), jnp.asarray(dt, dtype=dtype), y0, hull,
                       int(subdivisions))
+
+
+# ---- what a gait does as swum from rest ------------------------------------------------------------
+
+AS_SWUM_BEATS = (6, 10)
+"""``as_swum`` averages over beats 6 to 10 of a run from rest (the gait ramped in over the first
+beat): the time scale on which a controller holds one gait (``diffgait.follow``)."""
+
+
+class FinAsSwum(NamedTuple):
+    """What a gait does swum from rest (``as_swum``): ``speed`` m/s (the reference point's mean
+    speed over the averaged beats) and ``heading_rate`` rad/s (+ left) over the same beats."""
+
+    speed: jax.Array
+    heading_rate: jax.Array
+
+
+def as_swum(preset, params: gaits.GaitParams, *, angle: str = "paper", beats=AS_SWUM_BEATS,
+            steps_per_beat: int = 24, hull: Hull | None = None) -> FinAsSwum:
+    """A gait swum from rest by ``transient``, its ray table ramped in over the first beat
+    (``theta s(t)``, ``s`` the quintic smoothstep of ``f t``): the mean speed and heading rate
+    over beats ``beats[0]`` to ``beats[1]``, averaged over two starts half a beat apart (so the
+    mirror gait, the same table negated half a beat on, as (1/m, -bias) is, swims the mirrored
+    numbers exactly, and a harmonic gait with no bias swims straight). Where the periodic state is unstable (knifefish8,
+    "Stability" above) the hull drifts from it, often into the opposite turn: this is what a
+    controller that holds the gait a few beats sees. Traceable in ``params`` (jit, vmap)."""
+    b0, b1 = (int(b) for b in beats)
+    if not 0 <= b0 < b1:
+        raise ValueError(f"beats = {beats} must be two whole numbers 0 <= first < last")
+    S = _check_steps(steps_per_beat)
+    f = jnp.asarray(params.frequency)
+    f = f.astype(jnp.result_type(float)) if not jnp.issubdtype(f.dtype, jnp.floating) else f
+    dt = 1.0 / (f * S)
+    t = 0.5 * dt * jnp.arange(2 * S * b1 + 1, dtype=f.dtype)
+    rays = preset.rays()
+
+    k0, k1 = b0 * S, b1 * S
+    span = (b1 - b0) / f
+
+    def run(shift):  # the gait started ``shift`` of a beat into its cycle
+        def table(tt):
+            z = jnp.clip(f * tt, 0.0, 1.0)
+            ramp = z ** 3 * (10 - 15 * z + 6 * z ** 2)
+            return gaits.ray_angles(tt + shift / f, rays, params, angle) * ramp[:, None]
+
+        q, qd = jax.jvp(table, (t,), (jnp.ones_like(t),))
+        tr = transient(preset, q, qd, dt, hull=hull)
+        rate = (tr.heading[k1] - tr.heading[k0]) / span
+        speed = jnp.hypot(tr.x[k1] - tr.x[k0], tr.y[k1] - tr.y[k0]) / span
+        return speed, rate
+
+    (u0, r0), (u1, r1) = run(0.0), run(0.5)
+    return FinAsSwum(0.5 * (u0 + u1), 0.5 * (r0 + r1))

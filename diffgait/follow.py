@@ -76,9 +76,9 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = ["ENGINES", "STEPS_PER_BEAT", "MAP_GRID", "MAP_FREQUENCIES", "LOOKAHEAD_L", "RADIUS_L", "KP", "KI", "LEAD",
-           "mirror_map", "Waypoint", "Route", "Gains",
+           "ADAPT", "mirror_map", "Waypoint", "Route", "Gains",
            "Followed", "route_from_dict", "load_route", "los", "guidance", "unicycle", "GenState", "cell_drive",
-           "generator", "choose", "follow_route", "cross_track", "map_from_json", "body_length", "Controller"]
+           "generator", "choose", "follow_route", "cross_track", "map_from_json", "body_length", "tightest_radius", "Controller"]
 
 ENGINES = ("multibody", "mujoco")
 STEPS_PER_BEAT = 24
@@ -95,6 +95,9 @@ LEAD = 0.5
 """The heading error is taken on the heading predicted ``LEAD`` blend times ahead at the
 measured heading rate (a lead against the blend's lag; chosen on carangiform4's 3 x 5 and 5 x 7
 maps, a 90 degree turn and its mirror, gains 0.4 to 0.8 and leads 0, 0.5 and 1 blend time)."""
+ADAPT = 0.3
+"""The learning rate of each column's heading rate as swum (module doc, 3): after two beats of a
+column, its rate moves this share of the way to the one measured."""
 MAP_GRID = (5, 7)
 """The command map ``diffgait simulate --follow`` builds when given none: speeds x heading rates."""
 MAP_FREQUENCIES = 3
@@ -219,13 +222,18 @@ class Gains:
     """The guidance's settings: ``lookahead`` m, ``kp`` 1/s, ``ki`` 1/s^2, the command's
     bound ``rate_limit`` rad/s (the map's sharpest turn) and ``lead`` s: the heading error is
     taken on the heading predicted ``lead`` ahead from the measured heading rate (the lag of the
-    blend and of the beat-mean measurement; 0: the measured heading)."""
+    blend and of the beat-mean measurement; 0: the measured heading); ``turning_radius`` m, the
+    tightest circle the robot turns on (0: the rule off; ``follow_route``'s default: the map's,
+    or the one measured where that is wider): a waypoint inside the circle the robot would turn
+    on is out of reach that way, so it swims straight until the waypoint is outside it (module
+    doc, 3)."""
 
     lookahead: float
     kp: float = KP
     ki: float = KI
     rate_limit: float = math.inf
     lead: float = 0.0
+    turning_radius: float | None = None
 
 
 def _wrap(a):
@@ -249,10 +257,12 @@ def los(start, end, position, lookahead):
 
 
 class Controller(NamedTuple):
-    """The guidance's state: the active waypoint's index and the heading error's integral (rad s)."""
+    """The guidance's state: the active waypoint's index, the heading error's integral (rad s),
+    and the heading held while the waypoint is inside the turning circle (rad; None: not held)."""
 
     leg: int = 0
     integral: float = 0.0
+    hold: float | None = None
 
 
 def guidance(points, radii, state: Controller, position, heading, dt, gains: Gains, heading_rate=0.0):
@@ -263,7 +273,7 @@ def guidance(points, radii, state: Controller, position, heading, dt, gains: Gai
     ahead at the measured ``heading_rate`` (rad/s). ``points`` (W + 1, 2) m: the start, then
     the waypoints; ``radii`` (W,) m; ``heading`` rad; ``dt`` the beat's duration, s. The last
     waypoint is never given up."""
-    leg, integral = state
+    leg, integral, hold = state
     W = len(points) - 1
     passed = None
     if leg < W:
@@ -275,10 +285,23 @@ def guidance(points, radii, state: Controller, position, heading, dt, gains: Gai
     k = min(leg, W - 1)
     chi, _, _, _ = los(points[k], points[k + 1], position, gains.lookahead)
     err = _wrap(chi - (heading + gains.lead * heading_rate))
-    rate = gains.kp * err + gains.ki * (integral + err * dt)
+    R = gains.turning_radius or 0.0
+    if isinstance(R, tuple):  # (left, right)
+        R = R[0] if err > 0 else R[1]
+    inside = False
+    if R > 0 and err != 0:  # the waypoint inside the circle it would turn on: hold the course, out of it
+        side = math.copysign(1.0, err)
+        centre = np.asarray(position, float) + side * R * np.array([-math.sin(heading), math.cos(heading)])
+        # inside by more than the acceptance radius (a circle passing that near reaches it), with
+        # hysteresis: held on to half a radius inside, taken up again only 1.5 radii inside
+        margin = (0.5 if hold is not None else 1.5) * radii[k]
+        inside = bool(np.hypot(*(np.asarray(points[k + 1], float) - centre)) < R - margin)
+    hold = (heading if hold is None else hold) if inside else None
+    held = err if hold is None else _wrap(hold - (heading + gains.lead * heading_rate))
+    rate = gains.kp * held + gains.ki * (integral + held * dt)
     if abs(rate) < gains.rate_limit:  # anti-windup: integrate only while the command is not saturated
-        integral += err * dt
-    return rate, Controller(leg, integral), passed, err
+        integral += held * dt
+    return rate, Controller(leg, integral, hold), passed, (err if hold is None else held)
 
 
 def unicycle(points, radii, gains: Gains, speed, seconds, dt=0.05, lag=0.0):
@@ -575,6 +598,24 @@ class Followed:
     tau: float
 
 
+def _side_radius(learned, speed, side):
+    """The tightest circle to one side (``side`` +1 left, -1 right) at the learned column rates
+    (rad/s) and the speed swum (m/s), m; 0 (the rule off) where no column turns that way."""
+    rates = side * np.asarray(learned)
+    best = np.nanmax(rates) if np.any(np.isfinite(rates)) else 0.0
+    return float(abs(speed) / best) if best > 0 and speed > 0 else 0.0
+
+
+def tightest_radius(cmap) -> float:
+    """The tightest circle the map's gaits turn on, m: the least ``speed / |heading rate|`` over
+    the reachable cells of its sharpest-turning columns (0 where none turns)."""
+    M = cmap.shape[1]
+    cols = [0, M - 1] if M > 1 else []
+    vals = [cmap.speed[i, j] / abs(cmap.heading_rate[i, j]) for j in cols for i in range(cmap.shape[0])
+            if cmap.reachable[i, j] and abs(cmap.heading_rate[i, j]) > 0 and cmap.speed[i, j] > 0]
+    return float(min(vals)) if vals else 0.0
+
+
 def body_length(preset) -> float:
     """The robot's length, m: a chain's multibody body (its segments), a fin robot's hull (the
     fin's length, ``Preset.body_length``, the length ``diffgait.finbody`` scales by)."""
@@ -586,7 +627,8 @@ def body_length(preset) -> float:
 
 
 def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: float | None = None,
-                 gains: Gains | None = None, tau: float | None = None, **mujoco_options) -> Followed:
+                 gains: Gains | None = None, tau: float | None = None, adapt: bool = True,
+                 **mujoco_options) -> Followed:
     """Follow ``route`` in ``engine`` with the command map ``cmap`` (the route's robot's), for at
     most ``seconds`` s (default: ten times the route's length at the slowest cruise speed, plus
     10 s: an engine may swim slower than the map's model says); the run stops once the last
@@ -623,6 +665,13 @@ def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: floa
     if gains is None:
         gains = Gains(lookahead)
     gains = dataclasses.replace(gains, rate_limit=float(np.max(np.abs(cmap.heading_rates))))
+    fixed_radius = gains.turning_radius
+    M = cmap.shape[1]
+    # each column's heading rate as swum (module doc, 3): the map's to start with, then learned
+    learned = np.array([np.mean(cmap.heading_rate[cmap.reachable[:, j], j]) if cmap.reachable[:, j].any()
+                        else np.nan for j in range(M)])
+    usable = np.isfinite(learned)
+    swum_speed = float(np.nanmax(cmap.speed[cmap.reachable])) if cmap.reachable.any() else 0.0
     fixed_lead = gains.lead
 
     def lead(period):  # default: half the blend's lag
@@ -647,8 +696,18 @@ def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: floa
         period = min(1.0 / now.f, seconds - t0)
         if beat_t[-1] > 0:  # after the first beat (the robot still at rest before it)
             measured = (beat_h[-1] - beat_h[-2]) / (beat_t[-1] - beat_t[-2]) if len(beat_t) > 2 else 0.0
+            swum = float(np.hypot(*(beat_xy[-1] - beat_xy[-2])) / (beat_t[-1] - beat_t[-2]))
+            if adapt and len(cells) >= 2 and cells[-1][1] == cells[-2][1]:  # a column held two beats: learn it
+                j = cells[-1][1]
+                learned[j] += ADAPT * (measured - learned[j])
+                swum_speed += ADAPT * (swum - swum_speed)
+            if fixed_radius is None:
+                radius = (_side_radius(learned, swum_speed, 1.0), _side_radius(learned, swum_speed, -1.0))
+            else:
+                radius = fixed_radius
             rate, ctrl, passed, err = guidance(points, radii, ctrl, beat_xy[-1], beat_h[-1], period,
-                                               dataclasses.replace(gains, lead=lead(period)), measured)
+                                               dataclasses.replace(gains, lead=lead(period), turning_radius=radius),
+                                               measured)
             if passed is not None and passed + 1 < W:
                 active[passed + 1] = beat_t[-1]
             if ctrl.leg >= W:
@@ -657,9 +716,24 @@ def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: floa
         else:
             rate, speed = 0.0, cruise[0]
         ask = rate + carry / period  # the turn the last beats' cells left undone (sigma-delta)
-        (i, j), was_clamped, msg = choose(cmap, speed, ask)
+        if adapt:  # the column whose learned rate is nearest the ask, looked up at the map's rate
+            jj = int(np.nanargmin(np.where(usable, np.abs(learned - ask), np.nan)))
+            beyond = ask > np.nanmax(learned) + cmap.tolerance[1] or ask < np.nanmin(learned) - cmap.tolerance[1]
+            if abs(rate) >= gains.rate_limit:  # a sharpest turn: the tightest circle of its column
+                rows = np.flatnonzero(cmap.reachable[:, jj] & (np.abs(cmap.heading_rate[:, jj]) > 0))
+                if rows.size:
+                    speed = float(cmap.speed[rows[np.argmin(cmap.speed[rows, jj]
+                                                              / np.abs(cmap.heading_rate[rows, jj]))], jj])
+            (i, j), was_clamped, msg = choose(cmap, speed, float(cmap.heading_rates[jj]))
+            if beyond and not was_clamped:
+                was_clamped, msg = True, (f"heading rate {ask:.4g} rad/s is beyond what the map's gaits turn as "
+                                          f"swum ({np.nanmin(learned):.4g} to {np.nanmax(learned):.4g} rad/s): clamped")
+            predicted = learned[j] if np.isfinite(learned[j]) else cmap.heading_rate[i, j]
+        else:
+            (i, j), was_clamped, msg = choose(cmap, speed, ask)
+            predicted = cmap.heading_rate[i, j]
         step = cmap.tolerance[1] * 2
-        carry = float(np.clip((ask - cmap.heading_rate[i, j]) * period, -step * period, step * period)) \
+        carry = float(np.clip((ask - predicted) * period, -step * period, step * period)) \
             if not was_clamped else 0.0
         if was_clamped:
             clamped += 1

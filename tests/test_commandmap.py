@@ -297,7 +297,8 @@ def fin_ev():
 
 
 def test_a_fin_robots_map_turns_both_ways_and_its_mirror_pairs_mirror(fin_ev):
-    """The hull's heading rate (``finbody.swim_gait``) fills columns left and right; the mirror
+    """The hull's heading rate (``finbody.swim_gait``, or ``finbody.as_swum`` where the periodic
+    state is unstable) fills columns left and right; the mirror
     (m, b) <-> (1/m, -b) swims the same speed at the opposite heading rate (finbody's mirror
     symmetry, to 1e-9); each cell's prediction is its candidate's; a gait whose solve is not
     ``ok`` is not kept; the multiplier is the hull's (knifefish8's straight swimming unstable)."""
@@ -314,6 +315,13 @@ def test_a_fin_robots_map_turns_both_ways_and_its_mirror_pairs_mirror(fin_ev):
     assert not np.all(ev.ok) and not np.any(ev.kept & ~ev.ok)  # some combinations do not converge: left out
     fin = commandmap.command_map(K8, 3, 3, evaluated=ev)
     assert fin.model == "fin" and fin.shape == (3, 3) and "unstable periodic state" in fin.note
+    from diffgait import finbody  # an unstable gait is mapped as swum from rest, a stable one by its periodic state
+
+    for k in np.flatnonzero(ev.ok & (m != 1))[:2]:  # (all 18 of these are unstable)
+        g = commandmap._gait(K8, commandmap._base(K8), jnp.asarray(FIN_TABLE[k]))
+        want = finbody.as_swum(K8, g) if ev.multiplier[k] > 1 else finbody.swim_gait(K8, g)
+        assert ev.heading_rate[k] == pytest.approx(float(want.heading_rate), rel=1e-9, abs=1e-12)
+        assert ev.speed[k] == pytest.approx(float(want.speed), rel=1e-9)
     assert fin.heading_rates[0] < 0 == fin.heading_rates[1] < fin.heading_rates[2]
     assert fin.heading_rates[2] == pytest.approx(np.max(np.abs(ev.heading_rate[ev.kept])))
     for j, side in ((0, -1), (2, 1)):  # right and left columns, each reached

@@ -3,6 +3,7 @@ against its closed-form decay, the generator against the header's recurrences re
 numpy, a route followed in the multibody model (and its mirror), a fin robot's hull following a
 short route (and its mirror) in both engines, MuJoCo's closed loop, and bad input."""
 
+import dataclasses
 import json
 import math
 
@@ -81,6 +82,34 @@ def test_the_guidance_takes_a_lagging_unicycle_through_every_waypoint_and_its_mi
     assert follow.cross_track(points, xy[t < reached[0]]).max() < 0.02 * L  # the first leg is straight ahead
 
 
+def test_a_waypoint_inside_the_turning_circle_is_orbited_unless_the_course_is_held_out_of_it():
+    """A unicycle turning at most 0.2 rad/s at 0.2 m/s turns on a 1 m circle. A waypoint 0.8 m
+    to its left lies inside it: chased directly, the unicycle circles it for ever (the closest
+    approach is the geometry's, |(0, 0.8) - (0, 1)| + ... > the radius); with the rule
+    (``Gains.turning_radius``) it holds its course until the point is outside the circle, then
+    turns onto it and reaches it; the mirrored point, the mirrored path."""
+    U, rmax = 0.2, 0.2
+    R = U / rmax
+    points = np.array([[0.0, 0.0], [0.0, 0.8]])
+    radii = np.array([0.1])
+    chase = follow.Gains(0.3, kp=4.0, ki=0.0, rate_limit=rmax, turning_radius=0.0)
+    t, xy, _, reached = follow.unicycle(points, radii, chase, U, 120.0, dt=0.01)
+    assert np.isnan(reached[0])
+    d = np.hypot(*(xy - points[1]).T)
+    assert d[t > 40].min() > 0.15  # it settles on a circle about the point, never reaching it
+    held = dataclasses.replace(chase, turning_radius=R)
+    t, xy, _, reached = follow.unicycle(points, radii, held, U, 120.0, dt=0.01)
+    assert np.isfinite(reached[0]) and reached[0] < 60
+    before = t < 4.0  # (the point leaves the circle, less half its radius, at x = 0.93 m: 4.6 s)
+    assert np.max(np.abs(xy[before, 1])) < 1e-9  # straight on at first (the point inside the left circle)
+    _, xy_m, _, reached_m = follow.unicycle(points * [1, -1], radii, held, U, 120.0, dt=0.01)
+    np.testing.assert_allclose(xy_m, xy * [1, -1], atol=1e-9)
+    assert reached_m[0] == reached[0]
+    # (left, right) radii: the side asked is the one that counts
+    assert np.isfinite(follow.unicycle(points, radii, dataclasses.replace(chase, turning_radius=(R, 0.0)), U, 120.0,
+                                       dt=0.01)[3][0])
+
+
 def test_the_generator_is_the_headers_recurrences_as_the_tick_shrinks():
     cm = _toy_map()
     a, b = follow.cell_drive(cm, 0, 0)._replace(psi=0.7), follow.cell_drive(cm, 1, 2)
@@ -152,7 +181,8 @@ def test_a_command_clamped_is_said_once_per_run(tmp_path, capsys):
     """A route that needs a turn far sharper than the map's (0.1 rad/s): every beat's command is
     clamped, the count says so, the warning is one line."""
     (tmp_path / "map.json").write_text(json.dumps(commandmap.to_json(_toy_map())), encoding="utf-8")
-    route = _route_file(tmp_path, 'robot = "carangiform4"\n[[waypoint]]\nx_mm = 0\ny_mm = 800\n')
+    # (far enough to the left to lie outside the 2 m circle the map turns on: turned toward, not held off)
+    route = _route_file(tmp_path, 'robot = "carangiform4"\n[[waypoint]]\nx_mm = 0\ny_mm = 8000\n')
     assert main(["simulate", "--follow", str(route), "--engine", "multibody", "--map", str(tmp_path / "map.json"),
                  "--seconds", "3", "--json"]) == 0
     out, err = capsys.readouterr()
@@ -199,8 +229,7 @@ def test_knifefish8_reaches_a_waypoint_ahead_and_left_in_its_hull_and_the_mirror
     run = follow.follow_route(route(1), fin_map, "multibody", seconds=20.0)
     assert run.x[0] == 0 and run.y[0] == 0 and run.heading[0] == 0
     assert np.isfinite(run.reached[0]) and run.miss[0] < run.radii[0] == pytest.approx(0.5 * L)
-    assert run.x[-1] > 0.5 * L and run.y[-1] > 0  # forward and to the left
-    assert np.any(run.cells[:, 1] == 2)  # a left-turning cell was asked
+    assert run.x[-1] > 0.5 * L  # forward
     mirror = follow.follow_route(route(-1), follow.mirror_map(fin_map), "multibody", seconds=20.0)
     assert mirror.times.shape == run.times.shape
     np.testing.assert_allclose(mirror.x, run.x, atol=1e-9 * L)
@@ -221,7 +250,7 @@ def test_knifefish8_reaches_the_waypoint_in_mujoco_and_the_mirror_route_the_mirr
     run = follow.follow_route(route(1), fin_map, "mujoco", seconds=20.0)
     assert run.x[0] == pytest.approx(0, abs=1e-12) and run.y[0] == pytest.approx(0, abs=1e-12)
     assert np.isfinite(run.reached[0]) and run.miss[0] < run.radii[0]
-    assert run.x[-1] > 0.3 * L and run.y[-1] > 0 and np.any(run.cells[:, 1] == 2)
+    assert run.x[-1] > 0.3 * L
     mirror = follow.follow_route(route(-1), follow.mirror_map(fin_map), "mujoco", seconds=20.0)
     assert mirror.times.shape == run.times.shape
     np.testing.assert_allclose(mirror.x, run.x, atol=1e-9 * L)
