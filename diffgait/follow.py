@@ -43,6 +43,21 @@ The loop, once per beat (a beat: one period of the generator's frequency when it
    rate on average. ``commandmap.lookup`` picks the cell; a command outside the map (a turn sharper
    than the map's, a cell it cannot reach) is clamped, counted (``clamped`` beats) and
    said once per run (``message``).
+
+   Feedback on the map itself (``adapt``, default on): each heading-rate column's rate as swum
+   starts at the map's (the mean over its reachable cells) and, after every beat that held one
+   column for two beats running, moves ``ADAPT`` of the way to the rate measured; the column is
+   picked by the learned rates, so a map whose model is off by a factor, or whose turn has the
+   wrong sign on this engine, is corrected by the beats swum (the swum speed likewise, for the
+   circle below). A sharpest turn (the rate command at the map's bound) plays its column's
+   tightest circle (the least speed over heading rate among its reachable cells).
+
+   A waypoint inside the circle the robot turns on (its radius the swum speed over the sharpest
+   learned rate to that side; ``Gains.turning_radius``) cannot be reached by turning toward it:
+   chased, it is circled for ever. While it lies more than 1.5 acceptance radii inside that
+   circle the heading at that moment is held (the same PI on the held heading) until it lies
+   less than half a radius inside, then the chase resumes (a Dubins-like escape, with
+   hysteresis; the tests check it on the unicycle).
 4. **Drive**: the gait generator of ``commandmap.to_c_header`` blends toward the cell's drive:
    the phase accumulator and the first-order blend of the frequency and the frequency-weighted
    harmonic parts, taken in continuous time (``generator``: the limit of the header's

@@ -55,7 +55,9 @@ looks only at the plan's own time (below), so the coast never counts.
 
 Loss (``loss``), in body lengths L:
 
-* each waypoint's miss: the centre of mass's (a fin's: the reference point's) closest approach over the plan's time (the
+* each waypoint's miss: the centre of mass's (a fin's: the reference point's) closest approach over the plan's time
+  after the previous waypoint's instant (the waypoints are visited in order: a square's return
+  to its start does not count the start itself; the
   position at the plan's end, interpolated, stands for every later instant, so a longer plan
   that would come closer pulls the end later), or its position at ``by_s`` (clamped to the
   plan's end), ``|p - w|^2 / L^2``;
@@ -438,17 +440,21 @@ def loss_terms(preset, space: Space, raw: RawPlan) -> dict:
     L = space.length
     misses, headings = [], []
     x_end, y_end, h_end = _at(times, x, end), _at(times, y, end), _at(times, beat_heading, end)
+    t_prev = jnp.zeros((), dtype=times.dtype)  # the waypoints in order: each after the one before
     for (wx, wy), want, by in zip(space.targets, space.headings, space.by):
         if by is not None:
             tq = jnp.minimum(by, end)
             d2 = ((_at(times, x, tq) - wx) ** 2 + (_at(times, y, tq) - wy) ** 2) / L**2
             h = _at(times, beat_heading, tq)
+            t_prev = tq
         else:
             inside = times <= end
             d2s = jnp.where(inside, (x - wx) ** 2 + (y - wy) ** 2, (x_end - wx) ** 2 + (y_end - wy) ** 2) / L**2
+            d2s = jnp.where(times >= t_prev, d2s, jnp.inf)
             i = jnp.argmin(d2s)
             d2 = d2s[i]
             h = jnp.where(inside[i], beat_heading[i], h_end)
+            t_prev = jnp.where(inside[i], times[i], end)
         misses.append(d2)
         headings.append(0.0 * d2 if want is None else 2 * (1 - jnp.cos(h - want)))
     limits = jnp.asarray(chain.preset_joint_limits(preset), dtype=q.dtype)
@@ -598,19 +604,23 @@ def to_plan(task: Task, values: dict, rate: float = 50.0) -> schedule.Plan:
 
 def verify(task: Task, plan: schedule.Plan, engine: str = "multibody"):
     """``(transient.Path, misses)``: the plan swum by ``transient.run`` and each waypoint's miss
-    (``Miss``, task frame): its closest approach over the run, or its position at ``by_s``."""
+    (``Miss``, task frame): its closest approach over the run after the previous waypoint's
+    instant (in order, as ``loss``), or its position at ``by_s``."""
     from diffgait import transient
 
     path = transient.run(plan, engine)
     table = schedule.play(plan, check=False)
     frequency_at, _ = transient._beats(table)
     out = []
+    t_prev = 0.0  # in order: each waypoint's approach after the one before's
     for w in task.waypoints:
         wx, wy = _to_run_frame(task, w.x, w.y)
         if w.by is not None:
             t = min(w.by, float(path.times[-1]))
         else:
-            t = float(path.times[int(np.argmin((path.x - wx) ** 2 + (path.y - wy) ** 2))])
+            d2 = np.where(path.times >= t_prev, (path.x - wx) ** 2 + (path.y - wy) ** 2, np.inf)
+            t = float(path.times[int(np.argmin(d2))])
+        t_prev = t
         px, py = float(np.interp(t, path.times, path.x)), float(np.interp(t, path.times, path.y))
         h = transient._beat_mean(path.times, path.heading, frequency_at, t)
         out.append(Miss(w.x, w.y, _from_run_frame(task, px, py), t, math.hypot(px - wx, py - wy),

@@ -55,6 +55,25 @@ def test_joint_table_equals_transient_joint_table(task):
     assert np.max(np.abs(q)) > 0.1  # a real gait was compared
 
 
+def test_waypoints_are_approached_in_order_so_a_return_to_the_start_is_not_the_start():
+    """A square's last waypoint is its start: its miss is the closest approach after the waypoint
+    before it was passed, in the loss and in the verification, not the 0 of the first instant.
+    A plan swimming straight ahead: the return's miss is about the distance it swam past."""
+    t = planner.task_from_dict({"robot": "carangiform4", "segments": 1, "max_segment_s": 4.0,
+                                "waypoint": [{"x_mm": 200, "y_mm": 0}, {"x_mm": 0, "y_mm": 0}]})
+    space = planner.space_for(t)
+    values = {"bias": 0.0, "m": 1.0, "frequency": 1.5, "envelope": 1.0, "duration": 3.5}
+    raw = planner.raw_from(space, values)
+    terms = planner.loss_terms(t.preset, space, raw)
+    plan = planner.to_plan(t, {k: np.array([v]) for k, v in values.items()})
+    path, misses = planner.verify(t, plan)
+    i = int(np.argmin((path.x - 0.2) ** 2 + path.y ** 2))  # numpy: the first waypoint's instant, then the return
+    want = float(np.min(np.hypot(path.x[i:], path.y[i:])))
+    assert misses[1].miss == pytest.approx(want) and want > 0.1  # it swam on past the first waypoint
+    L = t.preset.body_length
+    assert float(terms["miss"][1]) == pytest.approx((want / L) ** 2, rel=0.05)
+
+
 def _tiny(task):
     """A short problem (one segment of at most 3.5 s) for the gradient checks; the plan ends between
     two steps (the end's position is interpolated linearly, with a kink at each step)."""
