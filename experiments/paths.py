@@ -70,8 +70,16 @@ ROBOTS = ("carangiform4", "knifefish8")
 TASKS = {  # waypoints (x, y) in body lengths, heading deg or None; gait segments to plan
     "turn90": {"segments": 2, "waypoints": ((2.0, 2.0, 90.0),)},
     "sidestep": {"segments": 3, "waypoints": ((5.0, 2.0, 0.0),)},
-    "square": {"segments": 8, "waypoints": ((4.0, 0.0, None), (4.0, 4.0, None), (0.0, 4.0, None), (0.0, 0.0, None))},
+    "square": {"segments": 8, "waypoints": ((4.0, 0.0, None), (4.0, 4.0, None), (0.0, 4.0, None), (0.0, 0.0, None)),
+               "timed": True, "adam": {"steps": 600, "starts": 1, "learning_rate": 0.03}},
 }
+"""A timed task's waypoints carry ``by_s``: 1 s (the start's ramp) plus the distance along the
+route at the robot's nominal speed (``preset.nominal_speed``). The square is timed: its
+waypoints in order without times (the closest approach after the one before's) stalled Adam at
+misses of 0.4 to 1.0 L on carangiform4 (200 steps, 2 starts), where times make each miss smooth
+in the plan (docs/paths.md). A task's ``adam`` replaces the settings' steps and starts and the
+planner's learning rate: eight segments need a smaller step and more of them (carangiform4's
+timed square: 0.8 L at 200 steps of 0.1, 0.04 L at 600 of 0.03; 600 of 0.1 oscillates)."""
 TARGETS = {"planned_miss_L": 0.1, "closed_loop_mujoco_square_miss_L": 0.5}
 
 
@@ -97,10 +105,16 @@ def _decimate(times, x, y, heading, n: int = 400) -> dict:
 def task_doc(robot: str, name: str, L: float) -> dict:
     spec = TASKS[name]
     wps = []
+    speed = float(robots.get_preset(robot).nominal_speed)
+    along, prev = 0.0, (0.0, 0.0)
     for x, y, h in spec["waypoints"]:
         w = {"x_mm": round(1e3 * x * L, 3), "y_mm": round(1e3 * y * L, 3)}
         if h is not None:
             w["heading_deg"] = h
+        along += math.hypot(x - prev[0], y - prev[1]) * L
+        prev = (x, y)
+        if spec.get("timed"):
+            w["by_s"] = round(1.0 + along / speed, 1)
         wps.append(w)
     return {"robot": robot, "segments": spec["segments"], "waypoint": wps}
 
@@ -109,10 +123,17 @@ def _misses(misses, L: float) -> list:
     return [{**m.as_json(), "miss_L": m.miss / L} for m in misses]
 
 
-def plan_stage(doc: dict, settings: Settings) -> dict:
+def adam_of(name: str, settings: Settings) -> dict:
+    """The planner's settings for a task: the run's, with the task's ``adam`` over them (not under
+    ``--quick``, whose few steps are the point)."""
+    base = {"steps": settings.steps, "starts": settings.starts, "learning_rate": 0.1}
+    return base if settings == QUICK else {**base, **TASKS[name].get("adam", {})}
+
+
+def plan_stage(doc: dict, settings: Settings, adam: dict) -> dict:
     task = planner.task_from_dict(doc, "task")
     t0 = time.time()
-    res = planner.optimise(task, steps=settings.steps, starts=settings.starts, seed=settings.seed)
+    res = planner.optimise(task, seed=settings.seed, **adam)
     L = float(task.preset.body_length)
     p = res.path
     return {"plan_toml": planner.plan_toml(res.plan, doc["robot"]), "seconds": time.time() - t0,
@@ -172,9 +193,12 @@ def run_robot(name: str, settings: Settings, parts: Parts, out: Path) -> dict:
     for tname in settings.tasks:
         doc = task_doc(name, tname, L)
         key = {**key0, "task": doc}
-        t = {"task": doc}
+        adam = adam_of(tname, settings)
+        plain = {"steps": settings.steps, "starts": settings.starts, "learning_rate": 0.1}
+        t = {"task": doc, "adam": adam}
         planned = _try(f"{name} {tname} plan",
-                       lambda: parts.get(f"{name}_{tname}_plan", key, lambda: plan_stage(doc, settings)))
+                       lambda: parts.get(f"{name}_{tname}_plan", {**key, **({"adam": adam} if adam != plain else {})},
+                                         lambda: plan_stage(doc, settings, adam)))
         t["planned"] = planned
         if "plan_toml" in planned:
             atomic_write_text(out / f"{name}_{tname}_plan.toml", planned["plan_toml"])
