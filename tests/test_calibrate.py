@@ -49,6 +49,7 @@ def test_t_quantile_is_students():
         assert calibrate.t_quantile(dof) == pytest.approx(stats.t.ppf(0.975, dof), abs=2e-5)
 
 
+@pytest.mark.slow
 def test_recovers_known_coefficients_and_the_synthetic_trials_are_the_models():
     q = ("speed", "thrust")
     rows, logs = _truth_log_predictions(q)

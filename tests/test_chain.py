@@ -206,6 +206,7 @@ def test_implicit_gradients_pass_check_grads(which, value):
     check_grads(fn, (jnp.asarray(value),), order=1, modes=("fwd", "rev"), eps=1e-5, atol=1e-7, rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_gradients_in_link_lengths_and_time():
     params = serial_params()
     check_grads(lambda r: C.chain_angles(jnp.asarray([0.4, 2.0]), C.Chain(r), params), (jnp.asarray([0.17, 0.12]),),

@@ -77,6 +77,7 @@ def _mid_from_truth(frames=80, points=20, **kw):
                          heading=np.zeros(frames), source="synthetic")
 
 
+@pytest.mark.slow
 def test_fit_recovers_exact_body_frame():
     mid = _mid_from_truth()
     res = fit.fit_midlines(mid)
@@ -115,6 +116,7 @@ def test_fit_recovers_through_pipeline(pipeline_fit):
     assert rep["uncertainty"]["stderr"]["m"] >= rep["uncertainty"]["stderr_naive"]["m"]
 
 
+@pytest.mark.slow
 def test_cycle_jackknife():
     # noise-free exact data: every delete-one-cycle refit recovers the truth, so the spread vanishes
     jk = fit.cycle_jackknife(fit.fit_midlines(_mid_from_truth()))

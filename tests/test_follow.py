@@ -238,6 +238,7 @@ def test_knifefish8_reaches_a_waypoint_ahead_and_left_in_its_hull_and_the_mirror
     np.testing.assert_array_equal(mirror.cells[:, 1], 2 - run.cells[:, 1])
 
 
+@pytest.mark.slow
 def test_knifefish8_reaches_the_waypoint_in_mujoco_and_the_mirror_route_the_mirror_way(fin_map):
     """The same map in MuJoCo (``mujoco_fin.FinModel``: the hull and the fin's plates, an engine
     the map's model is not): the closed loop reaches the waypoint ahead and to the left; the

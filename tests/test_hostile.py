@@ -124,6 +124,7 @@ def test_a_second_writer_is_refused(tmp_path):
         lock.close()
 
 
+@pytest.mark.slow
 def test_json_outputs_are_standard_json(tmp_path, capsys):
     (tmp_path / "job.toml").write_text("init_scale = 1e9\nsteps = 2\nstarts = 2\n")
     assert main(["optimize", "--config", str(tmp_path / "job.toml"), "--json", "--quiet"]) == 0

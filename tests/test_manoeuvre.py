@@ -97,6 +97,7 @@ def test_counter_propagating_waves_meet_at_the_nodal_point():
     assert abs(w[0] - w[1]) < 1e-6
 
 
+@pytest.mark.slow
 def test_nodal_point_gradient_and_bad_values(capsys):
     from jax.test_util import check_grads
 
@@ -129,6 +130,7 @@ def test_turn_optimum_uses_m_and_beats_the_best_m_one_gait():
     assert "met" in optimize_job.summary_table(doc) and "NOT met" not in optimize_job.summary_table(doc)
 
 
+@pytest.mark.slow
 def test_force_target_reached_and_unreachable(tmp_path, capsys):
     base = _loads(KF.gait_params(), KF.nominal_speed)
     man = manoeuvre.Manoeuvre("force", thrust=float(base.thrust), lateral=0.0)

@@ -105,6 +105,7 @@ def test_swim_refuses_mismatched_gait_and_counts():
         multibody.swim(FISH, h4, 1.0, fluid=multibody.Fluid(density=-1.0))
 
 
+@pytest.mark.slow
 def test_time_step_too_large_is_detected():
     """A hair-thin, nearly massless body (0.5 mm sections, 10 mg) is damped by its drag far
     faster than 24 steps per cycle resolve, so RK4 blows up: eagerly a ValueError, under jit
@@ -126,6 +127,7 @@ def _trajectory(body, h, f, fluid, initial):
     return multibody.trajectory(body, h, f, fluid=fluid, cycles=TCYCLES, steps_per_cycle=TSTEPS, initial=initial)
 
 
+@pytest.mark.slow
 def test_no_water_conserves_momentum():
     """Fluid off: started at zero impulse the centre of mass stays put and the angular momentum
     stays zero while the joints swing the body about (and its heading drifts, the falling-cat
@@ -355,6 +357,7 @@ def test_single_segment_loads_match_hand_formulas():
 # ---- gradients ----------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_speed_gradient_through_chain_harmonics():
     """Forward mode against central differences, through the chain's joint harmonics:
     frequency, wavelength, envelope scale and m. For four parameters forward and reverse mode

@@ -55,6 +55,7 @@ def test_joint_table_equals_transient_joint_table(task):
     assert np.max(np.abs(q)) > 0.1  # a real gait was compared
 
 
+@pytest.mark.slow
 def test_waypoints_are_approached_in_order_so_a_return_to_the_start_is_not_the_start():
     """A square's last waypoint is its start: its miss is the closest approach after the waypoint
     before it was passed, in the loss and in the verification, not the 0 of the first instant.

@@ -32,6 +32,7 @@ def test_evaluate_multibody_reports_every_key(capsys):
     assert hydro.default_model(dg.get_preset("paper-serial")) == "reactive"
 
 
+@pytest.mark.slow
 def test_a_mean_bend_turns_the_body_the_documented_way(capsys):
     """With the joints bent to +y on average the tail sits on the body's +y side and the body turns
     clockwise (heading rate < 0, the sign convention of the JSON: + is counter-clockwise)."""
@@ -82,8 +83,8 @@ def test_simulate_mujoco_writes_a_loadable_model_and_swims_forward(tmp_path, cap
     assert model.nu == 4 and model.njnt == 3 + 4  # slide x, slide y, hinge z, then the four joints
     assert doc["engine"] == "mujoco" and doc["speed_m_s"] > 0 and math.isfinite(doc["heading_rate_rad_s"])
     assert max(doc["tracking_rms_deg"]) < 3.0  # the servos follow the table
-    assert main(["simulate", "--preset", "knifefish8"]) == 2
-    assert "not a serial body" in capsys.readouterr().err
+    assert main(["simulate", "--preset", "paper-serial"]) == 2  # a chain with no widths: no body to swim
+    assert "paper-serial" in capsys.readouterr().err
 
 
 def test_m_and_its_mirror_turn_a_free_body_opposite_ways_at_the_same_speed():

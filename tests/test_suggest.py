@@ -28,6 +28,7 @@ def _within_every_limit(preset, t):
     return bool(np.all(np.max(np.abs(angles), axis=0) <= limits) and np.max(np.abs(rate)) <= preset.speed_limit)
 
 
+@pytest.mark.slow
 def test_a_first_design_spreads_within_every_servo_limit(tmp_path, capsys):
     out = tmp_path / "plan.csv"
     assert main(["suggest", "--preset", "knifefish8", "--n", "6", "--out", str(out), "--json"]) == 0
@@ -70,6 +71,7 @@ def _synthetic_trials(rows: int = 5) -> trials.Trials:
     return trials.parse("\n".join(lines) + "\n", "synthetic")
 
 
+@pytest.mark.slow
 def test_the_next_trials_are_c_optimal_for_the_optimum_s_speed():
     data = _synthetic_trials()
     both = design.suggest(FIN, 3, data, names=("fin_normal_coefficient", "drag_area_mm2"))

@@ -28,6 +28,7 @@ def _drive(h, f, t):
             -np.sum(A * w**2 * np.sin(arg), -1))
 
 
+@pytest.mark.slow
 def test_a_constant_gait_s_table_gives_the_trajectory_s_run():
     """The transient driven by a gait's own joint table is ``multibody.trajectory`` (the same RK4
     steps from the same impulse-free start), to round-off."""
