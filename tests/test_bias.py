@@ -239,6 +239,7 @@ def test_a_turn_job_tunes_the_bias_unless_it_is_held():
     assert optimize_job._turning(FISH, FISH.gait_params(), "paper")["turning_radius_body_lengths"] is None
 
 
+@pytest.mark.slow
 def test_a_fin_robot_s_turning_is_its_free_hull_s_and_its_mirror_turns_the_other_way():
     """``optimize --json``'s turning keys on a fin robot: ``finbody.swim_gait`` (the manta's hull
     is stable, multiplier below 1); m and 1/m swim the same speed at opposite heading rates, m = 1

@@ -65,6 +65,7 @@ def test_recovers_known_coefficients_and_the_synthetic_trials_are_the_models():
     assert fit.loo_error("speed")[1] < 1e-4  # noise-free: every trial is predicted from the others
 
 
+@pytest.mark.slow
 def test_intervals_cover_the_truth_about_95_percent_of_seeds():
     q = ("speed", "thrust")
     rows, logs = _truth_log_predictions(q)

@@ -296,6 +296,7 @@ def fin_ev():
     return commandmap.evaluate(K8, FIN_TABLE)
 
 
+@pytest.mark.slow
 def test_a_fin_robots_map_turns_both_ways_and_its_mirror_pairs_mirror(fin_ev):
     """The hull's heading rate (``finbody.swim_gait``, or ``finbody.as_swum`` where the periodic
     state is unstable) fills columns left and right; the mirror
@@ -335,6 +336,7 @@ def test_a_fin_robots_map_turns_both_ways_and_its_mirror_pairs_mirror(fin_ev):
     assert doc["cells"][2]["floquet_multiplier"] == pytest.approx(fin.multiplier[0, 2])
 
 
+@pytest.mark.slow
 def test_a_fin_maps_header_plays_the_rays_table_with_its_bias(fin_ev, tmp_path):
     """The C generator of a fin robot's map plays a cell's ray angles to 1e-4 deg of
     ``gaits.ray_angles`` (the robot's own ray table, no harmonics in it) plus the cell's bias."""

@@ -50,6 +50,7 @@ def test_the_fins_mirror_a_bias_turns_the_other_way_at_the_same_speed(knife):
     assert float(left.speed) == pytest.approx(float(right.speed), rel=1e-9)
 
 
+@pytest.mark.slow
 def test_locked_sway_and_yaw_surge_at_the_force_balance_speed(knife):
     # The force balance takes the mean loads at a constant speed; the locked hull feels them
     # instant by instant and its surge oscillates under a quadratic drag: they differ by those
@@ -228,6 +229,7 @@ def test_the_negated_table_swims_the_mirrored_path(periodic_run, knife):
     assert abs(float(a.y[-1])) > 1e-6 and abs(float(a.heading[-1])) > 1e-6 and float(a.x[-1]) > 0
 
 
+@pytest.mark.slow
 def test_gradients_of_the_final_pose_reach_the_ray_table(knife):
     g = _gait(knife, 1.5)
     q, qd, dt = _ray_table(knife, g, 2, beats=2)  # 4 steps, a coarse fin (the gradients are exact anyway)

@@ -125,6 +125,7 @@ def test_cycle_jackknife():
     assert jk["stderr"]["wavelength_body_lengths"] < 1e-4
 
 
+@pytest.mark.slow
 def test_cycle_jackknife_sees_noise(pipeline_fit):
     jk = fit.cycle_jackknife(pipeline_fit)
     se = jk["stderr"]

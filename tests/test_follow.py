@@ -216,6 +216,7 @@ def fin_map():
     return commandmap.command_map(K8, 3, 3, table=FIN_TABLE)
 
 
+@pytest.mark.slow
 def test_knifefish8_reaches_a_waypoint_ahead_and_left_in_its_hull_and_the_mirror_route_the_mirror_way(fin_map):
     """One waypoint a body length ahead and 0.3 L to the left: the hull (``finbody.transient``,
     from rest at the origin) swims forward and left into its radius; the mirrored route with the

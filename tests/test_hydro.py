@@ -460,6 +460,7 @@ def test_non_finite_speed_is_refused():
 # ---- CLI ---------------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_cli_evaluate_json_keys_and_values(capsys):
     assert main(["evaluate", "--preset", "knifefish8", "--wavelength", "300", "--m", "1.5", "--self-propelled",
                  "--json"]) == 0

@@ -51,6 +51,7 @@ def test_bundled_datasets_load_by_name_from_anywhere(tmp_path, monkeypatch):
         dg.datasets.path("tuna")
 
 
+@pytest.mark.slow
 def test_fit_takes_a_bundled_name(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert main(["fit", "lamprey", "--json"]) == 0

@@ -49,6 +49,7 @@ def test_a_first_design_spreads_within_every_servo_limit(tmp_path, capsys):
     assert [t.frequency for t in again.trials] == f and [t.frequency for t in other.trials] != f
 
 
+@pytest.mark.slow
 def test_a_slower_servo_moves_the_design_within_it():
     slow = dataclasses.replace(FIN, speed_limit=math.radians(120.0))
     fast = design.suggest(FIN, 8)

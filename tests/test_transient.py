@@ -106,6 +106,7 @@ def test_mujoco_plays_the_servo_table_and_turns_the_same_way():
     assert mj.points.shape[1:] == (len(C4.chain.link_lengths) + 2, 2)
 
 
+@pytest.mark.slow
 def test_gradients_of_the_final_pose_reach_the_joint_table():
     g = C4.gait_params()
     h = multibody.gait_harmonics(C4, g)
