@@ -65,6 +65,7 @@ def test_gradients_reach_a_fins_bias():
     check_grads(fin, (jnp.asarray([0.1, -0.05, 0.0, 0.2, 0.1, -0.1, 0.05, 0.02]),), order=1, modes=["fwd", "rev"])
 
 
+@pytest.mark.slow
 def test_gradients_reach_a_chains_bias_through_its_harmonics():
     ch = chain.preset_chain(FISH)
     fish = FISH.gait_params()

@@ -56,6 +56,7 @@ def _harmonics(cmap, i, j):
                                 jnp.asarray(cmap.phase[i, j]), z, z)
 
 
+@pytest.mark.slow
 def test_the_drive_is_the_robots_joint_table_plus_the_bias(ev):
     """The harmonics a candidate plays reproduce ``chain.preset_angles`` of the unbiased gait (what
     ``export`` sends the servos) plus the bias on every joint, between the samples they were taken on."""
@@ -75,6 +76,7 @@ def test_the_drive_is_the_robots_joint_table_plus_the_bias(ev):
                                    want, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_each_cell_holds_the_nearest_candidate_or_the_least_power_of_the_nearly_as_near(ev, cmap):
     """Brute force over the candidates, cell by cell, and the boundary column by column."""
     kept = ev.kept
@@ -104,6 +106,7 @@ def test_each_cell_holds_the_nearest_candidate_or_the_least_power_of_the_nearly_
     assert cmap.heading_rate[1, 2] > 0.1 and cmap.gait[1, 2, 3] < 0  # left: a negative bend (multibody's rudder sign)
 
 
+@pytest.mark.slow
 def test_the_maps_gaits_are_within_every_servo_limit(cmap):
     """numpy on 2048 instants a period (the map checked 64) for the angles and their rates (with
     the reserve for blends), and the free-swimming model run again, alone, for the torques."""
@@ -138,6 +141,7 @@ int main(void) {
 """
 
 
+@pytest.mark.slow
 def test_the_c_generator_plays_a_cells_drive_to_1e_4_deg(cmap, tmp_path):
     i, j = 1, 2
     command = MAIN_FIXED % (float(cmap.speeds[i]), float(cmap.heading_rates[j]), DT)
@@ -202,6 +206,7 @@ def _own_peak_rate(cmap, i, j):
         2 * np.pi * f * t[:, None, None] * k + cmap.phase[i, j][None]), axis=-1)))
 
 
+@pytest.mark.slow
 def test_a_command_change_blends_with_no_jump_in_angle(cmap, tmp_path):
     """From a right turn at one speed to a left turn at another: the C generator's angles are the
     numpy replay's; no tick moves a joint faster than ``blend_peak_rate`` says a blend can, and a
@@ -240,6 +245,7 @@ int main(void) {
 """
 
 
+@pytest.mark.slow
 def test_a_command_outside_the_map_is_clamped_and_flagged_in_c_as_in_python(cmap, tmp_path):
     (tu, tr), s, h = cmap.tolerance, cmap.speeds, cmap.heading_rates
     commands = [(s[1], h[1]), (s[0] + 0.9 * tu, h[2] - 0.9 * tr), (s[-1] + 5 * tu, 0.0), (-1.0, h[0] - 3 * tr),
@@ -277,6 +283,7 @@ int main(void) {
 """
 
 
+@pytest.mark.slow
 def test_a_header_with_hostile_names_compiles_and_holds_them_byte_for_byte(cmap, tmp_path):
     import dataclasses
 
@@ -356,6 +363,7 @@ def test_a_fin_maps_header_plays_the_rays_table_with_its_bias(fin_ev, tmp_path):
     assert abs(row[3]) > 0.1 and np.max(np.abs(got - want)) < 1e-4
 
 
+@pytest.mark.slow
 def test_the_command_writes_standard_json_and_says_a_clamped_query_once(tmp_path, capsys, monkeypatch, cmap):
     for name, value in LEVELS.items():  # the tiny family above (its program is compiled already)
         const = {"scales": "SCALES", "m_levels": "M_LEVELS", "bias_deg": "BIAS_LEVELS_DEG"}[name]

@@ -108,6 +108,7 @@ def test_preset_export_round_trips_csv_json_and_c_header():
     assert doc["sample_period_s"] == 0.04 and doc["limits_deg"]["ray2_joint2"] == 75.0
 
 
+@pytest.mark.slow
 def test_exported_speeds_are_the_time_derivative():
     params = SERIAL.gait_params()
     tab = E.preset_export(SERIAL, params, rate=50.0, angle="exact")

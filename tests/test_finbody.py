@@ -150,6 +150,7 @@ def test_speed_gradient_in_frequency(knife):
     assert float(jax.grad(speed)(f)) == pytest.approx(float(speed(f)) / 1.0, rel=1e-6)
 
 
+@pytest.mark.slow
 def test_evaluate_multibody_on_a_fin_robot_prints_a_heading_rate(capsys, swims):
     code, out, err = run(capsys, "evaluate", "--preset", "knifefish8", "--model", "multibody", "--m", "1.5",
                          "--harmonics", "3", "--json")

@@ -136,6 +136,7 @@ def test_every_command_has_a_default_run_in_this_test():
     assert set(DEFAULT_RUNS) == {m.__name__.rsplit(".", 1)[1].replace("_", "-") for m in cli.COMMANDS}
 
 
+@pytest.mark.slow
 def test_every_command_s_help_from_outside_the_repository(tmp_path):
     """``python -m diffgait --version``, then every command's ``--help`` in one process, run
     from a folder with nothing of the repository in it."""

@@ -157,6 +157,7 @@ def test_harmonics_below_one_is_an_error():
         dg.harmonic_coefficients(1.0, 0)
 
 
+@pytest.mark.slow
 def test_gradients_in_m_match_finite_differences():
     check_grads(lambda m: dg.harmonic_coefficients(m, 5), (1.3,), order=2, modes=("fwd", "rev"))
     check_grads(lambda m: jnp.stack(dg.spline_coefficients(m, 1.0)), (0.8,), order=2)

@@ -25,7 +25,8 @@ def _frames(path):
     return n, size, first, durations
 
 
-@pytest.mark.parametrize("robot", ["knifefish8", "paper-serial", "fish4"])
+@pytest.mark.parametrize("robot", ["knifefish8", pytest.param("paper-serial", marks=pytest.mark.slow),
+                                   pytest.param("fish4", marks=pytest.mark.slow)])
 def test_gait_animation_frames_size_and_first_frame_is_the_still(robot, tmp_path):
     preset = robots.load(FISH4) if robot == "fish4" else dg.get_preset(robot)
     params = preset.gait_params(m=1.4, harmonics=3)

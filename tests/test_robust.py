@@ -88,6 +88,7 @@ def test_draws_times_starts_beyond_the_memory_are_refused_before_any_work(monkey
 # ---- the objective ----------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_the_robust_objective_is_the_mean_of_the_robots_own_objective_over_the_draws():
     _, problem, baseline, base_value = optimize_job.build_problem(CONFIG)
     draws, per_draw = problem.objective.robust
