@@ -93,7 +93,7 @@ import numpy as np
 __all__ = ["ENGINES", "STEPS_PER_BEAT", "MAP_GRID", "MAP_FREQUENCIES", "LOOKAHEAD_L", "RADIUS_L", "KP", "KI", "LEAD",
            "ADAPT", "mirror_map", "Waypoint", "Route", "Gains",
            "Followed", "route_from_dict", "load_route", "los", "guidance", "unicycle", "GenState", "cell_drive",
-           "generator", "choose", "follow_route", "cross_track", "map_from_json", "body_length", "tightest_radius", "Controller"]
+           "generator", "choose", "follow_route", "cross_track", "map_from_json", "body_length", "Controller"]
 
 ENGINES = ("multibody", "mujoco")
 STEPS_PER_BEAT = 24
@@ -619,16 +619,6 @@ def _side_radius(learned, speed, side):
     rates = side * np.asarray(learned)
     best = np.nanmax(rates) if np.any(np.isfinite(rates)) else 0.0
     return float(abs(speed) / best) if best > 0 and speed > 0 else 0.0
-
-
-def tightest_radius(cmap) -> float:
-    """The tightest circle the map's gaits turn on, m: the least ``speed / |heading rate|`` over
-    the reachable cells of its sharpest-turning columns (0 where none turns)."""
-    M = cmap.shape[1]
-    cols = [0, M - 1] if M > 1 else []
-    vals = [cmap.speed[i, j] / abs(cmap.heading_rate[i, j]) for j in cols for i in range(cmap.shape[0])
-            if cmap.reachable[i, j] and abs(cmap.heading_rate[i, j]) > 0 and cmap.speed[i, j] > 0]
-    return float(min(vals)) if vals else 0.0
 
 
 def body_length(preset) -> float:
