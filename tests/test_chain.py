@@ -200,7 +200,8 @@ def _angles_of(params_leaf, which):
     return fn
 
 
-@pytest.mark.parametrize("which, value", [("env", 1.0), ("lam", 1.2), ("f", 0.3), ("m", 1.4)])
+@pytest.mark.parametrize("which, value", [("env", 1.0), ("lam", 1.2), ("f", 0.3),
+                                          pytest.param("m", 1.4, marks=pytest.mark.slow)])  # the largest compile
 def test_implicit_gradients_pass_check_grads(which, value):
     fn = _angles_of(value, which)
     check_grads(fn, (jnp.asarray(value),), order=1, modes=("fwd", "rev"), eps=1e-5, atol=1e-7, rtol=1e-6)

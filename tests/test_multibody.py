@@ -158,6 +158,7 @@ def test_no_water_conserves_momentum():
             assert np.hypot(*vcom[0]) > 1e-3  # it moves
 
 
+@pytest.mark.slow
 def test_drag_only_coast_matches_closed_form():
     """No joint motion, drag only (no added mass): a uniform straight body set moving along its
     axis slows as v0 / (1 + K v0 t / m) with K = rho C_t P L / 2; sideways with the normal
