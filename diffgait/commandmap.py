@@ -59,6 +59,17 @@ heading rate column, the slowest and fastest kept candidate in it.
 A command outside the map is clamped (``lookup``; the C generator's lookup does the same and
 sets a flag).
 
+Stable maps (``stable=True``, ``diffgait command-map --stable``; a fin robot). A cell whose gait
+swims an unstable periodic state holds its command for a few beats at best: the hull drifts off
+it. On knifefish8 it drifts into a spin (about 0.27 rad/s either way) that no gait of the family
+at its cruising frequencies undoes (measured: the sharpest opposite cell, ray offset -10 deg,
+slows a left spin of 0.29 rad/s to 0.27 and holds it there; a stable gait, 2 Hz at half the
+envelope, ends it within 10 s). Its stable gaits are those at half the envelope (multipliers
+0.88 to 0.99 at every frequency: the multiplier is a beat map's, independent of the frequency),
+which turn it at most 0.11 rad/s (a turning circle of about 3.7 body lengths). ``stable``
+keeps only the candidates whose periodic state is stable (multiplier below 1), so every cell
+swims what it commands; ``stable_turns`` says whether they turn both ways.
+
 The generator (``to_c_header``): ``theta_j = mean_j + sum_k A_jk sin(k psi + phi_jk)`` with a
 phase accumulator ``psi += 2 pi f dt`` (wrapped), so a change of frequency never jumps the angle,
 and a first-order blend (``alpha = 1 - exp(-dt / tau)`` a tick) of the frequency and the
@@ -83,7 +94,7 @@ import numpy as np
 __all__ = ["FAMILY", "FREQUENCIES", "SCALES", "M_LEVELS", "BIAS_LEVELS_DEG", "FIN_BIAS_LEVELS_DEG", "HARMONICS",
            "HEADROOM", "RATE_RESERVE", "MAX_GRID", "MATCH", "STRAIGHT_TOLERANCE", "MIN_TURN", "SAMPLES", "BLEND_STEPS",
            "MAX_BLEND_GAITS", "BLEND_LADDER_S", "Evaluated", "CommandMap", "Lookup", "candidate_table", "evaluate",
-           "command_map", "lookup", "blend_peak_rate", "blend_time", "drive_angles", "to_json", "to_c_header"]
+           "command_map", "stable_turns", "lookup", "blend_peak_rate", "blend_time", "drive_angles", "to_json", "to_c_header"]
 
 FAMILY = ("frequency", "envelope_scale", "m", "bias")
 """Columns of a candidate table (Hz, a multiplier, dimensionless, rad)."""
@@ -380,30 +391,52 @@ def _check_count(n, flag):
     return int(n)
 
 
+def stable_turns(ev: Evaluated) -> bool:
+    """Whether a fin robot's kept candidates with a stable periodic state (Floquet multiplier
+    below 1) turn both ways (faster than ``MIN_TURN``): enough for a stable map (``command_map``)."""
+    keep = ev.kept & (ev.multiplier < 1)
+    r = ev.heading_rate[keep]
+    return bool(np.any(r > MIN_TURN) and np.any(r < -MIN_TURN))
+
+
 def command_map(preset, n_speeds: int = 5, n_turns: int = 5, *, table=None, frequencies=None,
-                evaluated: Evaluated | None = None) -> CommandMap:
+                evaluated: Evaluated | None = None, stable: bool = False) -> CommandMap:
     """The command map of ``preset`` on an ``n_speeds`` x ``n_turns`` grid (module doc).
 
     ``table``: the candidates (default ``candidate_table(preset, frequencies)``); ``evaluated``:
     ``evaluate(preset, table)`` already at hand (then ``table`` is its). On a fin robot
-    ``note`` says how many kept gaits swim an unstable periodic state (module doc). ``ValueError``
-    for a grid size outside 1 to ``MAX_GRID``, a robot with no model to swim in, or no candidate
-    within the limits."""
+    ``note`` says how many kept gaits swim an unstable periodic state (module doc); ``stable``
+    keeps only the gaits whose periodic state is stable (Floquet multiplier below 1), a map whose
+    every cell holds the state it commands (module doc, "Stable maps"). ``ValueError`` for a grid
+    size outside 1 to ``MAX_GRID``, a robot with no model to swim in, no candidate within the
+    limits, or ``stable`` on a serial robot (its model reports no multiplier)."""
     from diffgait import chain
 
     n_speeds, n_turns = _check_count(n_speeds, "--speeds"), _check_count(n_turns, "--turn-rates")
     model = _model(preset)
+    if stable and model != "fin":
+        raise ValueError(f"--stable keeps a fin robot's gaits whose periodic state is stable; {preset.name!r} is a "
+                         "serial robot, whose model reports no Floquet multiplier")
     note = ""
     if evaluated is not None:
         ev = evaluated
     else:
         ev = evaluate(preset, candidate_table(preset, frequencies) if table is None else table)
-    keep = np.flatnonzero(ev.kept)
+    kept = ev.kept
+    if stable:
+        unstable = int(np.sum(kept & ~(ev.multiplier < 1)))
+        kept = kept & (ev.multiplier < 1)
+        if not kept.any():
+            raise ValueError(f"--stable: none of the {unstable} gait(s) of {preset.name} within the servo limits swims "
+                             "a stable periodic state (every Floquet multiplier >= 1); leave --stable out")
+        note = (f"stable gaits only: {int(kept.sum())} kept, {unstable} within the limits left out for an unstable "
+                "periodic state (Floquet multiplier >= 1)")
+    keep = np.flatnonzero(kept)
     if keep.size == 0:
         raise ValueError(f"none of the {len(ev.table)} candidate gaits of {preset.name} is within every servo limit "
                          "and swims forward: the map is empty")
     u, r, w = ev.speed[keep], ev.heading_rate[keep], ev.power[keep]
-    if model == "fin":
+    if model == "fin" and not stable:
         mult = ev.multiplier[keep]
         unstable = int(np.sum(mult > 1))
         note = (f"{unstable} of the {keep.size} kept gaits swim an unstable periodic state (Floquet multiplier up to "

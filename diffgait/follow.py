@@ -30,7 +30,8 @@ The loop, once per beat (a beat: one period of the generator's frequency when it
    line of sight to the point ``Delta`` ahead on the leg; within ``Delta`` of the leg's end,
    and past it, to the waypoint itself). The waypoint is reached when the centre of mass comes
    within its radius (``reached_s``); a waypoint before the last is given up (missed) when the
-   robot has passed the end of its leg by more than the radius; either way the next leg
+   robot has passed the end of its leg by more than the radius while within a lookahead of the
+   leg's line (an overshoot along it; a robot wide of the leg comes back for it); either way the next leg
    begins. The last is chased until it is reached or the time is up.
 3. **Control**: ``r = Kp err + Ki integral(err)``, ``err`` the heading error wrapped to (-pi, pi],
    taken on the heading predicted ``LEAD`` blend times ahead at the heading rate measured over the
@@ -73,7 +74,11 @@ position servos, the generator's angles their targets at every step, one ``MjDat
 between beats; ``diffgait.mujoco_sim``'s model; a fin robot: ``mujoco_fin.FinModel``, the hull
 and the fin's plates, its servos following the rays' columns likewise). A fin robot's map comes from the same hull
 (``commandmap``); knifefish8's straight swimming is unstable there (``diffgait.finbody``,
-"Stability"), which the loop's feedback has to hold.
+"Stability"): with every gait of the family it falls into a spin of about 0.3 rad/s that
+no cell of the map undoes within a beat or many (the cells' heading rates, as swum from rest,
+are the first beats of that drift), so the default map (``default_map``) of a fin robot whose
+stable gaits turn both ways holds those alone (``commandmap``, "Stable maps"): on knifefish8
+half the envelope, turning at most 0.11 rad/s, a circle of some 3.7 body lengths.
 
 Reported (``Followed``): per waypoint ``reached_s`` (None when never within its radius) and
 ``miss`` (closest approach, m), both counted from the time its leg began (a route may end at its
@@ -93,7 +98,8 @@ import numpy as np
 __all__ = ["ENGINES", "STEPS_PER_BEAT", "MAP_GRID", "MAP_FREQUENCIES", "LOOKAHEAD_L", "RADIUS_L", "KP", "KI", "LEAD",
            "ADAPT", "mirror_map", "Waypoint", "Route", "Gains",
            "Followed", "route_from_dict", "load_route", "los", "guidance", "unicycle", "GenState", "cell_drive",
-           "generator", "choose", "follow_route", "cross_track", "map_from_json", "body_length", "Controller"]
+           "generator", "choose", "follow_route", "cross_track", "map_from_json", "body_length", "Controller",
+           "default_map", "yaw_lag", "LAG_BEATS", "SLOW_BEATS"]
 
 ENGINES = ("multibody", "mujoco")
 STEPS_PER_BEAT = 24
@@ -117,6 +123,12 @@ MAP_GRID = (5, 7)
 """The command map ``diffgait simulate --follow`` builds when given none: speeds x heading rates."""
 MAP_FREQUENCIES = 3
 """... over this many frequency levels of the gait family (``commandmap.candidate_table``)."""
+LAG_BEATS = (10, 40)
+"""The yaw step response (``yaw_lag``): beats of straight swimming from rest, then of the
+sharpest left turn."""
+SLOW_BEATS = 2.0
+"""A yaw lag beyond this many of the turning cell's beats makes the loop's default gains the
+slow robot's (module doc, 3)."""
 MIN_LEG = 1e-3
 """m: a waypoint this close to the point before it is refused."""
 
@@ -293,8 +305,9 @@ def guidance(points, radii, state: Controller, position, heading, dt, gains: Gai
     passed = None
     if leg < W:
         pos = np.asarray(position, float)
-        _, _, along, length = los(points[leg], points[leg + 1], pos, gains.lookahead)
-        if np.hypot(*(pos - points[leg + 1])) <= radii[leg] or (along >= length + radii[leg] and leg < W - 1):
+        _, e, along, length = los(points[leg], points[leg + 1], pos, gains.lookahead)
+        past = along >= length + radii[leg] and abs(e) <= gains.lookahead  # overshot along the leg
+        if np.hypot(*(pos - points[leg + 1])) <= radii[leg] or (past and leg < W - 1):
             passed = leg
             leg += 1
     k = min(leg, W - 1)
@@ -589,7 +602,8 @@ class Followed:
     ``beat_times`` (B + 1,) s, ``beat_xy`` (B + 1, 2) m, ``beat_heading`` (B + 1,) rad (the
     beat-mean heading), ``commands`` (B, 2) (m/s, rad/s, as asked), ``cells`` (B, 2); ``clamped``
     beats whose command was clamped and the first ``message`` saying so; ``lookahead`` m,
-    ``body_length`` m."""
+    ``body_length`` m, ``tau`` the blend time s; ``yaw_lag`` s (``yaw_lag``), and the gains
+    played: ``kp`` 1/s, ``lead`` s."""
 
     engine: str
     points: np.ndarray
@@ -611,6 +625,9 @@ class Followed:
     lookahead: float
     body_length: float
     tau: float
+    yaw_lag: float = 0.0
+    kp: float = KP
+    lead: float = 0.0
 
 
 def _side_radius(learned, speed, side):
@@ -619,6 +636,54 @@ def _side_radius(learned, speed, side):
     rates = side * np.asarray(learned)
     best = np.nanmax(rates) if np.any(np.isfinite(rates)) else 0.0
     return float(abs(speed) / best) if best > 0 and speed > 0 else 0.0
+
+
+def default_map(preset):
+    """The command map a route is followed with when none is given: ``MAP_GRID`` over
+    ``MAP_FREQUENCIES`` frequency levels of the gait family (``commandmap``); on a fin robot
+    whose stable gaits turn both ways (``commandmap.stable_turns``), those alone (a stable map,
+    ``commandmap`` module doc: a cell with an unstable periodic state does not hold its command,
+    and knifefish8's drift into a spin that no cell undoes; module doc, "Engines")."""
+    from diffgait import commandmap
+
+    table = commandmap.candidate_table(preset, frequencies=MAP_FREQUENCIES)
+    ev = commandmap.evaluate(preset, table)
+    stable = commandmap._model(preset) == "fin" and commandmap.stable_turns(ev)
+    return commandmap.command_map(preset, *MAP_GRID, evaluated=ev, stable=stable)
+
+
+def yaw_lag(preset, cmap, speed: float, tau: float, engine=None) -> tuple[float, float]:
+    """The step response of the heading rate in the map's own model (module doc, 3): ``(lag s,
+    period s)``. From rest, ``LAG_BEATS[0]`` beats of the straight cell nearest ``speed`` m/s,
+    then ``LAG_BEATS[1]`` beats of the sharpest turn at that speed (the cells ``choose`` picks,
+    the generator blending with ``tau`` s); a side's lag is the time from the switch until the
+    beat's heading rate first reaches 63 % of its mean over the last five beats (a first-order
+    response's time constant), the lag the mean of the left turn's and the right's (so a map and
+    its mirror get one lag), ``period`` the turning cells' mean beat; a side whose turn does not
+    take (its final rate below ``commandmap.MIN_TURN`` that way) counts 0. ``engine``: a
+    callable returning a fresh engine (default the map's model: the multibody body, a fin's hull)."""
+    from diffgait import commandmap
+
+    (i0, j0), _, _ = choose(cmap, speed, 0.0)
+    straight = cell_drive(cmap, *(int(v) for v in cmap.plays[i0, j0]))
+    lags, periods = [], []
+    for side in (1.0, -1.0):
+        sim = engine() if engine is not None else _FinHull(preset) if cmap.model == "fin" else _Multibody(preset)
+        (i1, j1), _, _ = choose(cmap, speed, float(np.max(side * cmap.heading_rates)) * side)
+        turn = cell_drive(cmap, *(int(v) for v in cmap.plays[i1, j1]))
+        now = straight._replace(wm=0 * straight.wm, wa=0 * straight.wa, wb=0 * straight.wb)
+        for _ in range(LAG_BEATS[0]):
+            _, _, _, _, now = sim.beat(1.0 / now.f, now, straight, tau)
+        times, rates = [], []
+        for _ in range(LAG_BEATS[1]):
+            t, _, heading, _, now = sim.beat(1.0 / now.f, now, turn, tau)
+            times.append(float(t[-1]))
+            rates.append(side * float(heading[-1] - heading[0]) / float(t[-1]))
+        rates, ends = np.array(rates), np.cumsum(times)
+        final = float(np.mean(rates[-5:]))
+        lags.append(float(ends[np.argmax(rates >= 0.63 * final)]) if final > commandmap.MIN_TURN else 0.0)
+        periods.append(1.0 / float(turn.f))
+    return 0.5 * (lags[0] + lags[1]), 0.5 * (periods[0] + periods[1])
 
 
 def body_length(preset) -> float:
@@ -667,8 +732,11 @@ def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: floa
         raise ValueError(f"seconds = {seconds:g} must lie in (0, 3600] s")
     tau = commandmap.blend_time(cmap) if tau is None else float(tau)
     lookahead = LOOKAHEAD_L * L if route.lookahead is None else route.lookahead
-    if gains is None:
-        gains = Gains(lookahead)
+    lag, lag_period = yaw_lag(preset, cmap, cruise[0], tau)
+    slow = lag > SLOW_BEATS * lag_period
+    if gains is None:  # a slow yaw: lead by its lag, the gain for a critically damped heading (module doc, 3)
+        gains = Gains(lookahead, kp=min(KP, 2.0 / lag), lead=lag) if slow else Gains(lookahead)
+    hold_beats = max(2, math.ceil(lag / lag_period)) if slow else 2
     gains = dataclasses.replace(gains, rate_limit=float(np.max(np.abs(cmap.heading_rates))))
     fixed_radius = gains.turning_radius
     M = cmap.shape[1]
@@ -702,7 +770,7 @@ def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: floa
         if beat_t[-1] > 0:  # after the first beat (the robot still at rest before it)
             measured = (beat_h[-1] - beat_h[-2]) / (beat_t[-1] - beat_t[-2]) if len(beat_t) > 2 else 0.0
             swum = float(np.hypot(*(beat_xy[-1] - beat_xy[-2])) / (beat_t[-1] - beat_t[-2]))
-            if adapt and len(cells) >= 2 and cells[-1][1] == cells[-2][1]:  # a column held two beats: learn it
+            if adapt and len(cells) >= hold_beats and len({c[1] for c in cells[-hold_beats:]}) == 1:  # a column held
                 j = cells[-1][1]
                 learned[j] += ADAPT * (measured - learned[j])
                 swum_speed += ADAPT * (swum - swum_speed)
@@ -771,7 +839,7 @@ def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: floa
     rms = float(np.sqrt(np.mean(cross_track(points, bxy) ** 2)))
     return Followed(engine, points, radii, reached, miss, rms, T, XY[:, 0], XY[:, 1], H, np.array(beat_t), bxy,
                     np.array(beat_h), np.array(commands).reshape(-1, 2), np.array(cells).reshape(-1, 2), clamped,
-                    message, lookahead, L, tau)
+                    message, lookahead, L, tau, lag, gains.kp, lead(0.0))
 
 
 # ----------------------------------------------------------------------------- a map from its JSON

@@ -60,7 +60,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from diffgait import _cache, commandmap, follow, planner, robots, schedule  # noqa: E402
+from diffgait import _cache, follow, planner, robots, schedule  # noqa: E402
 from diffgait._io import atomic_write_bytes, atomic_write_text, finite_json  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -153,8 +153,7 @@ def open_loop_stage(doc: dict, plan_text: str, engine: str) -> dict:
 
 
 def command_map_of(preset):
-    return commandmap.command_map(preset, *follow.MAP_GRID,
-                                  table=commandmap.candidate_table(preset, frequencies=follow.MAP_FREQUENCIES))
+    return follow.default_map(preset)
 
 
 def closed_loop_stage(doc: dict, engine: str, cmap) -> dict:

@@ -303,6 +303,49 @@ def fin_ev():
     return commandmap.evaluate(K8, FIN_TABLE)
 
 
+def _synthetic_fin(multiplier):
+    """Six knifefish8 candidates with made-up predictions (no hull solved): two speeds, three
+    turns, the least power where ``multiplier`` is above 1."""
+    K = 12
+    speed = np.repeat([0.05, 0.1], 6)
+    rate = np.tile([-0.1, -0.1, 0.0, 0.0, 0.1, 0.1], 2)
+    power = np.tile([1.0, 2.0], 6)  # the first of each pair the cheaper
+    J, H = 8, 3
+    return commandmap.Evaluated(
+        table=np.tile([1.0, 1.0, 1.0, 0.0], (K, 1)), speed=speed, heading_rate=rate, power=power,
+        margin=np.full(K, 0.5), ok=np.ones(K, bool), mean=np.zeros((K, J)), amplitude=np.zeros((K, J, H)),
+        phase=np.zeros((K, J, H)), rate_margin=np.full(K, 0.5), multiplier=np.asarray(multiplier, float))
+
+
+def test_a_stable_map_keeps_the_stable_gaits_alone():
+    """``stable``: every cell holds a gait whose periodic state is stable (multiplier below 1),
+    where the least-power choice would take the unstable one; the note says how many were left
+    out; none stable, or a serial robot (no multiplier), is one clear error."""
+    mult = np.tile([1.3, 0.9], 6)  # the cheaper of each pair unstable
+    ev = _synthetic_fin(mult)
+    every = commandmap.command_map(K8, 2, 3, evaluated=ev)
+    stable = commandmap.command_map(K8, 2, 3, evaluated=ev, stable=True)
+    assert np.all(every.multiplier > 1) and np.all(every.reachable)  # least power: the unstable ones
+    assert np.all(stable.multiplier < 1) and np.all(stable.reachable)
+    np.testing.assert_array_equal(stable.heading_rate, every.heading_rate)
+    assert "6 kept, 6 within the limits left out" in stable.note and stable.kept == 6
+    assert commandmap.stable_turns(ev) and not commandmap.stable_turns(_synthetic_fin(np.where(
+        np.tile([-0.1, -0.1, 0.0, 0.0, 0.1, 0.1], 2) > 0, 1.2, 0.9)))  # no stable left turn
+    with pytest.raises(ValueError, match="none of the 12 gait.s. of knifefish8 within the servo limits swims a stable"):
+        commandmap.command_map(K8, 2, 3, evaluated=_synthetic_fin(np.full(12, 1.1)), stable=True)
+    with pytest.raises(ValueError, match="'carangiform4' is a serial robot, whose model reports no Floquet"):
+        commandmap.command_map(P, 2, 3, stable=True)
+
+
+def test_the_command_refuses_stable_on_a_serial_robot_in_one_line(tmp_path, capsys):
+    from diffgait.cli import main
+
+    out = tmp_path / "map.json"
+    assert main(["command-map", "--preset", "carangiform4", "--stable", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--stable keeps a fin robot's gaits" in err and not out.exists()
+
+
 @pytest.mark.slow
 def test_a_fin_robots_map_turns_both_ways_and_its_mirror_pairs_mirror(fin_ev):
     """The hull's heading rate (``finbody.swim_gait``, or ``finbody.as_swum`` where the periodic

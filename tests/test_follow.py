@@ -138,6 +138,39 @@ def test_the_generator_is_the_headers_recurrences_as_the_tick_shrinks():
     assert state.f[-1] == pytest.approx(b.f + (a.f - b.f) * math.exp(-T / tau))
 
 
+class _FirstOrder:
+    """A fake engine for ``yaw_lag``: each beat the heading rate moves ``1 - a`` of the way to the
+    cell's (the toy map's mean bend, ``-0.5 r``, read back from the drive), a first-order response."""
+
+    def __init__(self, a):
+        self.a, self.r, self.h = a, 0.0, 0.0
+
+    def beat(self, period, now, target, tau):
+        self.r = self.a * self.r + (1 - self.a) * (-2.0 * float(target.wm[0]) / float(target.f))
+        t = np.linspace(0.0, period, 5)
+        heading = self.h + self.r * t
+        self.h = float(heading[-1])
+        return t, np.zeros((5, 2)), heading, None, target._replace(psi=0.0)
+
+
+@pytest.mark.parametrize("a", [0.5, 0.8, 0.95])
+def test_the_yaw_lag_is_a_first_order_response_s_time_constant(a):
+    """On a first-order response (rate ``r_k = r (1 - a^k)`` after k beats of the turn), the lag
+    is the first whole beat at 63 % of the final rate (the mean of the last five of
+    ``LAG_BEATS[1]``; ``ceil(ln 0.37 / ln a)`` beats once the response has settled by then) of
+    the turning cell (the toy map's 2 Hz row at 0.2 m/s), the same to either side."""
+    lag, period = follow.yaw_lag(P, _toy_map(), 0.2, 0.5, engine=lambda: _FirstOrder(a))
+    assert period == pytest.approx(0.5)
+    n = follow.LAG_BEATS[1]
+    final = np.mean(1 - a ** np.arange(n - 4, n + 1))
+    beats = math.ceil(math.log(1 - 0.63 * final) / math.log(a))
+    assert lag == pytest.approx(beats * 0.5)
+    if a <= 0.8:
+        assert beats == math.ceil(math.log(0.37) / math.log(a))
+    still = follow.yaw_lag(P, _toy_map(), 0.2, 0.5, engine=lambda: _FirstOrder(1.0))  # never turns
+    assert still == (0.0, 0.5)
+
+
 def test_a_command_outside_the_map_is_clamped_with_its_reason():
     cm = _toy_map()
     (i, j), clamped, msg = follow.choose(cm, 0.15, 0.0)

@@ -39,6 +39,9 @@ def register(sub) -> None:
                    help=f"heading rates on the grid, 1 to {MAX_GRID} (default 5)")
     p.add_argument("--frequencies", type=int, default=None, metavar="K",
                    help="frequency levels of the gait family over the robot's frequency range (default 6)")
+    p.add_argument("--stable", action="store_true",
+                   help="a fin robot: keep only the gaits whose periodic state is stable (Floquet multiplier below 1), "
+                        "so every cell swims what it commands (knifefish8: half the envelope, gentler turns)")
     p.add_argument("--out", required=True, metavar="map.json|map.h",
                    help="write the map here: .json (the map) or .h (a C header with the gait generator)")
     p.add_argument("--blend-s", type=float, default=None, metavar="TAU",
@@ -84,7 +87,8 @@ def run(args) -> int:
     from diffgait import commandmap
 
     preset = _common.robot_of(args)
-    cmap = commandmap.command_map(preset, args.speeds, args.turn_rates, frequencies=args.frequencies)
+    cmap = commandmap.command_map(preset, args.speeds, args.turn_rates, frequencies=args.frequencies,
+                                  stable=args.stable)
     tau = commandmap.blend_time(cmap) if args.blend_s is None else args.blend_s
     doc = commandmap.to_json(cmap, tau_s=tau)
     text = (json.dumps(doc, allow_nan=False, indent=1) + "\n" if suffix == ".json"

@@ -240,7 +240,7 @@ def _follow(args) -> int:
         from diffgait import plot
 
         plot.check_figure_path(args.figure)
-    from diffgait import commandmap, follow
+    from diffgait import follow
 
     route = follow.load_route(args.follow)
     preset = route.preset
@@ -262,8 +262,9 @@ def _follow(args) -> int:
     else:
         print(f"diffgait: building the command map of {preset.name} ({follow.MAP_GRID[0]} x {follow.MAP_GRID[1]}; "
               "--map MAP.json skips this)", file=sys.stderr)
-        cmap = commandmap.command_map(preset, *follow.MAP_GRID,
-                                      table=commandmap.candidate_table(preset, frequencies=follow.MAP_FREQUENCIES))
+        cmap = follow.default_map(preset)
+        if cmap.note:
+            print(f"diffgait: note: {cmap.note}", file=sys.stderr)
     run = follow.follow_route(route, cmap, args.engine, seconds=args.seconds)
     if run.clamped:
         print(f"diffgait: warning: {run.clamped} beat(s) asked a command outside the map; the first: {run.message}",
@@ -276,6 +277,7 @@ def _follow(args) -> int:
            "frame": "start at the origin swimming toward +x, +y to the robot's left, heading_deg counter-clockwise "
                     "seen from above",
            "body_length_mm": 1e3 * run.body_length, "lookahead_mm": 1e3 * run.lookahead, "blend_s": run.tau,
+           "yaw_lag_s": run.yaw_lag, "kp_per_s": run.kp, "lead_s": run.lead,
            "waypoints": wps, "cross_track_rms_mm": 1e3 * run.cross_track_rms, "seconds": float(run.times[-1]),
            "beats": int(run.commands.shape[0]), "clamped": int(run.clamped), "clamped_first": run.message,
            "path": [{"time_s": float(t), "x_mm": 1e3 * float(x), "y_mm": 1e3 * float(y),
@@ -294,6 +296,8 @@ def _follow(args) -> int:
     for k, w in enumerate(wps, 1):
         lines.append(f"{k:>8}  {w['x_mm']:>8.0f}  {w['y_mm']:>8.0f}  {w['radius_mm']:>9.0f}  {w['miss_mm']:>8.1f}  "
                      + ("no" if w["reached_s"] is None else f"{w['reached_s']:.3g} s"))
+    lines.append(f"heading loop: yaw lag {run.yaw_lag:.3g} s in the map's model, gain {run.kp:.3g} 1/s, lead "
+                 f"{run.lead:.3g} s")
     lines.append(f"cross-track error {doc['cross_track_rms_mm']:.1f} mm RMS (body length {doc['body_length_mm']:.0f} mm)"
                  + (f"; {run.clamped} beat(s) clamped to the map" if run.clamped else ""))
     if args.figure:
