@@ -45,9 +45,21 @@ The loop, once per beat (a beat: one period of the generator's frequency when it
    than the map's, a cell it cannot reach) is clamped, counted (``clamped`` beats) and
    said once per run (``message``).
 
+   A slow yaw. Before the run the loop measures how the heading rate answers a turn in the
+   map's own model (``yaw_lag``: from straight swimming, the sharpest turn to either side at
+   the cruise speed; the lag the time to 63 % of the final rate, a first-order response's time
+   constant). Where it exceeds ``SLOW_BEATS`` beats the default gains are the slow robot's: the
+   lead is the lag ``T`` itself and ``Kp = min(KP, 2 / T)``: a heading whose rate lags the
+   command (``T r' + r = r_cmd``) under ``r_cmd = Kp (err - T r)`` obeys ``T psi'' + (1 + Kp T)
+   psi' + Kp psi = 0``, whose roots at ``Kp T = 2`` are ``-1 / T`` and ``-2 / T`` (no overshoot,
+   and no pole faster than the robot's own yaw). A lead of half a blend (0.25 s) with Kp 0.8
+   leaves knifefish8's heading a damping ratio of 0.2, and it circles past its waypoints
+   (measured: knifefish8's stable map, lag 10.4 s, Kp 0.19; carangiform4's 5 x 7 map, lag
+   2.1 s, Kp stays 0.8 and the lead grows from 0.25 s to 2.1 s).
+
    Feedback on the map itself (``adapt``, default on): each heading-rate column's rate as swum
    starts at the map's (the mean over its reachable cells) and, after every beat that held one
-   column for two beats running, moves ``ADAPT`` of the way to the rate measured; the column is
+   column for two beats running (for a slow yaw: for the lag), moves ``ADAPT`` of the way to the rate measured; the column is
    picked by the learned rates, so a map whose model is off by a factor, or whose turn has the
    wrong sign on this engine, is corrected by the beats swum (the swum speed likewise, for the
    circle below). A sharpest turn (the rate command at the map's bound) plays its column's

@@ -18,8 +18,9 @@ Per robot and task:
   "mujoco")``, the completed fluid model, as ``plan --json``'s ``mujoco_waypoints``): the
   model's plan on an engine it was not fitted to, no feedback.
 * **closed loop**: the waypoints as a route (``diffgait simulate --follow``: line-of-sight
-  guidance and a PI heading controller picking cells of the robot's command map every beat),
-  in the multibody model and in MuJoCo. Headings asked of the plan are not part of a route.
+  guidance and a PI heading controller picking cells of the robot's command map every beat,
+  the map ``follow.default_map``'s: knifefish8's of its stable gaits alone), in the multibody
+  model and in MuJoCo. Headings asked of the plan are not part of a route.
 
 Targets (issue): the planned miss below 0.1 L at every waypoint (multibody); the closed loop in
 MuJoCo passes every waypoint of the square within 0.5 L (the route's acceptance radius). The
@@ -30,7 +31,8 @@ eight rays under a hull: ``diffgait.finbody`` in the multibody stages, the hull 
 plates of ``diffgait.mujoco_fin`` in MuJoCo). A stage that cannot run (MuJoCo not installed) is
 recorded as skipped with the reason, never as a number.
 
-Each stage is kept in ``parts/`` under a hash of its inputs: a stopped run resumes with the
+Each stage is kept in ``parts/`` under a hash of its inputs (a closed-loop stage's include the
+source of ``diffgait.follow`` and ``diffgait.commandmap``): a stopped run resumes with the
 same command. Writes ``--out`` (default ``results/paths``): ``paths.json``, one figure per
 robot (``paths_<robot>.png``), the plans (``<robot>_<task>_plan.toml``), and prints one JSON
 line of the headline numbers. ``--quick``: carangiform4, the 90 degree turn, a few Adam steps.
@@ -42,6 +44,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
+import inspect
 import io
 import json
 import math
@@ -60,7 +64,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from diffgait import _cache, follow, planner, robots, schedule  # noqa: E402
+from diffgait import _cache, commandmap, follow, planner, robots, schedule  # noqa: E402
 from diffgait._io import atomic_write_bytes, atomic_write_text, finite_json  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -213,9 +217,14 @@ def run_robot(name: str, settings: Settings, parts: Parts, out: Path) -> dict:
 
             t[f"closed_loop_{engine}"] = _try(f"{name} {tname} closed loop ({engine})",
                                               lambda make=make, engine=engine: parts.get(
-                                                  f"{name}_{tname}_closed_{engine}", key, make))
+                                                  f"{name}_{tname}_closed_{engine}", {**key, "loop": LOOP_SOURCE},
+                                                  make))
         entry["tasks"][tname] = t
     return entry
+
+
+LOOP_SOURCE = hashlib.sha256("".join(inspect.getsource(m) for m in (follow, commandmap)).encode()).hexdigest()
+"""The closed-loop stages' key holds the loop's and the map's source: a change to either reruns them."""
 
 
 def _worst(misses, key="miss_L"):

@@ -273,6 +273,28 @@ def test_knifefish8_reaches_a_waypoint_ahead_and_left_in_its_hull_and_the_mirror
 
 
 @pytest.mark.slow
+def test_knifefish8_s_default_map_is_its_stable_gaits_and_its_hull_makes_the_sidestep():
+    """``default_map`` on knifefish8: the stable gaits alone (every cell's multiplier below 1);
+    the loop measures a slow yaw (lag over ``SLOW_BEATS`` beats), takes the slow gains, and the
+    hull reaches (5 L, 2 L) within its radius; the mirrored route with the mirrored map swims
+    the mirrored path."""
+    cmap = follow.default_map(K8)
+    assert cmap.multiplier is not None and np.all(cmap.multiplier < 1) and "stable gaits only" in cmap.note
+    L = follow.body_length(K8)
+
+    def route(sign):
+        return follow.route_from_dict({"robot": "knifefish8", "waypoint": [{"x_mm": 5e3 * L, "y_mm": sign * 2e3 * L}]})
+
+    run = follow.follow_route(route(1), cmap, "multibody")
+    assert run.yaw_lag > follow.SLOW_BEATS * 0.5 and run.lead == run.yaw_lag
+    assert run.kp == pytest.approx(min(follow.KP, 2 / run.yaw_lag))
+    assert np.isfinite(run.reached[0]) and run.miss[0] < run.radii[0]
+    mirror = follow.follow_route(route(-1), follow.mirror_map(cmap), "multibody")
+    assert mirror.yaw_lag == pytest.approx(run.yaw_lag, rel=1e-9)
+    np.testing.assert_allclose(mirror.y, -run.y, atol=1e-6 * L)
+
+
+@pytest.mark.slow
 def test_knifefish8_reaches_the_waypoint_in_mujoco_and_the_mirror_route_the_mirror_way(fin_map):
     """The same map in MuJoCo (``mujoco_fin.FinModel``: the hull and the fin's plates, an engine
     the map's model is not): the closed loop reaches the waypoint ahead and to the left; the
