@@ -10,6 +10,20 @@ Parameters, by model (the robot file's ``[hydro]`` keys; ``DEFAULTS``): the fin 
 ``multibody_edge_flux``. Each is fitted as its natural log, which keeps it > 0 (a coefficient
 at 0 in the robot file starts from ``START_IF_ZERO``).
 
+What each model predicts (``PREDICTS``): the self-propelled speed, the tethered thrust, the
+mechanical power and the heading rate. The fin model's speed, thrust and power are the fixed
+fin's force balance (``diffgait.hydro``); its heading rate is the robot's hull swimming free
+with the fin (``diffgait.finbody``), the fitted C_N, C_T and S in the fin's loads and the hull
+(its surge drag, and the ``hull_*`` defaults the robot file leaves out, taken at the fitted
+area: ``finbody.preset_hull(preset, coefficients)``), as the calibrated robot file has them.
+Which heading rate is decided once per trial at the robot file's coefficients
+(``heading_models``): the periodic state's (``finbody.swim_gait``) where it is stable (Floquet
+multiplier below 1) and converged, else the mean over beats 6 to 10 swum from rest
+(``finbody.as_swum``), what a tank trial of a few beats sees of an unstable state (knifefish8's
+straight swimming, ``finbody`` module doc, "Stability"); ``Fit.heading`` says which. The hull
+is computed only for a trials file with a heading-rate column (about 15 MB and a second of a
+core per trial and evaluation, where speed, thrust and power cost 6 MB and a few ms).
+
 Residuals, one per measured value: ``(log |predicted| - log |measured|) / sd`` for speed
 (self-propelled), tethered thrust (at rest) and mechanical power (at the self-propelled speed),
 ``(predicted - measured) / sd`` for the heading rate (rad/s). ``sd``: the trial's ``*_sd``
@@ -63,9 +77,11 @@ FIELDS = {"fin_normal_coefficient": ("fin_normal_coefficient", 1.0), "fin_tangen
 START_IF_ZERO = {"fin_tangential_coefficient": 0.01, "multibody_tangential_drag": 0.01, "multibody_edge_flux": 0.5}
 """Where a fit starts a coefficient that the robot file sets to 0 (its log must be finite)."""
 ITERATIONS = 40
-BYTES_PER_TRIAL = {"fin": 8e6, "multibody": 2e6}
+BYTES_PER_TRIAL = {"fin": 8e6, "fin_heading_rate": 2.4e7, "multibody": 2e6}
 """Memory the compiled model and its Jacobian take per trial (measured: 6.4 MB for knifefish8's
-fin, 0.5 MB for carangiform4's free body on speed alone, a towed thrust about doubling it)."""
+fin, 0.5 MB for carangiform4's free body on speed alone, a towed thrust about doubling it; a
+fin's heading rate from its hull, ``fin_heading_rate``: knifefish8's 14.8 MB per trial swum from
+rest, 18.4 MB on the periodic state, the XLA buffers of the compiled Jacobian)."""
 BOOTSTRAP = 40
 """Refits of the parametric bootstrap where the Laplace interval is poor."""
 POOR = 0.25
@@ -180,12 +196,7 @@ def _peak_rate(preset, angle):
 
 def check_trials(preset, data: trials_mod.Trials, model: str, angle: str = "paper") -> list:
     """Each trial's ``GaitParams``; ``ValueError`` naming the row for a gait the robot cannot
-    play (out of reach, beyond the servos' speed) or a quantity the model does not predict."""
-    quantities = data.quantities
-    if model == "fin" and "heading_rate" in quantities:
-        row = next(t for t in data.trials if t.value("heading_rate") is not None)
-        raise ValueError(f"{data.source} row {row.label} (line {row.row}), column heading_rate_rad_s: the fin model "
-                         "predicts no heading rate; leave the column out for a fin robot")
+    play (out of reach, beyond the servos' speed)."""
     out = []
     for t in data.trials:
         at = f"{data.source} line {t.row} ({t.label})"
@@ -202,16 +213,36 @@ def check_trials(preset, data: trials_mod.Trials, model: str, angle: str = "pape
     return out
 
 
-PREDICTS = {"fin": ("speed", "thrust", "power"), "multibody": ("speed", "heading_rate", "thrust", "power")}
-"""What each model predicts of a trial (the fin model's heading rate is not modelled)."""
+PREDICTS = {"fin": ("speed", "heading_rate", "thrust", "power"), "multibody": ("speed", "heading_rate", "thrust", "power")}
+"""What each model predicts of a trial (a fin robot's heading rate: its hull swimming free, ``heading_models``)."""
+HEADING_MODELS = ("periodic", "as_swum")
+"""How a fin trial's heading rate is predicted (``heading_models``): the hull's periodic state
+(``finbody.swim_gait``) or the gait swum from rest (``finbody.as_swum``)."""
+
+
+def heading_models(preset, gait_list, angle: str = "paper") -> tuple[tuple[str, ...], np.ndarray]:
+    """Which heading rate of the hull predicts each fin trial, decided once at the robot file's
+    coefficients (module doc): ``"periodic"`` (``finbody.swim_gait``'s) where the periodic state
+    is stable (Floquet multiplier < 1) and its solve converged, else ``"as_swum"`` (``finbody.as_swum``:
+    beats 6 to 10 from rest, what a tank trial of a few beats sees of an unstable state). Returns
+    the kinds and the multipliers (n,)."""
+    from diffgait import finbody
+
+    kinds, mult = [], []
+    for p in gait_list:
+        res = finbody.swim_gait(preset, p, angle=angle)
+        mult.append(float(res.multiplier))
+        kinds.append("periodic" if bool(res.ok) and mult[-1] < 1.0 else "as_swum")
+    return tuple(kinds), np.asarray(mult)
 
 
 @functools.lru_cache(maxsize=8)
-def _predictor(preset, model: str, quantities: tuple, angle: str):
+def _predictor(preset, model: str, quantities: tuple, angle: str, heading: str | None = None):
     """``(theta (P,), fixed (P,), fitted (P,), gait) -> (predictions (Q,), Jacobian (Q, P))``, vmapped
     over gaits and compiled once per gait form, whatever is fitted: coefficient i is
     ``exp(theta_i)`` where ``fitted_i``, else ``fixed_i`` (SI, the order of ``DEFAULTS[model]``).
-    Predictions: log |speed|, heading rate, log |thrust|, log power, as ``quantities``."""
+    Predictions: log |speed|, heading rate, log |thrust|, log power, as ``quantities``. A fin's
+    heading rate by ``heading`` (``HEADING_MODELS``), the hull built with the traced coefficients."""
     fields = [FIELDS[n][0] for n in DEFAULTS[model]]
 
     def values(theta, fixed, fitted):
@@ -219,12 +250,17 @@ def _predictor(preset, model: str, quantities: tuple, angle: str):
         return {f: c[i] for i, f in enumerate(fields)}
 
     if model == "fin":
+        from diffgait import finbody
+
         def predict(theta, fixed, fitted, p):
             coef = fin_coefficients(preset, values(theta, fixed, fitted))
             at = hydro.performance_fn(preset, p, model="fin", angle=angle, coefficients=coef)
             u = hydro.self_propelled_speed_of(at, preset, coef)
             out = {"speed": jnp.log(jnp.abs(u)), "power": jnp.log(at(u).power),
                    "thrust": jnp.log(jnp.abs(at(jnp.zeros((), u.dtype)).thrust))}
+            if "heading_rate" in quantities:
+                swim = finbody.swim_gait if heading == "periodic" else finbody.as_swum
+                out["heading_rate"] = swim(preset, p, angle=angle, coefficients=coef).heading_rate
             return jnp.stack([out[q] for q in quantities])
     else:
         from diffgait import multibody
@@ -249,11 +285,18 @@ def _predictor(preset, model: str, quantities: tuple, angle: str):
     return jax.jit(jax.vmap(both, in_axes=(None, None, None, 0)))
 
 
-def _evaluator(preset, model, names, quantities, angle, gait_list):
+def _evaluator(preset, model, names, quantities, angle, gait_list, heading=None):
     """``theta (p,) -> (pred (n, Q), jac (n, Q, p))`` over the trials for the fitted ``names``,
-    grouped by gait form; the other coefficients held at the robot's values."""
-    computed = PREDICTS[model] if model == "fin" else quantities
-    fn = _predictor(preset, model, computed, angle)
+    grouped by gait form (and a fin's heading model, ``heading`` (n,): ``heading_models``'s, decided
+    here where None); the other coefficients held at the robot's values."""
+    if model == "fin":  # speed, thrust and power at once (cheap, one compile); the hull where asked
+        computed = tuple(q for q in PREDICTS[model] if q != "heading_rate" or q in quantities)
+        if "heading_rate" not in quantities:
+            heading = (None,) * len(gait_list)
+        elif heading is None:
+            heading = heading_models(preset, gait_list, angle)[0]
+    else:
+        computed, heading = quantities, (None,) * len(gait_list)
     every = DEFAULTS[model]
     idx_p = np.array([every.index(n) for n in names])
     idx_q = np.array([computed.index(q) for q in quantities])
@@ -261,16 +304,17 @@ def _evaluator(preset, model, names, quantities, angle, gait_list):
     fitted = jnp.asarray([n in names for n in every])
     groups = {}
     for i, g in enumerate(gait_list):
-        groups.setdefault(jax.tree_util.tree_structure(g), []).append(i)
-    stacked = [(idx, jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]),
-                                            *[gait_list[i] for i in idx])) for idx in groups.values()]
+        groups.setdefault((jax.tree_util.tree_structure(g), heading[i]), []).append(i)
+    stacked = [(_predictor(preset, model, computed, angle, kind), idx,
+                jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *[gait_list[i] for i in idx]))
+               for (_, kind), idx in groups.items()]
     n, q, p = len(gait_list), len(quantities), len(names)
 
     def evaluate(theta):
         full = np.zeros(len(every))
         full[idx_p] = theta
         pred, jac = np.full((n, q), np.nan), np.full((n, q, p), np.nan)
-        for idx, g in stacked:
+        for fn, idx, g in stacked:
             v, j = fn(jnp.asarray(full, dtype=float), fixed, fitted, g)
             pred[idx], jac[idx] = np.asarray(v)[:, idx_q], np.asarray(j)[:, idx_q][:, :, idx_p]
         return pred, jac
@@ -280,9 +324,13 @@ def _evaluator(preset, model, names, quantities, angle, gait_list):
 
 @functools.lru_cache(maxsize=4)
 def _prepared(preset, model, names, quantities, angle, source, gaits_only):
-    """The checked gaits' evaluator, kept for refits of the same trials' gaits (new measurements)."""
+    """The checked gaits' evaluator, kept for refits of the same trials' gaits (new measurements), and
+    each trial's heading model (``heading_models``; None where the model predicts no heading rate)."""
     rows = trials_mod.Trials(gaits_only, source, "")
-    return _evaluator(preset, model, names, quantities, angle, check_trials(preset, rows, model, angle))
+    gait_list = check_trials(preset, rows, model, angle)
+    heading = (heading_models(preset, gait_list, angle)[0] if model == "fin" and "heading_rate" in quantities
+               else (None,) * len(gait_list))
+    return _evaluator(preset, model, names, quantities, angle, gait_list, heading), heading
 
 
 @dataclasses.dataclass(frozen=True)
@@ -293,7 +341,9 @@ class Fit:
     measured), ``fitted`` (n, Q) which of them the fit used, ``loo`` (n, Q) each value predicted
     with its trial left out, ``residual_sd`` quantity -> the scatter (log units; rad/s for the
     heading rate), ``estimated`` whether a scatter was estimated, ``dof``, ``quantile`` (the
-    interval's), ``iterations``, ``cost`` (half the sum of squared scaled residuals)."""
+    interval's), ``iterations``, ``cost`` (half the sum of squared scaled residuals), ``heading`` (n,)
+    each trial's heading model on a fin (``heading_models``: "periodic" or "as_swum"; None where
+    no heading rate is predicted)."""
 
     model: str
     names: tuple[str, ...]
@@ -314,6 +364,7 @@ class Fit:
     quantile: float
     iterations: int
     cost: float
+    heading: tuple = ()
 
     def loo_error(self, quantity: str):
         """(median, worst) leave-one-out error of a quantity: % for speed, thrust, power (of the
@@ -399,17 +450,16 @@ def fit(preset, data: trials_mod.Trials, *, names=None, angle: str = "paper", it
     model = model_of(preset)
     names = parameters(model, names)
     quantities = data.quantities
-    if model == "fin" and "heading_rate" in quantities:
-        check_trials(preset, data, model, angle)  # names the row
     if len(data.trials) < len(names):
         raise ValueError(f"{len(data.trials)} trials for {len(names)} parameters ({', '.join(names)}): the parameters "
                          f"are not identifiable; give --params with at most {len(data.trials)} of them, or more trials")
     from diffgait import _budget
 
+    heavy = "fin_heading_rate" if model == "fin" and "heading_rate" in quantities else model
     _budget.check_memory("calibrate: the model and its Jacobian over every trial at once", len(data.trials),
-                         BYTES_PER_TRIAL[model], "trials")
-    evaluate = _prepared(preset, model, names, quantities, angle, data.source,
-                         tuple(dataclasses.replace(t, measured=(), sd=()) for t in data.trials))
+                         BYTES_PER_TRIAL[heavy], "trials")
+    evaluate, heading = _prepared(preset, model, names, quantities, angle, data.source,
+                                  tuple(dataclasses.replace(t, measured=(), sd=()) for t in data.trials))
     y, sd, raw, use = _transformed(data, quantities)
     if not use.any():
         raise ValueError(f"{data.source}: nothing to fit: every measured value is an electrical power (the models "
@@ -519,7 +569,7 @@ def fit(preset, data: trials_mod.Trials, *, names=None, angle: str = "paper", it
                quantities=quantities, measured=raw, predicted=_to_raw(pred, quantities, data), fitted=use,
                loo=np.where(np.isfinite(loo), _to_raw(np.nan_to_num(loo), quantities, data), np.nan),
                residual_sd=residual_sd, estimated=estimated, dof=dof, quantile=quantile, iterations=steps,
-               cost=float(cost))
+               cost=float(cost), heading=heading)
 
 
 def calibrated(preset, result: Fit, data: trials_mod.Trials, source: str | None = None):

@@ -60,6 +60,14 @@ the correction above (the larger part on the presets). For knifefish8 (280 mm lo
 across): a_u 0.063 kg, a_v 0.64 kg, I 0.0063 kg m^2, a_r 0.0019 kg m^2, S_v 15,700 mm^2,
 l 77.5 mm.
 
+Water coefficients given (``coefficients``, a ``hydro.Coefficients``: C_N, C_T, the drag area
+S and C_D, possibly traced: ``diffgait.calibrate`` fits them). ``swim_gait``, ``as_swum``,
+``transient`` and ``preset_hull`` take them in place of the robot file's, as the robot file
+with those values in its ``[hydro]`` would swim: C_N and C_T in the fin's loads, C_D and S in
+the surge drag, and the hull defaults of the ``hull_*`` keys the file leaves out taken at S
+(``hull_defaults(preset, drag_area)``, traced through Tuckerman's integrals); the ``hull_*``
+values a file gives stay as given.
+
 Periodic steady state (``swim_gait``). The water is uniform, so the hull's dynamics do not
 depend on where it is or which way it points, and the beat map ``(u, v, r)(0) -> (u, v, r)(T)``
 has the steady swimming as its fixed point, the heading drifting at the mean yaw rate. RK4
@@ -237,27 +245,35 @@ def check_fin_robot(preset) -> None:
                          "hull carries a fin of at least 2 rays (a serial robot swims in diffgait.multibody)")
 
 
-def hull_defaults(preset) -> dict:
+def hull_defaults(preset, drag_area=None) -> dict:
     """The default hull coefficients of a fin robot (module doc, "Hull"), by ``Preset`` field:
     ``hull_added_mass_surge``, ``hull_added_mass_sway`` (kg), ``hull_inertia_yaw``,
     ``hull_added_inertia_yaw`` (kg m^2), ``hull_sway_drag_area`` (m^2), ``hull_yaw_drag_arm`` (m).
     Plain floats, from the fin's length, the drag area, the mass and the water density
-    (``robots.hull_defaults``: the robot file's loader writes them out)."""
-    return robots.hull_defaults(preset)
+    (``robots.hull_defaults``: the robot file's loader writes them out); ``drag_area`` (m^2,
+    possibly traced) in place of the robot's gives them at that area, traced where it is."""
+    return robots.hull_defaults(preset, drag_area)
 
 
-def preset_hull(preset) -> Hull:
-    """The robot's ``Hull``: its file's ``[hydro]`` ``hull_*`` values, the defaults elsewhere."""
+def preset_hull(preset, coefficients: hydro.Coefficients | None = None) -> Hull:
+    """The robot's ``Hull``: its file's ``[hydro]`` ``hull_*`` values, the defaults elsewhere.
+
+    ``coefficients``: the water coefficients to use instead of the file's (``hydro.Coefficients``,
+    possibly traced: a calibration's fit): their drag area and C_D set the surge drag, and the
+    defaults of the ``hull_*`` values the file leaves out are taken at that drag area, as the
+    robot file with those coefficients would have them."""
     check_fin_robot(preset)
     hydro.check_hydro(preset)
     given = {f: getattr(preset, f) for f in _FIELDS}
-    values = hull_defaults(preset) if any(v is None for v in given.values()) else {}
+    area = None if coefficients is None else coefficients.drag_area
+    values = hull_defaults(preset, area) if any(v is None for v in given.values()) else {}
     values.update({f: float(v) for f, v in given.items() if v is not None})
-    half_rho_cd = 0.5 * float(preset.water_density) * float(preset.drag_coefficient)
+    c_d = float(preset.drag_coefficient) if coefficients is None else coefficients.drag_coefficient
+    half_rho_cd = 0.5 * float(preset.water_density) * c_d
     return Hull(mass=float(preset.mass), added_surge=values["hull_added_mass_surge"],
                 added_sway=values["hull_added_mass_sway"], inertia=values["hull_inertia_yaw"],
                 added_inertia=values["hull_added_inertia_yaw"],
-                drag_factor=half_rho_cd * float(preset.drag_area),
+                drag_factor=half_rho_cd * (float(preset.drag_area) if area is None else area),
                 sway_drag_factor=half_rho_cd * values["hull_sway_drag_area"],
                 yaw_drag_factor=half_rho_cd * values["hull_sway_drag_area"] * values["hull_yaw_drag_arm"] ** 3)
 
@@ -285,9 +301,10 @@ def fin_tables(preset, params: gaits.GaitParams, *, angle: str = "paper", steps_
     return FinTables(th, th_t, th_x, i3, j2, k4, span, w, nodes - preset.reference[0])
 
 
-def instant_loads(tables: FinTables, k, state, preset):
+def instant_loads(tables: FinTables, k, state, preset, coefficients: hydro.Coefficients | None = None):
     """The fin's loads on the hull at the tabulated instant ``k`` for the hull state ``state``
-    ``(u, v, r, ...)`` (m/s, m/s, rad/s; module doc, "Fin loads at an instant").
+    ``(u, v, r, ...)`` (m/s, m/s, rad/s; module doc, "Fin loads at an instant"). ``coefficients``:
+    the fin's C_N and C_T instead of the robot's (possibly traced; ``hydro.Coefficients``).
 
     Returns ``(X, Y, N, P)``: surge force (N, forward), sway force (N, to the left), yaw moment
     (N m, counter-clockwise seen from above, about the reference point) and actuator power (W).
@@ -296,7 +313,11 @@ def instant_loads(tables: FinTables, k, state, preset):
     i3, j2, k4 = tables.i3[k], tables.j2[k], tables.k4[k]
     u, v, r = state[0], state[1], state[2]
     _, Y, _ = preset.reference
-    rho, c_n = float(preset.water_density), float(preset.fin_normal_coefficient)
+    rho = float(preset.water_density)
+    if coefficients is None:
+        c_n, c_t = float(preset.fin_normal_coefficient), float(preset.fin_tangential_coefficient)
+    else:
+        c_n, c_t = coefficients.fin_normal_coefficient, coefficients.fin_tangential_coefficient
     flow = u - r * Y  # the axial flow past the fin (its +x), m/s
     lateral_velocity = -v + r * tables.dx  # the base line's velocity along the fin's +y, m/s
     sin, cos = jnp.sin(th), jnp.cos(th)
@@ -306,8 +327,7 @@ def instant_loads(tables: FinTables, k, state, preset):
     lateral = -fq * cos * j2
     yaw = -fq * (tables.dx * cos * j2 + tx * sin * k4 - Y * tx * i3)
     power = fq * tt * i3
-    c_t = float(preset.fin_tangential_coefficient)
-    if c_t != 0.0:  # the fin model's skin friction at the axial flow (hydro.fin_loads)
+    if coefficients is not None or c_t != 0.0:  # the fin model's skin friction at the axial flow (hydro.fin_loads)
         node, wt = np.polynomial.legendre.leggauss(hydro.SPAN_NODES)
         s = tables.span[:, None] * jnp.asarray((node + 1) / 2, dtype=th.dtype)
         ds = tables.span[:, None] * jnp.asarray(wt / 2, dtype=th.dtype)
@@ -322,11 +342,13 @@ def instant_loads(tables: FinTables, k, state, preset):
     return jnp.sum(thrust * w), -jnp.sum(lateral * w), jnp.sum(yaw * w), jnp.sum(power * w)
 
 
-def rhs(tables: FinTables, k, state, preset, hull: Hull, locked: bool = False):
+def rhs(tables: FinTables, k, state, preset, hull: Hull, locked: bool = False,
+        coefficients: hydro.Coefficients | None = None):
     """``d/dt (u, v, r, psi, E)`` at the tabulated instant ``k`` (module doc, "Hull"): E the
-    actuators' work (J). ``locked``: sway and yaw held at zero (their rates 0)."""
+    actuators' work (J). ``locked``: sway and yaw held at zero (their rates 0). ``coefficients``:
+    the fin's, as ``instant_loads``."""
     u, v, r = state[0], state[1], state[2]
-    X, Y, N, P = instant_loads(tables, k, state, preset)
+    X, Y, N, P = instant_loads(tables, k, state, preset, coefficients)
     M1, M2 = hull.mass + hull.added_surge, hull.mass + hull.added_sway
     J = hull.inertia + hull.added_inertia
     du = (X + M2 * v * r - hull.drag_factor * u * jnp.abs(u)) / M1
@@ -340,13 +362,13 @@ def rhs(tables: FinTables, k, state, preset, hull: Hull, locked: bool = False):
 # ---- the beat map and its fixed point -----------------------------------------------------------
 
 
-def _beat(tables, preset, hull, locked, dt, y0, record=False):
+def _beat(tables, preset, hull, locked, dt, y0, record=False, coef=None):
     """One beat of RK4 from the 5-state ``y0``; with ``record`` the states at the step starts too."""
     steps = tables.theta.shape[0] // 2
     n = 2 * steps
 
     def f(k, y):
-        return rhs(tables, k % n, y, preset, hull, locked)
+        return rhs(tables, k % n, y, preset, hull, locked, coef)
 
     def step(y, i):
         k = 2 * i
@@ -363,11 +385,11 @@ def _full(x, like):
     return jnp.concatenate([x, jnp.zeros(2, like.dtype)])
 
 
-def _solve_one(tables, preset, hull, locked, dt, u0, scale, relax, newton):
+def _solve_one(tables, preset, hull, locked, dt, u0, scale, relax, newton, coef=None):
     """The periodic state ``(u, v, r)`` at the tables' phase 0 (module doc), IFT-differentiable."""
 
     def residual(x):
-        yT, _ = _beat(tables, preset, hull, locked, dt, _full(x, x))
+        yT, _ = _beat(tables, preset, hull, locked, dt, _full(x, x), coef=coef)
         R = yT[:3] - x
         if locked:
             R = R.at[1:].set(-x[1:])
@@ -403,10 +425,10 @@ def _length(preset) -> float:
     return max(float(preset.body_length), 1e-3)
 
 
-def _report(tables, preset, hull, locked, dt, x):
+def _report(tables, preset, hull, locked, dt, x, coef=None):
     """The reported beat from the periodic state x (module doc): speed, heading rate, ..."""
     y0 = _full(x, x)
-    yT, ys = _beat(tables, preset, hull, locked, dt, y0, record=True)
+    yT, ys = _beat(tables, preset, hull, locked, dt, y0, record=True, coef=coef)
     steps = ys.shape[0]
     T = dt * steps
     t = dt * jnp.arange(steps, dtype=x.dtype)
@@ -421,8 +443,9 @@ def _report(tables, preset, hull, locked, dt, x):
     L = _length(preset)
     err = (yT[:3] - x) * jnp.asarray([1.0, 1.0, L], dtype=x.dtype)
     # the Floquet multipliers: the beat map's Jacobian at the fixed point (one linearised beat)
-    fixed = jax.lax.stop_gradient((tables, hull, dt, x))  # a diagnostic: no derivative through it
-    jac = jax.jacfwd(lambda z: _beat(fixed[0], preset, fixed[1], locked, fixed[2], _full(z, z))[0][:3])(fixed[3])
+    fixed = jax.lax.stop_gradient((tables, hull, dt, x, coef))  # a diagnostic: no derivative through it
+    jac = jax.jacfwd(lambda z: _beat(fixed[0], preset, fixed[1], locked, fixed[2], _full(z, z),
+                                     coef=fixed[4])[0][:3])(fixed[3])
     if locked:
         jac = jac[:1, :1]
     multiplier = jnp.max(jnp.abs(jnp.linalg.eigvals(jax.lax.stop_gradient(jac))))
@@ -430,18 +453,18 @@ def _report(tables, preset, hull, locked, dt, x):
 
 
 @functools.partial(jax.jit, static_argnums=(0, 3, 4, 5, 6, 7, 8, 9))
-def _swim(preset, params, hull, angle, steps, newton, relax, subdivisions, locked, rtol):
+def _swim(preset, params, hull, angle, steps, newton, relax, subdivisions, locked, rtol, coef):
     tables = fin_tables(preset, params, angle=angle, steps_per_beat=steps, subdivisions=subdivisions)
     f = params.frequency
     dt = 1.0 / (steps * f)
     # the start: the fin model's force balance (its mean loads at a constant speed)
-    at = hydro.performance_fn(preset, params, model="fin", angle=angle, subdivisions=subdivisions)
-    u0 = jax.lax.stop_gradient(hydro.self_propelled_speed_of(at, preset))
+    at = hydro.performance_fn(preset, params, model="fin", angle=angle, subdivisions=subdivisions, coefficients=coef)
+    u0 = jax.lax.stop_gradient(hydro.self_propelled_speed_of(at, preset, coef))
     scale = 0.1 * f * _length(preset)
 
     def one(tb):
-        x = _solve_one(tb, preset, hull, locked, dt, u0, jax.lax.stop_gradient(scale), relax, newton)
-        return _report(tb, preset, hull, locked, dt, x) + (x,)
+        x = _solve_one(tb, preset, hull, locked, dt, u0, jax.lax.stop_gradient(scale), relax, newton, coef)
+        return _report(tb, preset, hull, locked, dt, x, coef) + (x,)
 
     rolled = jax.tree_util.tree_map(lambda a: jnp.roll(a, -steps, axis=0) if a.ndim == 2 else a, tables)
     both = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), tables, rolled)
@@ -462,12 +485,17 @@ def _swim(preset, params, hull, angle, steps, newton, relax, subdivisions, locke
 
 def swim_gait(preset, params: gaits.GaitParams, *, angle: str = "paper", steps_per_beat: int = STEPS_PER_BEAT,
               newton: int = NEWTON, relax: int = RELAX, subdivisions: int = hydro.SUBDIVISIONS, locked: bool = False,
-              hull: Hull | None = None, rtol: float = RTOL) -> FinSwim:
+              hull: Hull | None = None, rtol: float = RTOL,
+              coefficients: hydro.Coefficients | None = None) -> FinSwim:
     """Steady free swimming of a fin robot's hull playing a gait (module doc): ``FinSwim``.
 
     ``preset``: a rays robot (static); ``params``: its gait (leaves may be traced: jit, vmap,
     grad). ``hull``: the coefficients (default ``preset_hull``). ``locked``: sway and yaw held
-    at zero (surge only). The counts are static; ``ok`` says whether the solve converged.
+    at zero (surge only). ``coefficients``: the water's (``hydro.Coefficients``: C_N, C_T, drag
+    area, C_D; possibly traced, a calibration's fit) instead of the robot file's, in the fin's
+    loads, the start's force balance and the default hull (``preset_hull(preset, coefficients)``):
+    the numbers of the robot with those coefficients in its ``[hydro]``. The counts are static;
+    ``ok`` says whether the solve converged.
     """
     check_fin_robot(preset)
     hydro.check_hydro(preset)
@@ -481,9 +509,9 @@ def swim_gait(preset, params: gaits.GaitParams, *, angle: str = "paper", steps_p
     f = nonharmonic._concrete(params.frequency)
     if f is not None and not (np.all(np.isfinite(f)) and np.all(f > 0)):
         raise ValueError(f"frequency = {float(np.ravel(f)[0]):g} Hz must be a finite number > 0")
-    hull = preset_hull(preset) if hull is None else hull
+    hull = preset_hull(preset, coefficients) if hull is None else hull
     return _swim(preset, params, hull, angle, steps, int(newton), int(relax), int(subdivisions), bool(locked),
-                 float(rtol))
+                 float(rtol), coefficients)
 
 
 OBJECTIVES = ("speed", "efficiency", "cost_of_transport", "turn")
@@ -575,15 +603,15 @@ def tables_of(preset, q, qd, *, subdivisions: int = hydro.SUBDIVISIONS) -> FinTa
                      (nodes - preset.reference[0]).astype(q.dtype))
 
 
-def _full_rhs(tables, k, y, preset, hull):
+def _full_rhs(tables, k, y, preset, hull, coef=None):
     """``d/dt (u, v, r, psi, E, x, y)``: ``rhs`` and the position's kinematics in the user frame."""
-    d = rhs(tables, k, y, preset, hull)
+    d = rhs(tables, k, y, preset, hull, coefficients=coef)
     c, s = jnp.cos(y[3]), jnp.sin(y[3])
     return jnp.concatenate([d, jnp.stack([y[0] * c - y[1] * s, y[0] * s + y[1] * c])])
 
 
 @functools.partial(jax.jit, static_argnums=(0, 6))
-def _transient(preset, q, qd, dt, y0, hull, subdivisions):
+def _transient(preset, q, qd, dt, y0, hull, subdivisions, coef):
     tables = tables_of(preset, q, qd, subdivisions=subdivisions)
     steps = (q.shape[0] - 1) // 2
     rows = 2 * jnp.arange(steps)[:, None] + jnp.arange(3)[None, :]  # (S, 3): the stages' instants
@@ -593,10 +621,10 @@ def _transient(preset, q, qd, dt, y0, hull, subdivisions):
 
     def step(y, tb):
         tb = tb._replace(**fixed)
-        k1 = _full_rhs(tb, 0, y, preset, hull)
-        k2 = _full_rhs(tb, 1, y + 0.5 * dt * k1, preset, hull)
-        k3 = _full_rhs(tb, 1, y + 0.5 * dt * k2, preset, hull)
-        k4 = _full_rhs(tb, 2, y + dt * k3, preset, hull)
+        k1 = _full_rhs(tb, 0, y, preset, hull, coef)
+        k2 = _full_rhs(tb, 1, y + 0.5 * dt * k1, preset, hull, coef)
+        k3 = _full_rhs(tb, 1, y + 0.5 * dt * k2, preset, hull, coef)
+        k4 = _full_rhs(tb, 2, y + dt * k3, preset, hull, coef)
         y_next = y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         return y_next, y_next
 
@@ -608,12 +636,13 @@ def _transient(preset, q, qd, dt, y0, hull, subdivisions):
 
 
 def transient(preset, q, qd, dt, *, initial: FinState | None = None, hull: Hull | None = None,
-              subdivisions: int = hydro.SUBDIVISIONS) -> FinTransient:
+              subdivisions: int = hydro.SUBDIVISIONS, coefficients: hydro.Coefficients | None = None) -> FinTransient:
     """A fin robot's hull swum from ``initial`` (default: at rest at the origin, heading 0) while its
     rays play the table ``q`` (2S + 1, R) rad, ``qd`` (2S + 1, R) rad/s, the rays' angles and
     rates (``preset.rays()``'s order; ``ray_columns`` picks them from a joint table) at every RK4
     half step ``k dt / 2`` (module doc, "Transient runs"): ``FinTransient``. RK4 in one
-    ``lax.scan``, jitted; differentiable in the table, ``dt``, the start and the hull."""
+    ``lax.scan``, jitted; differentiable in the table, ``dt``, the start and the hull.
+    ``coefficients``: the water's instead of the robot file's, as ``swim_gait``'s."""
     check_fin_robot(preset)
     hydro.check_hydro(preset)
     R = len(preset.ray_positions)
@@ -625,7 +654,7 @@ def transient(preset, q, qd, dt, *, initial: FinState | None = None, hull: Hull 
     step = nonharmonic._concrete(dt)
     if step is not None and not (np.ndim(step) == 0 and math.isfinite(float(step)) and float(step) > 0):
         raise ValueError(f"dt = {step} s must be one finite number > 0")
-    hull = preset_hull(preset) if hull is None else hull
+    hull = preset_hull(preset, coefficients) if hull is None else hull
     q = jnp.asarray(q)
     dtype = q.dtype if jnp.issubdtype(q.dtype, jnp.floating) else jnp.result_type(float)
     q = q.astype(dtype)
@@ -633,8 +662,9 @@ def transient(preset, q, qd, dt, *, initial: FinState | None = None, hull: Hull 
     y0 = jnp.stack([jnp.asarray(v, dtype=dtype) for v in (start.u, start.v, start.r, start.heading, 0.0, start.x,
                                                           start.y)])
     hull = Hull(*(jnp.asarray(v, dtype=dtype) for v in hull))
+    coef = None if coefficients is None else hydro.Coefficients(*(jnp.asarray(v, dtype=dtype) for v in coefficients))
     return _transient(preset, q, jnp.asarray(qd).astype(dtype), jnp.asarray(dt, dtype=dtype), y0, hull,
-                      int(subdivisions))
+                      int(subdivisions), coef)
 
 
 # ---- what a gait does as swum from rest ------------------------------------------------------------
@@ -653,14 +683,16 @@ class FinAsSwum(NamedTuple):
 
 
 def as_swum(preset, params: gaits.GaitParams, *, angle: str = "paper", beats=AS_SWUM_BEATS,
-            steps_per_beat: int = 24, hull: Hull | None = None) -> FinAsSwum:
+            steps_per_beat: int = 24, hull: Hull | None = None,
+            coefficients: hydro.Coefficients | None = None) -> FinAsSwum:
     """A gait swum from rest by ``transient``, its ray table ramped in over the first beat
     (``theta s(t)``, ``s`` the quintic smoothstep of ``f t``): the mean speed and heading rate
     over beats ``beats[0]`` to ``beats[1]``, averaged over two starts half a beat apart (so the
     mirror gait, the same table negated half a beat on, as (1/m, -bias) is, swims the mirrored
     numbers exactly, and a harmonic gait with no bias swims straight). Where the periodic state is unstable (knifefish8,
     "Stability" above) the hull drifts from it, often into the opposite turn: this is what a
-    controller that holds the gait a few beats sees. Traceable in ``params`` (jit, vmap)."""
+    controller that holds the gait a few beats sees. Traceable in ``params`` (jit, vmap).
+    ``coefficients``: the water's instead of the robot file's, as ``swim_gait``'s (traceable)."""
     b0, b1 = (int(b) for b in beats)
     if not 0 <= b0 < b1:
         raise ValueError(f"beats = {beats} must be two whole numbers 0 <= first < last")
@@ -681,7 +713,7 @@ def as_swum(preset, params: gaits.GaitParams, *, angle: str = "paper", beats=AS_
             return gaits.ray_angles(tt + shift / f, rays, params, angle) * ramp[:, None]
 
         q, qd = jax.jvp(table, (t,), (jnp.ones_like(t),))
-        tr = transient(preset, q, qd, dt, hull=hull)
+        tr = transient(preset, q, qd, dt, hull=hull, coefficients=coefficients)
         rate = (tr.heading[k1] - tr.heading[k0]) / span
         speed = jnp.hypot(tr.x[k1] - tr.x[k0], tr.y[k1] - tr.y[k0]) / span
         return speed, rate

@@ -258,29 +258,39 @@ def ellipsoid_added_mass(semi_axes, density: float = DENSITY):
     ``I_i = rho V / 5 (r_j^2 - r_k^2)^2 (k_k - k_j) / (2 (r_j^2 - r_k^2) + (r_j^2 + r_k^2) (k_j - k_k))``
     with ``k_i = int_0^inf r_i r_j r_k / sqrt((r_i^2 + s)^3 (r_j^2 + s) (r_k^2 + s)) ds``
     (Gauss-Legendre in ``t``, ``s = c t^2 / (1 - t)^2``; MuJoCo's ``geom_fluid`` holds the same
-    numbers over the density, which ``tests/test_mujoco_sim.py`` checks).
+    numbers over the density, which ``tests/test_mujoco_sim.py`` checks). Traceable: semi-axes
+    that are traced (a fin hull's drag area in a calibration's Jacobian, ``finbody.preset_hull``)
+    give traced JAX arrays, the same numbers.
     """
-    r = np.asarray(semi_axes, dtype=np.float64)
+    xp = np
+    try:
+        r = np.asarray(semi_axes, dtype=np.float64)
+    except TypeError:  # a tracer among them (JAX's conversion errors are TypeErrors)
+        import jax.numpy as jnp
+
+        xp = jnp
+        r = jnp.stack([jnp.asarray(a) for a in semi_axes], axis=-1) if isinstance(semi_axes, (list, tuple)) \
+            else jnp.asarray(semi_axes)
     x, w = _GAUSS
     t = 0.5 * (x + 1)
-    c = np.prod(r, axis=-1, keepdims=True) ** (2 / 3)
+    c = xp.prod(r, axis=-1, keepdims=True) ** (2 / 3)
     lam = c[..., None] * (t / (1 - t)) ** 2  # (..., 1, Q)
     dlam = c[..., None] * 2 * t / (1 - t) ** 3 * 0.5 * w
     r2 = r[..., :, None] ** 2  # (..., 3, 1)
-    prod = np.prod(r, axis=-1)[..., None, None]
-    base = np.prod(np.sqrt(r2 + lam), axis=-2, keepdims=True)  # sqrt of the product of the three
-    kappa = np.sum(prod / (base * (r2 + lam)) * dlam, axis=-1)  # (..., 3)
-    volume = 4 / 3 * math.pi * np.prod(r, axis=-1)[..., None]
+    prod = xp.prod(r, axis=-1)[..., None, None]
+    base = xp.prod(xp.sqrt(r2 + lam), axis=-2, keepdims=True)  # sqrt of the product of the three
+    kappa = xp.sum(prod / (base * (r2 + lam)) * dlam, axis=-1)  # (..., 3)
+    volume = 4 / 3 * math.pi * xp.prod(r, axis=-1)[..., None]
     mass = density * volume * kappa / (2 - kappa)
-    inertia = np.zeros_like(mass)
+    inertia = []
     for i in range(3):
         j, k = (i + 1) % 3, (i + 2) % 3
         a2, b2 = r[..., j] ** 2, r[..., k] ** 2
         num = (a2 - b2) ** 2 * (kappa[..., k] - kappa[..., j])
         den = 2 * (a2 - b2) + (a2 + b2) * (kappa[..., j] - kappa[..., k])
-        ok = np.abs(a2 - b2) > 1e-12 * (a2 + b2)
-        inertia[..., i] = np.where(ok, density * volume[..., 0] / 5 * num / np.where(ok, den, 1.0), 0.0)
-    return mass, inertia
+        ok = xp.abs(a2 - b2) > 1e-12 * (a2 + b2)
+        inertia.append(xp.where(ok, density * volume[..., 0] / 5 * num / xp.where(ok, den, 1.0), 0.0))
+    return mass, xp.stack(inertia, axis=-1)
 
 
 def _added(lengths, widths, heights, density):

@@ -503,21 +503,32 @@ HYDRO_BOUNDS = {field: bound for field, _, bound in _HYDRO.values()} | {"mass": 
 self-propelled speed undefined or infinite), "nonneg": >= 0, "speed": a speed within ``MAX_SPEED``."""
 
 
-def hull_defaults(preset) -> dict:
+def hull_defaults(preset, drag_area=None) -> dict:
     """A fin robot's default hull coefficients (``diffgait.finbody``, module doc "Hull"), by ``Preset``
     field, SI: a prolate ellipsoid as long as the fin (at least as long as wide) whose circular
     section has the drag area; Tuckerman's added masses (``mujoco_sim.ellipsoid_added_mass``), a
     solid ellipsoid's yaw inertia of the robot's mass, its side area, and the yaw drag's lever
-    ``(L^3 / (15 pi))^(1/3)`` (strip theory on the ellipse's depth)."""
+    ``(L^3 / (15 pi))^(1/3)`` (strip theory on the ellipse's depth). Plain floats at the robot's
+    drag area; ``drag_area`` (m^2, possibly traced: a calibration's fitted area) in its place gives
+    the same formulas at that area, traced where it is."""
     from diffgait import mujoco_sim
 
-    d = math.sqrt(4 * float(preset.drag_area) / math.pi)
-    length = max(float(preset.body_length), d)
+    area = float(preset.drag_area) if drag_area is None else drag_area
+    fin = float(preset.body_length)
+    if isinstance(area, (int, float)):
+        d = math.sqrt(4 * float(area) / math.pi)
+        length = max(fin, d)
+    else:  # an array or a tracer
+        import jax.numpy as jnp
+
+        d = jnp.sqrt(4 * area / math.pi)
+        length = jnp.maximum(fin, d)
     added, added_inertia = mujoco_sim.ellipsoid_added_mass([length / 2, d / 2, d / 2], float(preset.water_density))
-    return {"hull_added_mass_surge": float(added[0]), "hull_added_mass_sway": float(added[1]),
-            "hull_inertia_yaw": float(preset.mass) * (length**2 + d**2) / 20,
-            "hull_added_inertia_yaw": float(added_inertia[2]), "hull_sway_drag_area": math.pi * length * d / 4,
-            "hull_yaw_drag_arm": length / (15 * math.pi) ** (1 / 3)}
+    out = {"hull_added_mass_surge": added[0], "hull_added_mass_sway": added[1],
+           "hull_inertia_yaw": float(preset.mass) * (length**2 + d**2) / 20,
+           "hull_added_inertia_yaw": added_inertia[2], "hull_sway_drag_area": math.pi * length * d / 4,
+           "hull_yaw_drag_arm": length / (15 * math.pi) ** (1 / 3)}
+    return {k: float(v) for k, v in out.items()} if isinstance(added, np.ndarray) else out
 
 
 _TYPES = {"str": "a string", "num": "a number", "numish": "a number or a list of numbers", "int": "a whole number", "nums": "a list of numbers",

@@ -2,7 +2,9 @@
 
 Synthetic trials are made by diffgait itself at known coefficients (plus noise where said), on
 knifefish8's fin model: one compiled residual function (``calibrate._predictor``) serves every
-fit here, since the fin model always computes speed, thrust and power of a gait.
+fit here, since the fin model always computes speed, thrust and power of a gait. A fin's
+heading rate (its hull swimming free, ``diffgait.finbody``) costs a compile of its own, so the
+fits on it are in the slow set.
 """
 
 import dataclasses
@@ -12,7 +14,7 @@ import math
 import numpy as np
 import pytest
 
-from diffgait import calibrate, hydro, robots, trials
+from diffgait import calibrate, finbody, hydro, robots, trials
 from diffgait.cli import main
 
 KF = robots.get_preset("knifefish8")
@@ -159,6 +161,27 @@ def test_more_trials_than_the_memory_holds_are_refused_saying_what_fits(monkeypa
         calibrate.fit(KF, data, names=("drag_area_mm2",))
 
 
+def test_a_fin_heading_rate_file_is_sized_for_the_hull_model(monkeypatch):
+    from diffgait import _budget
+
+    monkeypatch.setattr(_budget, "available_memory", lambda: 100_000_000)  # 100 MB free: 2 hull trials fit
+    data = _data(_rows(("speed",), GAITS[:3]), np.log(np.full((3, 1), 0.1)), ("speed",))
+    data = dataclasses.replace(data, trials=tuple(dataclasses.replace(t, measured=t.measured + (("heading_rate", 0.1),))
+                                                  for t in data.trials))
+    per_trial = calibrate.BYTES_PER_TRIAL["fin_heading_rate"]
+    assert per_trial > calibrate.BYTES_PER_TRIAL["fin"]
+    with pytest.raises(ValueError, match=rf"3 trials need about {3 * per_trial / 1e6:.0f} MB.*at most about "
+                                         rf"{int(50e6 // per_trial)} trials fit"):
+        calibrate.fit(KF, data, names=("drag_area_mm2",))
+
+
+def test_a_fin_template_asks_for_the_heading_rate(capsys):
+    assert calibrate.PREDICTS["fin"] == calibrate.PREDICTS["multibody"]  # the hull turns: a fin predicts all four
+    assert main(["calibrate", "--template", "--preset", "knifefish8"]) == 0
+    header = next(line for line in capsys.readouterr().out.splitlines() if not line.startswith("#"))
+    assert "heading_rate_rad_s" in header.split(",") and "thrust_n" in header.split(",")
+
+
 def test_params_are_checked_against_the_model():
     assert calibrate.parameters("fin", "drag_area_mm2") == ("drag_area_mm2",)
     with pytest.raises(ValueError, match=r"'multibody_added_mass' is not a coefficient of the fin model \(a multibody"):
@@ -208,12 +231,13 @@ def test_cli_writes_a_calibrated_robot_that_round_trips_and_changes_evaluate(tmp
 
 
 def test_a_failed_calibration_writes_nothing(tmp_path, capsys):
-    csv = tmp_path / "trials.csv"
-    csv.write_text("frequency_hz,wavelength_mm,heading_rate_rad_s\n1,280,0.1\n1.2,280,0.2\n")
+    csv = tmp_path / "trials.csv"  # the first gait is beyond the servos (300 deg/s): 35 deg at 2 Hz is 440
+    csv.write_text("frequency_hz,wavelength_mm,m,heading_rate_rad_s\n2,280,1.5,0.1\n1.2,280,1.5,0.2\n")
     out = tmp_path / "out.toml"
-    assert main(["calibrate", "--preset", "knifefish8", "--trials", str(csv), "--out", str(out)]) == 2
+    assert main(["calibrate", "--preset", "knifefish8", "--trials", str(csv), "--params", "drag_area_mm2",
+                 "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "line 2" in err and "heading_rate_rad_s" in err and "fin model" in err
+    assert err.count("\n") == 1 and "line 2" in err and "peak joint speed" in err and "servos" in err
     assert not out.exists()
 
 
@@ -228,3 +252,60 @@ def test_recovers_a_multibody_coefficient(tmp_path):
     logs = ev(np.log([1.4]))[0]
     fit = calibrate.fit(pre, _data(rows, logs, ("speed",)), names=names)
     assert fit.values[0] == pytest.approx(1.4, rel=1e-5)
+
+
+FIN_GAITS = [(0.8, 280, 1.5), (0.8, 280, 1 / 1.5), (0.7, 320, 1.2)]  # Hz, mm, m: a mirror pair and one more
+
+
+def _fin_rows(quantities, gaits):
+    return tuple(trials.Trial(row=i + 2, label=f"h{i}", frequency=f, wavelength=wl / 1e3, m=m,
+                              measured=tuple((q, 1.0) for q in quantities)) for i, (f, wl, m) in enumerate(gaits))
+
+
+def _as_measured(rows, pred, quantities):
+    """The trials with the predictions (fit units: logs, the heading rate as is) as their measurements."""
+    return trials.Trials(tuple(dataclasses.replace(r, measured=tuple(
+        (q, float(pred[i, k] if q == "heading_rate" else np.exp(pred[i, k]))) for k, q in enumerate(quantities)))
+        for i, r in enumerate(rows)), "synthetic", "0" * 64)
+
+
+@pytest.mark.slow
+def test_recovers_fin_coefficients_from_heading_rates_as_swum_by_the_hull():
+    q = ("speed", "heading_rate")  # speed alone cannot tell C_N from S (test above): the heading rate does
+    rows = _fin_rows(q, FIN_GAITS)
+    ev, heading = calibrate._prepared(KF, "fin", NAMES, q, "paper", "synthetic", rows)
+    gaits_ = calibrate.check_trials(KF, trials.Trials(rows, "synthetic", ""), "fin")
+    # decided at the file's coefficients: knifefish8's periodic state is unstable (finbody's Stability)
+    assert heading == ("as_swum",) * 3
+    assert min(float(finbody.swim_gait(KF, g).multiplier) for g in gaits_) > 1
+    pred = ev(np.log(TRUTH / np.array([1.0, 1e6])))[0]
+    true_robot = dataclasses.replace(KF, fin_normal_coefficient=TRUTH[0], drag_area=TRUTH[1] / 1e6)
+    for i, g in enumerate(gaits_):  # finbody's own number for a robot file with those coefficients
+        assert pred[i, 1] == pytest.approx(float(finbody.as_swum(true_robot, g).heading_rate), rel=1e-9, abs=1e-15)
+    # the mirror: m and 1/m swim at one speed and turn opposite ways
+    assert abs(pred[0, 1]) > 1e-2 and pred[1, 1] == pytest.approx(-pred[0, 1], rel=1e-9)
+    assert pred[1, 0] == pytest.approx(pred[0, 0], rel=1e-12)
+    fit = calibrate.fit(KF, _as_measured(rows, pred, q), names=NAMES)
+    np.testing.assert_allclose(fit.values, TRUTH, rtol=1e-5)
+    assert fit.heading == ("as_swum",) * 3
+    np.testing.assert_allclose(fit.predicted[:, 1], pred[:, 1], rtol=1e-5)
+
+
+@pytest.mark.slow
+def test_a_stable_fin_trial_is_predicted_on_the_hulls_periodic_state_and_mirrors():
+    manta = robots.get_preset("manta")
+    f, wl = manta.frequency, manta.wavelength * 1e3
+    q = ("heading_rate",)
+    rows = _fin_rows(q, [(f, wl, 1.5), (f, wl, 1 / 1.5)])
+    names = ("drag_area_mm2",)
+    ev, heading = calibrate._prepared(manta, "fin", names, q, "paper", "synthetic", rows)
+    assert heading == ("periodic", "periodic")  # the manta's periodic state is stable (finbody's Stability)
+    area = 1.3 * manta.drag_area
+    pred = ev(np.log([area]))[0]
+    g = calibrate.check_trials(manta, trials.Trials(rows, "synthetic", ""), "fin")
+    res = finbody.swim_gait(dataclasses.replace(manta, drag_area=area), g[0])
+    assert float(res.multiplier) < 1 and bool(res.ok)
+    assert pred[0, 0] == pytest.approx(float(res.heading_rate), rel=1e-9)
+    assert abs(pred[0, 0]) > 1e-2 and pred[1, 0] == pytest.approx(-pred[0, 0], rel=1e-9)
+    fit = calibrate.fit(manta, _as_measured(rows, pred, q), names=names)
+    assert fit.values[0] == pytest.approx(area * 1e6, rel=1e-5) and fit.heading == ("periodic", "periodic")

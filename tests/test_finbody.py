@@ -50,6 +50,34 @@ def test_the_fins_mirror_a_bias_turns_the_other_way_at_the_same_speed(knife):
     assert float(left.speed) == pytest.approx(float(right.speed), rel=1e-9)
 
 
+def test_traced_coefficients_give_the_hull_and_loads_of_the_robot_file_with_them(knife):
+    import dataclasses
+
+    other = dataclasses.replace(knife, fin_normal_coefficient=2.1, fin_tangential_coefficient=0.03, drag_area=0.006)
+    coef = hydro.Coefficients(*(jnp.asarray(float(v)) for v in hydro.coefficients(other)))
+    want = finbody.preset_hull(other)  # the hull defaults at the edited file's drag area (plain floats)
+    got = jax.jit(lambda c: finbody.preset_hull(knife, c))(coef)
+    np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-13)
+    assert want.added_sway != pytest.approx(finbody.preset_hull(knife).added_sway, rel=1e-2)  # the area counts
+    # the drag area's derivative of the hull: central differences of the robot files
+    h = 1e-8
+    fd = (np.asarray(finbody.preset_hull(dataclasses.replace(other, drag_area=0.006 + h)))
+          - np.asarray(finbody.preset_hull(dataclasses.replace(other, drag_area=0.006 - h)))) / (2 * h)
+    jac = jax.jit(jax.jacfwd(lambda s: jnp.stack(finbody.preset_hull(knife, coef._replace(drag_area=s)))))(coef.drag_area)
+    np.testing.assert_allclose(np.asarray(jac), fd, rtol=1e-6, atol=1e-9)
+    # the fin's C_N and C_T in the loads
+    tb = finbody.fin_tables(knife, _gait(knife, 1.5), steps_per_beat=8, subdivisions=2)
+    state = jnp.asarray([0.09, 0.02, -0.4])
+    loads = jax.jit(lambda c: jnp.stack(finbody.instant_loads(tb, 3, state, knife, c)))(coef)
+    plain = jax.jit(lambda: jnp.stack(finbody.instant_loads(tb, 3, state, other)))()
+    np.testing.assert_allclose(np.asarray(loads), np.asarray(plain), rtol=1e-12)
+    # a file with its hull written out keeps it: only the surge drag follows the area
+    written = robots.loads(robots.dump(knife))
+    fixed = finbody.preset_hull(written, coef)
+    assert fixed.added_sway == finbody.preset_hull(knife).added_sway
+    assert float(fixed.drag_factor) == pytest.approx(0.5 * knife.water_density * knife.drag_coefficient * 0.006)
+
+
 @pytest.mark.slow
 def test_locked_sway_and_yaw_surge_at_the_force_balance_speed(knife):
     # The force balance takes the mean loads at a constant speed; the locked hull feels them

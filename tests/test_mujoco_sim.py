@@ -110,6 +110,26 @@ def test_added_mass_is_mujocos_own(semi_axes):
         np.testing.assert_allclose(mass, 1000 * 4 / 3 * math.pi * semi_axes[0] ** 3 / 2, rtol=1e-9)
 
 
+def test_traced_semi_axes_give_the_same_added_mass_and_its_derivative():
+    import jax
+
+    axes = (0.14, 0.0357, 0.0357)  # knifefish8's hull: the fin's length by the drag area's circle
+    mass, inertia = ms.ellipsoid_added_mass(axes)
+
+    @jax.jit
+    def of(b):  # the section's radius traced, as a calibration's drag area traces it (finbody.preset_hull)
+        m, i = ms.ellipsoid_added_mass([axes[0], b, b])
+        return jnp.concatenate([m, i])
+
+    got = of(axes[1])
+    np.testing.assert_allclose(np.asarray(got), np.concatenate([mass, inertia]), rtol=1e-13, atol=1e-15)
+    h = 1e-7  # central differences of the numpy path, an independent derivative
+    fd = (np.concatenate(ms.ellipsoid_added_mass([axes[0], axes[1] + h, axes[1] + h]))
+          - np.concatenate(ms.ellipsoid_added_mass([axes[0], axes[1] - h, axes[1] - h]))) / (2 * h)
+    # finite (no NaN from the 0 / 0 of the inertia about the axis of symmetry) and the differences'
+    np.testing.assert_allclose(np.asarray(jax.jit(jax.jacfwd(of))(axes[1])), fd, rtol=1e-6, atol=1e-9)
+
+
 @pytest.mark.parametrize("speed", [0.01, 0.05])
 def test_mujocos_drag_and_lift_scale_as_speed_squared_on_small_slow_segments(speed):
     """The tail link (45 x 12 x 12 mm) at 1-5 cm/s and 25 deg off its axis, not turning, in

@@ -50,8 +50,7 @@ def run(args) -> int:
 
         preset = _common.robot_of(args)
         model = calibrate.model_of(preset)
-        quantities = ("speed", "thrust", "power") if model == "fin" else ("speed", "heading_rate", "thrust", "power")
-        sys.stdout.write(trials.template(preset, quantities))
+        sys.stdout.write(trials.template(preset, calibrate.PREDICTS[model]))
         return 0
     if args.trials is None:
         raise _common.UsageError("give --trials FILE.csv (the tank trials; --template prints one to fill in)")
@@ -109,6 +108,8 @@ def _report(preset, result, data, args) -> dict:
     rows = []
     for i, t in enumerate(data.trials):
         row = {"trial": t.label, "line": t.row}
+        if result.heading and result.heading[i] is not None:  # a fin's heading rate: which of the hull's
+            row["heading_model"] = result.heading[i]
         for k, q in enumerate(result.quantities):
             if t.value(q) is None:
                 continue
@@ -142,12 +143,19 @@ def _table(doc) -> str:
                  for i in range(len(names)) for j in range(i + 1, len(names))]
         lines.append("correlation: " + "; ".join(pairs))
     lines.append(f"{'trial':<12} {'quantity':<20} {'measured':>11} {'predicted':>11} {'left out':>11}")
+    heading = {}
     for r in doc["rows"]:
         for key, v in r.items():
             if isinstance(v, dict):
                 note = "" if v["fitted"] else "  (not fitted: electrical)"
                 lines.append(f"{r['trial']:<12} {key:<20} {v['measured']:>11.4g} {v['predicted']:>11.4g} "
                              f"{v['leave_one_out']:>11.4g}{note}")
+        if "heading_model" in r:
+            heading.setdefault(r["heading_model"], []).append(r["trial"])
+    for kind, said in (("periodic", "the hull's periodic state (stable)"),
+                       ("as_swum", "the hull swum from rest, beats 6 to 10 (its periodic state unstable)")):
+        if kind in heading:
+            lines.append(f"heading rate from {said}: {', '.join(heading[kind])}")
     for key, e in doc["leave_one_out_error"].items():
         unit = " rad/s" if e["unit"] == "rad/s" else " %"
         lines.append(f"leave-one-out error, {key}: median {e['median']:.3g}{unit}, worst {e['worst']:.3g}{unit}")
