@@ -68,8 +68,11 @@ Loss (``loss``), in body lengths L:
   ``MARGIN`` of the servos' speed, relative to the limit, summed over samples times ``dt``.
 
 Adam (optax, one jitted step) from ``starts`` starts: start 0 from the middle gait (m = 1, no
-bias, the geometric mid frequency, envelope scale 1, durations mid-range), the others from
-seeded normal perturbations of it (``jax.random``, explicit seed). The best start's plan is
+bias, the geometric mid frequency, envelope scale 1, durations mid-range), or from a plan given
+(``initial``, ``diffgait plan --from PLAN.toml``: a warm start that refines an earlier plan or
+goes on with the one an interrupted run kept), the others from seeded normal perturbations of
+it (``jax.random``, explicit seed). Every ``CHECKPOINT_STEPS`` steps the best plan so far is
+handed to ``checkpoint`` (``plan --out DIR`` writes it to ``DIR/plan.toml``, atomically). The best start's plan is
 rounded to a ``schedule.Plan`` in user units (``to_plan``), checked against the limits by
 ``schedule.play`` (if a rounded plan still breaks one, the envelope scales and biases are
 shrunk by 5 % until it does not), and swum by ``transient.run(plan, "multibody")``: the
@@ -91,7 +94,7 @@ from diffgait import robots, schedule
 
 __all__ = ["Waypoint", "Task", "Space", "RawPlan", "Miss", "Result", "load_task", "task_from_dict", "space_for",
            "physical", "series", "joint_table", "loss", "optimise", "to_plan", "verify", "plan_toml",
-           "REACH", "M_RANGE", "ENVELOPE_RANGE", "MAX_SEGMENT_S"]
+           "plan_values", "CHECKPOINT_STEPS", "REACH", "M_RANGE", "ENVELOPE_RANGE", "MAX_SEGMENT_S"]
 
 M_RANGE = (0.5, 2.0)
 ENVELOPE_RANGE = (0.3, 1.5)
@@ -519,9 +522,46 @@ def _initial(space: Space) -> dict:
             "duration": [0.5 * (a + b) for a, b in space.duration_range]}
 
 
+def plan_values(task: Task, plan: schedule.Plan, where: str = "--from") -> dict:
+    """The physical values (``physical``'s keys) of a plan to start from: one written by ``plan``
+    (every segment names ``frequency_hz``, ``m``, ``envelope_scale`` and ``bias_deg``) for the
+    task's robot, segment count and transitions; ``ValueError`` in one line otherwise."""
+    if plan.preset.name != task.preset.name:
+        raise ValueError(f"{where}: the plan is of robot {plan.preset.name!r}, the task's is {task.preset.name!r}")
+    if len(plan.segments) != task.segments:
+        raise ValueError(f"{where}: the plan has {len(plan.segments)} segment(s), the task plans {task.segments}")
+    if plan.transition != task.transition:
+        raise ValueError(f"{where}: the plan's transition_s = {plan.transition:g} s, the task's {task.transition:g} s")
+    keys = ("frequency_hz", "m", "envelope_scale", "bias_deg")
+    out = {k: [] for k in ("bias", "m", "frequency", "envelope", "duration")}
+    for i, seg in enumerate(plan.segments, 1):
+        gait = dict(seg.gait)
+        missing = [k for k in keys if k not in gait or not isinstance(gait[k], (int, float))]
+        if missing:
+            raise ValueError(f"{where}: segment {i} gives no single {', '.join(missing)} (a plan written by "
+                             "'diffgait plan' names all four in every segment)")
+        out["frequency"].append(float(gait["frequency_hz"]))
+        out["m"].append(float(gait["m"]))
+        out["envelope"].append(float(gait["envelope_scale"]))
+        out["bias"].append(math.radians(float(gait["bias_deg"])))
+        out["duration"].append(float(seg.duration))
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+CHECKPOINT_STEPS = 25
+"""``optimise`` hands its best plan so far to ``checkpoint`` every this many steps."""
+
+
 def optimise(task: Task, *, steps: int = 200, starts: int = 2, seed: int = 0, learning_rate: float = 0.1,
-             spread: float = 0.5, progress=None) -> Result:
-    """Plan the task (module doc): Adam from ``starts`` starts (``seed``), then round and verify."""
+             spread: float = 0.5, progress=None, initial: schedule.Plan | None = None,
+             checkpoint=None) -> Result:
+    """Plan the task (module doc): Adam from ``starts`` starts (``seed``), then round and verify.
+
+    ``initial``: a plan to start from (``plan_values``; the first start is it, the others
+    perturbations of it): a warm start that refines an earlier plan, or goes on with one an
+    interrupted run kept (Adam's moments start afresh). ``checkpoint``: called with the best
+    plan so far (``schedule.Plan``, rounded as the result is) every ``CHECKPOINT_STEPS`` steps
+    and once at the end of each start, where a run stopped may go on from."""
     import optax
 
     if int(steps) != steps or steps < 0:
@@ -530,7 +570,7 @@ def optimise(task: Task, *, steps: int = 200, starts: int = 2, seed: int = 0, le
         raise ValueError(f"starts = {starts} must be a whole number >= 1")
     preset = task.preset
     space = space_for(task)
-    raw0 = raw_from(space, _initial(space))
+    raw0 = raw_from(space, _initial(space) if initial is None else plan_values(task, initial))
     key = jax.random.PRNGKey(int(seed))
     points = [raw0]
     for i in range(1, starts):
@@ -548,6 +588,12 @@ def optimise(task: Task, *, steps: int = 200, starts: int = 2, seed: int = 0, le
 
     history = np.full((starts, steps + 1), np.nan)
     best = []
+    overall = (math.inf, None)  # the best of every start so far, for the checkpoints
+
+    def save():
+        if checkpoint is not None and overall[1] is not None:
+            checkpoint(to_plan(task, {k: np.asarray(v, dtype=float) for k, v in physical(space, overall[1]).items()}))
+
     for j, raw in enumerate(points):
         with jax.numpy_dtype_promotion("standard"):
             state = opt.init(raw)
@@ -558,11 +604,16 @@ def optimise(task: Task, *, steps: int = 200, starts: int = 2, seed: int = 0, le
             history[j, i] = value
             if math.isfinite(value) and value < best_value:
                 best_raw, best_value = raw, value
+                if value < overall[0]:
+                    overall = (value, raw)
             if progress is not None:
                 progress(j, i, value)
+            if i and i % CHECKPOINT_STEPS == 0:
+                save()
             if i < steps:
                 raw, state = new, new_state
         best.append((best_value, best_raw))
+        save()
     j = int(np.argmin([b for b, _ in best]))
     values = {k: np.asarray(v, dtype=float) for k, v in physical(space, best[j][1]).items()}
     plan = to_plan(task, values)

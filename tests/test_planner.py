@@ -154,6 +154,83 @@ def test_bad_task_is_one_line_exit_2(tmp_path, capsys, text, words):
     assert len(err) == 1 and words in err[0] and "Traceback" not in err[0], err
 
 
+def test_a_plan_to_start_from_gives_back_its_values_and_a_wrong_one_is_one_line(task, tmp_path, capsys):
+    """``plan_values`` reads a written plan back to the values it was rounded from (to the
+    rounding: durations 0.01 s, frequency and m 1e-4, bias 1e-3 deg); a plan of another
+    segment count, or one that leaves a key to the robot file, is refused in one line naming it,
+    and ``plan --from`` does so before any work (exit 2)."""
+    plan = planner.to_plan(task, VALUES)
+    back = planner.plan_values(task, schedule.plan_from_dict(
+        __import__("tomllib").loads(planner.plan_toml(plan, "carangiform4")), "plan"))
+    for k, tol in (("duration", 0.01), ("frequency", 1e-4), ("m", 1e-4), ("envelope", 1e-4),
+                   ("bias", math.radians(1e-3))):
+        np.testing.assert_allclose(back[k], VALUES[k], atol=tol, err_msg=k)
+    three = planner.task_from_dict({**TASK, "segments": 3})
+    with pytest.raises(ValueError, match=r"--from: the plan has 2 segment\(s\), the task plans 3"):
+        planner.plan_values(three, plan)
+    bare = schedule.plan_from_dict({"robot": "carangiform4", "segment": [{"duration_s": 2.0, "m": 1.2},
+                                                                          {"duration_s": 2.0}]}, "p")
+    with pytest.raises(ValueError, match="segment 1 gives no single frequency_hz, envelope_scale, bias_deg"):
+        planner.plan_values(task, bare)
+    (tmp_path / "task.toml").write_text('robot = "carangiform4"\nsegments = 3\n[[waypoint]]\nx_mm = 600\ny_mm = 0\n')
+    (tmp_path / "p.toml").write_text(planner.plan_toml(plan, "carangiform4"))
+    assert main(["plan", str(tmp_path / "task.toml"), "--from", str(tmp_path / "p.toml")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "the plan has 2 segment(s), the task plans 3" in err[0]
+
+
+def test_ctrl_c_says_how_to_go_on_from_the_plan_kept(tmp_path):
+    """The one line Ctrl-C prints: with ``--out DIR`` and a plan kept there, the same command
+    from it (``--from DIR/plan.toml``, an earlier ``--from`` dropped); without, that nothing was kept."""
+    from diffgait.cli import _resume_hint, build_parser
+
+    out = tmp_path / "o"
+    argv = ["plan", "t.toml", "--steps", "50", "--from", "old.toml", "--out", str(out)]
+    args = build_parser().parse_args(argv)
+    assert "nothing was saved" in _resume_hint(args, argv)
+    out.mkdir()
+    (out / "plan.toml").write_text("# kept\n")
+    hint = _resume_hint(args, argv)
+    assert hint.startswith(f"the best plan so far is in {out / 'plan.toml'}; go on from it with: diffgait plan t.toml")
+    assert "old.toml" not in hint and hint.endswith(f"--out {out} --from {out / 'plan.toml'}")
+
+
+@pytest.mark.slow
+def test_an_interrupted_plan_keeps_its_best_and_goes_on_from_it(tmp_path, capsys, monkeypatch):
+    """Ctrl-C after the first checkpoint: exit 130, one line naming the plan kept; the command it
+    gives (``--from`` that plan, no steps) verifies that very plan: the same misses as the plan
+    kept, swum again."""
+    import shlex
+
+    (tmp_path / "task.toml").write_text('robot = "carangiform4"\nsegments = 2\n[[waypoint]]\nx_mm = 600\n'
+                                        'y_mm = 100\n')
+    real = planner.optimise
+
+    def interrupted(task, **kw):
+        keep = kw["checkpoint"]
+
+        def then_stop(plan):
+            keep(plan)
+            raise KeyboardInterrupt
+
+        return real(task, **{**kw, "checkpoint": then_stop})
+
+    monkeypatch.setattr(planner, "optimise", interrupted)
+    monkeypatch.setattr(planner, "CHECKPOINT_STEPS", 3)
+    out = tmp_path / "o"
+    assert main(["plan", str(tmp_path / "task.toml"), "--steps", "10", "--starts", "1", "--out", str(out)]) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "the best plan so far is in" in err[0]
+    kept = schedule.load_plan(out / "plan.toml")
+    monkeypatch.setattr(planner, "optimise", real)
+    again = shlex.split(err[0].split("go on from it with: ")[1])[1:]
+    assert main(again + ["--steps", "0", "--json"]) in (0, 1)
+    doc = json.loads(capsys.readouterr().out)
+    task = planner.load_task(tmp_path / "task.toml")
+    _, misses = planner.verify(task, kept)
+    assert doc["waypoints"][0]["miss_mm"] == pytest.approx(1e3 * misses[0].miss, rel=1e-6)
+
+
 def test_start_pose_maps_waypoints_into_the_run_frame():
     """A waypoint one metre along the start's heading is straight ahead in the run frame."""
     t = planner.task_from_dict({"robot": "carangiform4", "segments": 1,

@@ -90,6 +90,25 @@ def _resume_hint(args, argv) -> str:
             return (f"stopped before the first checkpoint, so nothing was saved in {args.checkpoint}; "
                     "run the command again" + (" without --resume" if "--resume" in argv else "") + " to start over")
         return "nothing was saved (give --checkpoint DIR to make a run resumable)"
+    if args.command == "plan":
+        import os
+
+        kept = os.path.join(args.out, "plan.toml") if args.out else None
+        if kept and os.path.exists(kept):
+            drop = {"--from"}
+            rest, skip = [], False
+            for a in argv:  # the same command, starting from the plan kept
+                if skip:
+                    skip = False
+                    continue
+                if a in drop:
+                    skip = True
+                    continue
+                if not a.startswith("--from="):
+                    rest.append(a)
+            go_on = " ".join(["diffgait"] + [shlex.quote(a) for a in rest] + ["--from", shlex.quote(kept)])
+            return f"the best plan so far is in {kept}; go on from it with: {go_on}"
+        return "nothing was saved (give --out DIR to keep the best plan so far in DIR/plan.toml)"
     if args.command == "sweep":
         return f"finished chunks are kept under {args.out}.parts; continue with: {again}"
     if args.command in ("schedule", "fit", "simulate", "animate", "gait"):  # several files, each written whole

@@ -26,6 +26,9 @@ def register(sub) -> None:
     p.add_argument("--steps", type=int, default=200, metavar="N", help="Adam steps per start (default 200)")
     p.add_argument("--starts", type=int, default=2, metavar="N", help="optimiser starts (default 2)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the perturbed starts (default 0)")
+    p.add_argument("--from", dest="start_plan", default=None, metavar="PLAN.toml",
+                   help="start from this plan (one 'diffgait plan' wrote: the same robot, segments and transitions): "
+                        "refine it, or go on with the one an interrupted run kept in DIR/plan.toml")
     p.set_defaults(run=run)
 
 
@@ -38,7 +41,22 @@ def run(args) -> int:
         raise _common.UsageError(f"--starts {args.starts} must be from 1 to 16")
     _common.check_writable(args.out, "--out DIR")
     task = planner.load_task(args.task)
-    res = planner.optimise(task, steps=args.steps, starts=args.starts, seed=args.seed)
+    initial = None
+    if args.start_plan is not None:
+        initial = schedule.load_plan(args.start_plan)
+        planner.plan_values(task, initial, f"--from {args.start_plan}")  # checked before any work
+    robot = task.robot
+    if args.out and robot.lower().endswith(".toml"):
+        robot = os.path.relpath(os.path.abspath(robot), os.path.abspath(args.out))
+    from diffgait._io import atomic_write_text
+
+    def keep(plan):  # the best plan so far, where an interrupted run goes on from (--from)
+        atomic_write_text(os.path.join(args.out, "plan.toml"), planner.plan_toml(plan, robot))
+
+    if args.out:
+        os.makedirs(args.out, exist_ok=True)
+    res = planner.optimise(task, steps=args.steps, starts=args.starts, seed=args.seed, initial=initial,
+                           checkpoint=keep if args.out else None)
     L = float(task.preset.body_length)
     doc = {"task": str(args.task), "robot": task.preset.name,
            "frame": "the task's: +y to the left of +x, heading_deg counter-clockwise seen from above",
@@ -62,13 +80,8 @@ def run(args) -> int:
     written = []
     if args.out:
         from diffgait import plot
-        from diffgait._io import atomic_write_text
         from diffgait.cli.schedule import servo_text
 
-        os.makedirs(args.out, exist_ok=True)
-        robot = task.robot
-        if robot.lower().endswith(".toml"):
-            robot = os.path.relpath(os.path.abspath(robot), os.path.abspath(args.out))
         plan_path = os.path.join(args.out, "plan.toml")
         atomic_write_text(plan_path, planner.plan_toml(res.plan, robot))
         table = schedule.play(res.plan)
