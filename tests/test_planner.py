@@ -177,6 +177,8 @@ def test_a_plan_to_start_from_gives_back_its_values_and_a_wrong_one_is_one_line(
     assert main(["plan", str(tmp_path / "task.toml"), "--from", str(tmp_path / "p.toml")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "the plan has 2 segment(s), the task plans 3" in err[0]
+    assert main(["plan", str(tmp_path / "task.toml"), "--learning-rate", "nan"]) == 2
+    assert "--learning-rate nan must be in (0, 10]" in capsys.readouterr().err
 
 
 def test_ctrl_c_says_how_to_go_on_from_the_plan_kept(tmp_path):

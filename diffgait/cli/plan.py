@@ -5,6 +5,7 @@ MuJoCo installed, its open-loop replay there: a chain's links, or a fin robot's 
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 
@@ -26,6 +27,8 @@ def register(sub) -> None:
     p.add_argument("--steps", type=int, default=200, metavar="N", help="Adam steps per start (default 200)")
     p.add_argument("--starts", type=int, default=2, metavar="N", help="optimiser starts (default 2)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the perturbed starts (default 0)")
+    p.add_argument("--learning-rate", type=float, default=0.1, metavar="LR",
+                   help="Adam's step (default 0.1; a long plan, or refining one with --from, wants less, 0.01 to 0.03)")
     p.add_argument("--from", dest="start_plan", default=None, metavar="PLAN.toml",
                    help="start from this plan (one 'diffgait plan' wrote: the same robot, segments and transitions): "
                         "refine it, or go on with the one an interrupted run kept in DIR/plan.toml")
@@ -39,6 +42,8 @@ def run(args) -> int:
         raise _common.UsageError(f"--steps {args.steps} must be from 0 to 100000")
     if not 1 <= args.starts <= 16:
         raise _common.UsageError(f"--starts {args.starts} must be from 1 to 16")
+    if not (math.isfinite(args.learning_rate) and 0 < args.learning_rate <= 10):
+        raise _common.UsageError(f"--learning-rate {args.learning_rate:g} must be in (0, 10]")
     _common.check_writable(args.out, "--out DIR")
     task = planner.load_task(args.task)
     initial = None
@@ -56,6 +61,7 @@ def run(args) -> int:
     if args.out:
         os.makedirs(args.out, exist_ok=True)
     res = planner.optimise(task, steps=args.steps, starts=args.starts, seed=args.seed, initial=initial,
+                           learning_rate=args.learning_rate,
                            checkpoint=keep if args.out else None)
     L = float(task.preset.body_length)
     doc = {"task": str(args.task), "robot": task.preset.name,
