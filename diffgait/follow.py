@@ -29,10 +29,13 @@ The loop, once per beat (a beat: one period of the generator's frequency when it
    ``Delta`` the lookahead, the desired heading is ``chi_d = leg + atan(-e / Delta)`` (the
    line of sight to the point ``Delta`` ahead on the leg; within ``Delta`` of the leg's end,
    and past it, to the waypoint itself). The waypoint is reached when the centre of mass comes
-   within its radius (``reached_s``); a waypoint before the last is given up (missed) when the
-   robot has passed the end of its leg by more than the radius while within a lookahead of the
-   leg's line (an overshoot along it; a robot wide of the leg comes back for it); either way the next leg
-   begins. The last is chased until it is reached or the time is up.
+   within its radius (``reached_s``), and the next leg begins: every waypoint is chased until
+   it is reached or the time is up (the hold rule below keeps a waypoint inside the turning
+   circle from being orbited). With ``Gains.give_up`` a waypoint before the last is given up
+   (missed) once the robot has passed the end of its leg by more than the radius within a
+   lookahead of the leg's line (an overshoot along it): a patrol that keeps going rather than
+   turning back (measured on a unicycle turning on a circle of 3.7 body lengths, a square of 4:
+   giving up misses the third corner; chasing passes all four).
 3. **Control**: ``r = Kp err + Ki integral(err)``, ``err`` the heading error wrapped to (-pi, pi],
    taken on the heading predicted ``LEAD`` blend times ahead at the heading rate measured over the
    last beat (a lead against the blend's lag), the integral held while the command saturates
@@ -265,7 +268,8 @@ class Gains:
     tightest circle the robot turns on (0: the rule off; ``follow_route``'s default: the map's,
     or the one measured where that is wider): a waypoint inside the circle the robot would turn
     on is out of reach that way, so it swims straight until the waypoint is outside it (module
-    doc, 3)."""
+    doc, 3); ``give_up``: a waypoint overshot along its leg is given up (module doc, 2; default:
+    chased until reached)."""
 
     lookahead: float
     kp: float = KP
@@ -273,6 +277,7 @@ class Gains:
     rate_limit: float = math.inf
     lead: float = 0.0
     turning_radius: float | None = None
+    give_up: bool = False
 
 
 def _wrap(a):
@@ -318,7 +323,7 @@ def guidance(points, radii, state: Controller, position, heading, dt, gains: Gai
     if leg < W:
         pos = np.asarray(position, float)
         _, e, along, length = los(points[leg], points[leg + 1], pos, gains.lookahead)
-        past = along >= length + radii[leg] and abs(e) <= gains.lookahead  # overshot along the leg
+        past = gains.give_up and along >= length + radii[leg] and abs(e) <= gains.lookahead  # overshot the leg
         if np.hypot(*(pos - points[leg + 1])) <= radii[leg] or (past and leg < W - 1):
             passed = leg
             leg += 1

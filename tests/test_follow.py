@@ -110,6 +110,30 @@ def test_a_waypoint_inside_the_turning_circle_is_orbited_unless_the_course_is_he
                                        dt=0.01)[3][0])
 
 
+def test_a_square_tighter_than_the_turning_circle_is_passed_corner_by_corner_when_chased():
+    """A slow unicycle (0.043 m/s, a turning circle of 3.7 body lengths of 0.28 m, a 10 s lag,
+    the slow gains) on a square of 4 body lengths: chased (the default), it passes every corner in
+    order within half a body length; giving up a waypoint overshot along its leg
+    (``Gains.give_up``) misses the third corner."""
+    L, U, R = 0.28, 0.043, 3.7 * 0.28
+    points = np.array([[0, 0], [4, 0], [4, 4], [0, 4], [0, 0]]) * L
+    radii = np.full(4, 0.5 * L)
+
+    def in_order(give_up):
+        g = follow.Gains(1.5 * L, kp=0.19, ki=0.0, rate_limit=U / R, turning_radius=R, lead=10.0, give_up=give_up)
+        t, xy, _, _ = follow.unicycle(points, radii, g, U, 1500.0, dt=0.5, lag=10.0)
+        after, out = 0.0, []
+        for w in range(4):
+            hit = np.flatnonzero((np.hypot(*(xy - points[w + 1]).T) <= radii[w]) & (t >= after))
+            out.append(t[hit[0]] if hit.size else np.nan)
+            after = out[-1] if hit.size else after
+        return np.array(out)
+
+    chased = in_order(False)
+    assert np.all(np.isfinite(chased)) and np.all(np.diff(chased) > 0)
+    assert np.isnan(in_order(True)[2])
+
+
 def test_the_generator_is_the_headers_recurrences_as_the_tick_shrinks():
     cm = _toy_map()
     a, b = follow.cell_drive(cm, 0, 0)._replace(psi=0.7), follow.cell_drive(cm, 1, 2)
