@@ -75,7 +75,8 @@ TASKS = {  # waypoints (x, y) in body lengths, heading deg or None; gait segment
     "turn90": {"segments": 2, "waypoints": ((2.0, 2.0, 90.0),)},
     "sidestep": {"segments": 3, "waypoints": ((5.0, 2.0, 0.0),)},
     "square": {"segments": 8, "waypoints": ((4.0, 0.0, None), (4.0, 4.0, None), (0.0, 4.0, None), (0.0, 0.0, None)),
-               "timed": True, "adam": {"steps": 600, "starts": 1, "learning_rate": 0.03}},
+               "timed": True, "adam": {"steps": 600, "starts": 1, "learning_rate": 0.03},
+               "refine": {"steps": 600, "learning_rate": 0.01}},
 }
 """A timed task's waypoints carry ``by_s``: 1 s (the start's ramp) plus the distance along the
 route at the robot's nominal speed (``preset.nominal_speed``). The square is timed: its
@@ -83,7 +84,10 @@ waypoints in order without times (the closest approach after the one before's) s
 misses of 0.4 to 1.0 L on carangiform4 (200 steps, 2 starts), where times make each miss smooth
 in the plan (docs/paths.md). A task's ``adam`` replaces the settings' steps and starts and the
 planner's learning rate: eight segments need a smaller step and more of them (carangiform4's
-timed square: 0.8 L at 200 steps of 0.1, 0.04 L at 600 of 0.03; 600 of 0.1 oscillates)."""
+timed square: 0.8 L at 200 steps of 0.1, 0.04 L at 600 of 0.03; 600 of 0.1 oscillates). A
+task's ``refine``: where the plan's worst miss is over the target, Adam goes on from it
+(``planner.optimise(initial=...)``, ``plan --from``) for these steps at this rate, and the
+refined plan is the one reported (its first plan's misses kept beside it, ``first``)."""
 TARGETS = {"planned_miss_L": 0.1, "closed_loop_mujoco_square_miss_L": 0.5}
 
 
@@ -134,10 +138,12 @@ def adam_of(name: str, settings: Settings) -> dict:
     return base if settings == QUICK else {**base, **TASKS[name].get("adam", {})}
 
 
-def plan_stage(doc: dict, settings: Settings, adam: dict) -> dict:
+def plan_stage(doc: dict, settings: Settings, adam: dict, initial: str | None = None) -> dict:
+    """Plan the task (``initial``: a plan's TOML to start from, a refinement)."""
     task = planner.task_from_dict(doc, "task")
+    start = None if initial is None else schedule.plan_from_dict(tomllib.loads(initial), "plan")
     t0 = time.time()
-    res = planner.optimise(task, seed=settings.seed, **adam)
+    res = planner.optimise(task, seed=settings.seed, initial=start, **adam)
     L = float(task.preset.body_length)
     p = res.path
     return {"plan_toml": planner.plan_toml(res.plan, doc["robot"]), "seconds": time.time() - t0,
@@ -202,6 +208,16 @@ def run_robot(name: str, settings: Settings, parts: Parts, out: Path) -> dict:
         planned = _try(f"{name} {tname} plan",
                        lambda: parts.get(f"{name}_{tname}_plan", {**key, **({"adam": adam} if adam != plain else {})},
                                          lambda: plan_stage(doc, settings, adam)))
+        refine = TASKS[tname].get("refine") if settings != QUICK else None
+        worst = _worst(planned.get("misses", []))
+        if refine and worst is not None and worst > TARGETS["planned_miss_L"]:  # short of the target: refine it
+            first = planned
+            again = {"steps": refine["steps"], "starts": 1, "learning_rate": refine["learning_rate"]}
+            planned = _try(f"{name} {tname} plan refined", lambda: parts.get(
+                f"{name}_{tname}_refine", {**key, "refine": again, "plan": first["plan_toml"]},
+                lambda: plan_stage(doc, settings, again, initial=first["plan_toml"])))
+            planned["first"] = {"misses": first["misses"], "seconds": first["seconds"], "adam": adam,
+                                "refine": again}
         t["planned"] = planned
         if "plan_toml" in planned:
             atomic_write_text(out / f"{name}_{tname}_plan.toml", planned["plan_toml"])
