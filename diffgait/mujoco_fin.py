@@ -102,7 +102,9 @@ mirror symmetry are what must agree.
 rest), then steps until the beat-mean speed has settled (``mujoco_sim._settled``) and
 averages the last ``average_cycles`` beats. ``speed`` is the mean velocity of the reference
 point along the heading's trend over those beats (``finbody``'s definition: along the mean
-circular path), ``heading_rate`` the heading's change over them per second.
+circular path), ``heading_rate`` the heading's change over them per second. ``run_trials``
+swims a plan of trials, one ``simulate`` per gait, every run's size checked before the first
+(``diffgait simulate --trials``: MuJoCo rehearsing the tank).
 """
 
 from __future__ import annotations
@@ -116,7 +118,8 @@ import numpy as np
 from diffgait import mujoco_sim
 
 __all__ = ["PLATE_THICKNESS", "MEMBRANE_DENSITY", "SPAN_CENTRE", "HULL_FLUIDCOEF", "panel_angles", "mjcf",
-           "FinModel", "FinPlayed", "play_table", "FinMujocoResult", "check_size", "simulate", "gait_table"]
+           "FinModel", "FinPlayed", "play_table", "FinMujocoResult", "check_size", "simulate", "gait_table",
+           "run_trials"]
 
 PLATE_THICKNESS = 1e-3
 """m, the fin plates' thickness (module doc)."""
@@ -689,6 +692,44 @@ def simulate(preset, params, *, seconds: float | None = None, added_mass: str = 
         raise ValueError(warnings[0])
     return FinMujocoResult(speed, omega, sway, recoil, power, track, settled, cycles * period, dt, cycles,
                            tuple(speeds), tuple(warnings))
+
+
+def run_trials(preset, gait_list, *, seconds: float | None = None, progress=None, **options) -> tuple:
+    """Swim a fin robot once per gait, as ``simulate`` does: a rehearsal of a plan of tank trials
+    (``mujoco_sim.run_trials``'s for a serial body).
+
+    ``gait_list``: concrete ``gaits.GaitParams``, one per trial. Every run's size is checked
+    (``check_size``, and that ``seconds`` holds the ramp, settling and measuring beats) before
+    the first starts, so a plan with one run too long or too short runs none. Each run starts
+    from rest, ramps in over one beat, settles and measures over its last ``average_cycles``
+    beats, stopping once settled or at ``seconds`` (default ``simulate``'s). ``progress(i,
+    result)`` is called after run ``i``, in order. ``**options``: ``simulate``'s other keywords
+    (``angle``, ``strict``, ``timestep``, ``torque_limit``, ...). Returns one
+    ``FinMujocoResult`` per gait, in order; a run's ``ValueError`` stops the rehearsal.
+    """
+    from diffgait import nonharmonic
+
+    gait_list = list(gait_list)
+    if not gait_list:
+        raise ValueError("no gaits to simulate: give at least one")
+    need = 1 + int(options.get("min_cycles", 3)) + int(options.get("average_cycles", 2))
+    for i, params in enumerate(gait_list):
+        f = nonharmonic._concrete(params.frequency)
+        if f is None:
+            raise ValueError("run_trials needs concrete gaits (MuJoCo runs outside JAX)")
+        frequency = float(np.ravel(f)[0])
+        check_size(preset, frequency, seconds, options.get("timestep"), options.get("servo_hz", mujoco_sim.SERVO_HZ),
+                   need)
+        if seconds is not None and math.floor(float(seconds) * frequency + 1e-9) < need:
+            raise ValueError(f"run {i + 1} at {frequency:g} Hz: seconds = {float(seconds):g} s holds fewer than the "
+                             f"{need} beats a run needs (the ramp, settling and measuring); give at least "
+                             f"{need / frequency:.3g} s")
+    out = []
+    for i, params in enumerate(gait_list):
+        out.append(simulate(preset, params, seconds=seconds, **options))
+        if progress is not None:
+            progress(i, out[-1])
+    return tuple(out)
 
 
 def _beat_numbers(qpos, qvel, dt):

@@ -119,6 +119,17 @@ def test_size_check_refuses_a_run_too_long(knife):
         mf.mjcf(dataclasses.replace(knife, mass=0.005))
 
 
+def test_every_rehearsal_run_is_checked_before_the_first_runs(knife, monkeypatch):
+    ran = []
+    monkeypatch.setattr(mf, "simulate", lambda *a, **k: ran.append(a))  # a run that started would show
+    gait = knife.gait_params()
+    with pytest.raises(ValueError, match="1e-06 Hz needs at least"):
+        mf.run_trials(knife, [gait, knife.gait_params(frequency=1e-6)], seconds=None)
+    with pytest.raises(ValueError, match=r"run 2 at 0.5 Hz: seconds = 4 s .* give at least 12 s"):
+        mf.run_trials(knife, [knife.gait_params(frequency=2.0), knife.gait_params(frequency=0.5)], seconds=4.0)
+    assert ran == []
+
+
 def test_cli_refuses_a_fin_run_too_long_before_any_work(capsys):
     assert main(["simulate", "--preset", "knifefish8", "--engine", "mujoco", "--seconds", "1e7"]) == 2
     err = capsys.readouterr().err

@@ -33,13 +33,34 @@ def test_a_rehearsal_writes_a_trials_file_calibrate_reads(tmp_path, capsys):
     assert data.trials[0].value("speed") != data.trials[1].value("speed")  # each row its own gait
 
 
-def test_a_fin_robot_is_refused_in_one_line(tmp_path, capsys):
+FIN_PLAN = ("# two knifefish8 gaits at 2 Hz (short runs), a mirror-like pair in m\n"
+            "trial,frequency_hz,wavelength_mm,m,envelope_scale,speed_m_s,power_kind\n"
+            "a,2.0,280,1.3,0.6,,\n"
+            "b,2.0,320,0.7692307692307693,0.5,,\n")
+
+
+def test_a_fin_robots_plan_is_rehearsed_on_its_hull_and_fin_in_mujoco(tmp_path, capsys):
+    from diffgait import calibrate, mujoco_fin, robots
+
     plan = tmp_path / "plan.csv"
-    plan.write_text(PLAN)
-    assert main(["simulate", "--preset", "knifefish8", "--trials", str(plan), "--out", str(tmp_path / "t.csv")]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "not a serial body" in err
-    assert not (tmp_path / "t.csv").exists()
+    plan.write_text(FIN_PLAN)
+    out = tmp_path / "trials.csv"
+    assert main(["simulate", "--preset", "knifefish8", "--trials", str(plan), "--out", str(out), "--seconds", "3",
+                 "--engine", "mujoco", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    data = trials.read(out)  # what calibrate --trials reads
+    assert [t.label for t in data.trials] == ["a", "b"] and [t.m for t in data.trials] == pytest.approx([1.3, 1 / 1.3])
+    assert data.quantities == ("speed", "heading_rate", "power")
+    knife = robots.get_preset("knifefish8")
+    gaits = calibrate.check_trials(knife, data, "fin")  # the rows read back as fin trials
+    # the first row is mujoco_fin's own run of its gait (an independent call, the same numbers)
+    want = mujoco_fin.simulate(knife, gaits[0], seconds=3.0, torque_limit=knife.torque_limit)
+    t, row = data.trials[0], doc["rows"][0]
+    assert t.value("speed") == pytest.approx(want.speed, rel=1e-5) and want.speed > 0
+    assert t.value("heading_rate") == pytest.approx(want.heading_rate, rel=1e-5, abs=1e-9)
+    assert t.value("power") == pytest.approx(want.power, rel=1e-5) and t.power_kind == "mechanical"
+    assert row["seconds"] <= 3.0 + 1e-9 and row["converged"] == want.settled
+    assert data.trials[1].value("speed") != t.value("speed")  # each row its own gait
 
 
 @pytest.mark.parametrize("extra, says", [(["--frequency", "1"], "--frequency"), (["--engine", "multibody"], "mujoco"),

@@ -395,31 +395,41 @@ def _rehearse(args) -> int:
     if Path(args.out).resolve() == Path(args.trials).resolve():
         raise _common.UsageError(f"--out {args.out} is the plan itself; write the trials elsewhere")
     _common.check_writable(args.out, "--out")
-    from diffgait import calibrate, design, mujoco_sim, multibody
+    from diffgait import calibrate, design, mujoco_sim
 
     preset = _common.robot_of(args)
-    if preset.kind != "serial":
-        raise _common.UsageError(f"robot {preset.name!r} is not a serial body (kind {preset.file_kind!r}): only a head "
-                                 "and links swim in MuJoCo, so its plan cannot be rehearsed there")
     plan = design.read_plan(args.trials)
-    body = multibody.preset_body(preset)
+    serial = preset.kind == "serial"
+    if serial:
+        from diffgait import multibody
+
+        body = multibody.preset_body(preset)
     mujoco_sim.check_available()
-    gaits = calibrate.check_trials(preset, plan.trials, "multibody", args.angle)
-    runs = [(multibody.gait_harmonics(preset, g, args.angle), float(g.frequency)) for g in gaits]
+    gaits = calibrate.check_trials(preset, plan.trials, "multibody" if serial else "fin", args.angle)
     if plan.replaced:
         print(f"diffgait: warning: {plan.replaced} row(s) of {args.trials} had measured values; the rehearsal's "
               "replace them", file=sys.stderr)
     labels = [t.label for t in plan.trials.trials]
 
+    def settled(r):
+        return r.converged if serial else r.settled
+
     def progress(i, r):
-        print(f"diffgait: {labels[i]} ({i + 1}/{len(runs)}): {r.speed:.4g} m/s, {r.heading_rate:.3g} rad/s, "
-              f"{r.power:.3g} W, {r.seconds:.3g} s simulated" + ("" if r.converged else " (not settled)"),
+        print(f"diffgait: {labels[i]} ({i + 1}/{len(labels)}): {r.speed:.4g} m/s, {r.heading_rate:.3g} rad/s, "
+              f"{r.power:.3g} W, {r.seconds:.3g} s simulated" + ("" if settled(r) else " (not settled)"),
               file=sys.stderr)
         for w in r.warnings:
             print(f"diffgait: warning: {labels[i]}: {w}", file=sys.stderr)
 
-    results = mujoco_sim.run_trials(body, runs, seconds=args.seconds, strict=args.strict,
-                                    torque_limit=preset.torque_limit, progress=progress)
+    if serial:
+        runs = [(multibody.gait_harmonics(preset, g, args.angle), float(g.frequency)) for g in gaits]
+        results = mujoco_sim.run_trials(body, runs, seconds=args.seconds, strict=args.strict,
+                                        torque_limit=preset.torque_limit, progress=progress)
+    else:  # a fin robot: its hull and the fin's plates (diffgait.mujoco_fin)
+        from diffgait import mujoco_fin
+
+        results = mujoco_fin.run_trials(preset, gaits, seconds=args.seconds, angle=args.angle, strict=args.strict,
+                                        torque_limit=preset.torque_limit, progress=progress)
     text, warnings = design.measured_csv(plan, [(r.speed, r.heading_rate, r.power) for r in results],
                                          f"--out {args.out}")
     for w in warnings:
@@ -428,7 +438,7 @@ def _rehearse(args) -> int:
 
     atomic_write_text(args.out, text)
     rows = [{"trial": lab, "speed_m_s": r.speed, "heading_rate_rad_s": r.heading_rate, "power_w": r.power,
-             "power_kind": "mechanical", "converged": bool(r.converged), "seconds": r.seconds,
+             "power_kind": "mechanical", "converged": bool(settled(r)), "seconds": r.seconds,
              "warnings": list(r.warnings)} for lab, r in zip(labels, results)]
     if args.json:
         doc = {"engine": "mujoco", "robot": preset.name, "plan": str(args.trials), "out": str(args.out),
