@@ -21,8 +21,10 @@ Which heading rate is decided once per trial at the robot file's coefficients
 multiplier below 1) and converged, else the mean over beats 6 to 10 swum from rest
 (``finbody.as_swum``), what a tank trial of a few beats sees of an unstable state (knifefish8's
 straight swimming, ``finbody`` module doc, "Stability"); ``Fit.heading`` says which. The hull
-is computed only for a trials file with a heading-rate column (about 15 MB and a second of a
-core per trial and evaluation, where speed, thrust and power cost 6 MB and a few ms).
+is computed only for a trials file with a heading-rate column. It costs (knifefish8, two busy
+cores, measured) 15 MB and 0.16 s per trial and evaluation swum from rest, 18 MB and 0.43 s on
+the periodic state, and a compile of 14 s and 48 s, where speed, thrust and power cost 6 MB and
+0.01 s and a 4 s compile.
 
 Residuals, one per measured value: ``(log |predicted| - log |measured|) / sd`` for speed
 (self-propelled), tethered thrust (at rest) and mechanical power (at the self-propelled speed),

@@ -141,6 +141,34 @@ def test_the_whole_loop_suggest_rehearse_calibrate_suggest(tmp_path, capsys):
     assert err["calibrated"] < 0.3, err
 
 
+@pytest.mark.slow
+def test_a_fin_robots_loop_suggest_rehearse_calibrate(tmp_path, capsys):
+    """knifefish8's first design swum in MuJoCo (hull and fin's plates) and calibrated on the fin
+    model, the heading rates on its hull: each trial's heading model is the one its periodic
+    state's stability at the file's coefficients says."""
+    from diffgait import calibrate, finbody, robots
+
+    plan, measured, robot = (tmp_path / n for n in ("plan.csv", "trials.csv", "cal.toml"))
+    assert main(["suggest", "--preset", "knifefish8", "--n", "2", "--out", str(plan)]) == 0
+    assert "heading_rate_rad_s" in plan.read_text()  # a fin's plan asks for the heading rate too
+    # 10 s: the 6 beats a run needs at the design's slower gait (0.63 Hz), about 12 s of a core each
+    assert main(["simulate", "--preset", "knifefish8", "--engine", "mujoco", "--trials", str(plan), "--out",
+                 str(measured), "--seconds", "10"]) == 0
+    capsys.readouterr()
+    assert main(["calibrate", "--preset", "knifefish8", "--trials", str(measured), "--params", "drag_area_mm2",
+                 "--out", str(robot), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    knife = robots.get_preset("knifefish8")
+    data = trials.read(measured)
+    for t, row in zip(data.trials, doc["rows"]):
+        res = finbody.swim_gait(knife, calibrate.gait_of(knife, t))
+        assert row["heading_model"] == ("periodic" if bool(res.ok) and float(res.multiplier) < 1 else "as_swum")
+        assert row["heading_rate_rad_s"]["measured"] == t.value("heading_rate")
+    (area,) = doc["parameters"]
+    assert area["low"] < area["value"] < area["high"]
+    assert robots.load(robot).drag_area * 1e6 == pytest.approx(area["value"], rel=1e-12)
+
+
 def test_a_run_too_short_for_its_gait_is_refused_before_the_first_runs():
     from diffgait import mujoco_sim, multibody, robots
 
