@@ -538,44 +538,31 @@ class _FinHull:
 
 
 class _Mujoco(_ChainFrame):
-    """MuJoCo's position servos following the generator, one ``MjData`` kept between beats
-    (``mujoco_sim``'s model and added-mass forces, as ``mujoco_sim.play_table``)."""
+    """MuJoCo's position servos following the generator, one model kept between beats
+    (``mujoco_sim.ChainModel``: the module's model and completed added-mass forces, as
+    ``mujoco_sim.play_table`` plays a table)."""
 
     def __init__(self, preset, **model):
         from diffgait import multibody, mujoco_sim as ms
 
-        self.mujoco = mujoco = ms.check_available()
-        body = multibody.preset_body(preset)
-        lengths, widths, heights, _ = ms._geometry(body)
-        self.J = lengths.size - 1
         model.setdefault("torque_limit", preset.torque_limit)
-        self.dt = min(ms.MAX_TIMESTEP, 1 / (50 * float(model.get("servo_hz", ms.SERVO_HZ))))
-        self.m = ms._load(mujoco, ms.mjcf(body, timestep=self.dt, **model))
-        self.d = mujoco.MjData(self.m)
-        self.seg = [mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, "head")]
-        self.seg += [mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, f"link{i}") for i in range(1, self.J + 1)]
-        self.share = ms._geometry(body)[3] / float(body.mass)
-        complete = model.get("added_mass", "complete") == "complete"
-        am = ms._added(lengths, widths, heights, float(model.get("density", ms.DENSITY)))[0] if complete else None
-        self.push = ms._AddedMassForces(lengths, am, self.seg, self.dt) if complete else None
-        mujoco.mj_forward(self.m, self.d)
+        dt = min(ms.MAX_TIMESTEP, 1 / (50 * float(model.get("servo_hz", ms.SERVO_HZ))))
+        self.chain = ms.ChainModel(multibody.preset_body(preset), dt, **model)
+        self.dt = dt
 
     def beat(self, period, now, target, tau):
-        mujoco, m, d = self.mujoco, self.m, self.d
+        chain = self.chain
         n = max(1, int(round(period / self.dt)))
         t = self.dt * np.arange(n + 1)
         q, _, _, gen = generator(t, now, target, tau)
         com, heading = np.empty((n + 1, 2)), np.empty(n + 1)
         for k in range(n + 1):
-            com[k] = self.share @ d.xipos[self.seg, :2]
-            heading[k] = d.qpos[2]
+            com[k] = chain.com()
+            heading[k] = chain.heading()
             if k == n:
                 break
-            d.ctrl[:] = q[k]
-            if self.push is not None:
-                self.push(d.qpos.copy(), d.qvel.copy(), d.xfrc_applied)
-            mujoco.mj_step(m, d)
-        if not (np.all(np.isfinite(com)) and np.all(np.isfinite(d.qpos))):
+            chain.step(q[k])
+        if not (np.all(np.isfinite(com)) and np.all(np.isfinite(chain.data.qpos))):
             raise ValueError("the MuJoCo state became non-finite; lower the timestep or the servo gains")
         xy, heading = self._user(com, heading)
         return t, xy, heading, q, _at(gen, n)

@@ -104,6 +104,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 __all__ = [
+    "ChainModel",
     "ADDED_MASS",
     "FLUIDCOEF",
     "SERVO_HZ",
@@ -729,6 +730,68 @@ class Played(NamedTuple):
     joints: np.ndarray
 
 
+class ChainModel:
+    """A serial body in MuJoCo, stepped one timestep at a time (the module's model, ``mjcf``, with
+    the completed added-mass forces unless ``added_mass="mujoco"``): ``play_table`` and
+    ``diffgait.follow``'s MuJoCo engine share it.
+
+    ``ChainModel(body, timestep, **model)``: ``model`` are ``mjcf``'s options. ``dt`` s;
+    ``step(targets)`` one step with the joints' servo targets ``(J,)`` rad; ``com()`` the centre
+    of mass ``(x, y)`` m and ``heading()`` the head's yaw (rad), both in MuJoCo's world (the body
+    starts at the origin with its head toward +x, swimming toward -x); ``joints()`` the joint
+    angles (J,) rad; ``check()`` a one-line ``ValueError`` for a state gone non-finite or flagged
+    unstable. ``model``/``data``: MuJoCo's ``MjModel``/``MjData``; ``xml``: the MJCF."""
+
+    def __init__(self, body, timestep: float, **model):
+        mujoco = check_available()
+        self.mujoco = mujoco
+        lengths, widths, heights, masses = _geometry(body)
+        self.n_joints = lengths.size - 1
+        self.xml = mjcf(body, timestep=timestep, **model)
+        self.model = _load(mujoco, self.xml)
+        self.data = mujoco.MjData(self.model)
+        self.segments = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "head")]
+        self.segments += [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, f"link{i}")
+                          for i in range(1, self.n_joints + 1)]
+        self.share = masses / float(body.mass)
+        complete = model.get("added_mass", "complete") == "complete"
+        am = _added(lengths, widths, heights, float(model.get("density", DENSITY)))[0] if complete else None
+        self._push = _AddedMassForces(lengths, am, self.segments, timestep) if complete else None
+        self._bad = [getattr(mujoco.mjtWarning, f"mjWARN_BAD{w}") for w in ("QPOS", "QVEL", "QACC", "CTRL")]
+        self._steps = 0
+        mujoco.mj_forward(self.model, self.data)
+
+    @property
+    def dt(self) -> float:
+        return float(self.model.opt.timestep)
+
+    def com(self) -> np.ndarray:
+        return self.share @ self.data.xipos[self.segments, :2]
+
+    def heading(self) -> float:
+        return float(self.data.qpos[2])
+
+    def joints(self) -> np.ndarray:
+        return np.array(self.data.qpos[3:3 + self.n_joints])
+
+    def step(self, targets) -> None:
+        """One timestep with the servo targets ``targets`` (J,) rad."""
+        d = self.data
+        d.ctrl[:] = targets
+        if self._push is not None:
+            self._push(d.qpos.copy(), d.qvel.copy(), d.xfrc_applied)
+        self.mujoco.mj_step(self.model, d)
+        self._steps += 1
+        if self._steps % 1000 == 0:
+            self.check()
+
+    def check(self) -> None:
+        d = self.data
+        if any(d.warning[w].number > 0 for w in self._bad) or not np.all(np.isfinite(d.qpos)):
+            raise ValueError(f"the MuJoCo state became non-finite or unstable by t = {d.time:.4g} s; lower the "
+                             "timestep or the servo gains, or check the body's sizes and mass")
+
+
 def play_table(body, times, angles, *, timestep: float | None = None, **model) -> Played:
     """Swim ``body`` from rest in MuJoCo, its position servos following a joint table (a
     schedule's servo table: ``times`` (T,) s from 0, evenly spaced, ``angles`` (T, J) rad,
@@ -737,10 +800,10 @@ def play_table(body, times, angles, *, timestep: float | None = None, **model) -
     ``timestep``: s, the most per step (default ``simulate``'s); ``**model``: ``mjcf``'s
     options (density, viscosity, fluidcoef, kp, kv, servo_hz, damping_ratio, torque_limit,
     added_mass). A state that turns non-finite is a one-line ``ValueError``."""
-    mujoco = check_available()
+    check_available()
     times = np.asarray(times, dtype=float)
     angles = np.asarray(angles, dtype=float)
-    lengths, widths, heights, _ = _geometry(body)
+    lengths = _geometry(body)[0]
     n_joints = lengths.size - 1
     if times.ndim != 1 or times.size < 2 or angles.shape != (times.size, n_joints):
         raise ValueError(f"the table must be (T,) times and (T, {n_joints}) angles with T >= 2, got "
@@ -754,35 +817,19 @@ def play_table(body, times, angles, *, timestep: float | None = None, **model) -
     if steps > MAX_STEPS:
         raise ValueError(f"{float(times[-1]):g} s at {dt:g} s steps is {steps:,} steps; at most {MAX_STEPS:,} fit: "
                          "shorten the plan")
-    xml = mjcf(body, timestep=dt, **model)
-    m = _load(mujoco, xml)
-    d = mujoco.MjData(m)
-    seg = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "head")]
-    seg += [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"link{i}") for i in range(1, n_joints + 1)]
-    share = _geometry(body)[3] / float(body.mass)
-    complete = model.get("added_mass", "complete") == "complete"
-    am = _added(lengths, widths, heights, float(model.get("density", DENSITY)))[0] if complete else None
-    push = _AddedMassForces(lengths, am, seg, dt) if complete else None
+    chain = ChainModel(body, dt, **model)
     t_all = np.arange(steps + 1) * dt
     target = np.stack([np.interp(t_all, times, angles[:, j]) for j in range(n_joints)], axis=-1)
     com = np.empty((steps + 1, 2))
     heading = np.empty(steps + 1)
     joints = np.empty((steps + 1, n_joints))
-    bad = [getattr(mujoco.mjtWarning, f"mjWARN_BAD{w}") for w in ("QPOS", "QVEL", "QACC", "CTRL")]
-    mujoco.mj_forward(m, d)
     for k in range(steps + 1):
-        com[k] = share @ d.xipos[seg, :2]
-        heading[k] = d.qpos[2]
-        joints[k] = d.qpos[3:3 + n_joints]
+        com[k] = chain.com()
+        heading[k] = chain.heading()
+        joints[k] = chain.joints()
         if k == steps:
             break
-        d.ctrl[:] = target[k]
-        if push is not None:
-            push(d.qpos.copy(), d.qvel.copy(), d.xfrc_applied)
-        mujoco.mj_step(m, d)
-        if k % 1000 == 999 and (any(d.warning[w].number > 0 for w in bad) or not np.all(np.isfinite(d.qpos))):
-            raise ValueError(f"the MuJoCo state became non-finite or unstable by t = {t_all[k]:.4g} s; lower the "
-                             "timestep or the servo gains, or check the body's sizes and mass")
+        chain.step(target[k])
     if not (np.all(np.isfinite(com)) and np.all(np.isfinite(heading))):
         raise ValueError("the MuJoCo state became non-finite; lower the timestep or the servo gains")
     return Played(t_all, com, heading, joints)
