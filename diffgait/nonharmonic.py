@@ -237,4 +237,15 @@ def wave_peak(m=None, n_harmonics: int | None = None, samples: int = 4096) -> fl
     b = np.asarray(harmonic_coefficients(float(m), n_harmonics), dtype=np.float64)
     phase = np.linspace(0.0, 2 * np.pi, samples, endpoint=False)
     j = np.arange(1, n_harmonics + 1)
-    return float(np.max(np.abs(np.sin(np.outer(phase, j)) @ b)))
+    g = np.abs(np.sin(np.outer(phase, j)) @ b)
+    # each sampled local maximum of |g| polished by Newton on g' = 0 (the samples alone fall
+    # short of the peak by up to (pi / samples)^2 n^2 / 2 of it, 3e-6 at n = 6)
+    peaks = np.flatnonzero((g >= np.roll(g, 1)) & (g >= np.roll(g, -1)))
+    x = phase[peaks]
+    for _ in range(8):
+        d1 = np.cos(np.outer(x, j)) @ (j * b)
+        d2 = -np.sin(np.outer(x, j)) @ (j**2 * b)
+        step = np.where(d2 != 0, d1 / np.where(d2 != 0, d2, 1.0), 0.0)
+        x = x - np.clip(step, -2 * np.pi / samples, 2 * np.pi / samples)  # within a sample of the start
+    polished = np.abs(np.sin(np.outer(x, j)) @ b)
+    return float(max(np.max(g), np.max(polished)))

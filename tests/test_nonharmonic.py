@@ -194,5 +194,30 @@ def test_changing_m_does_not_recompile():
 
 def test_wave_peak_of_partial_sums():
     assert dg.wave_peak() == 1.0
-    assert dg.wave_peak(1.0, 1) == pytest.approx(32 / np.pi**3, rel=1e-6)
+    assert dg.wave_peak(1.0, 1) == pytest.approx(32 / np.pi**3, rel=1e-12)
     assert dg.wave_peak(1.0, 200) == pytest.approx(1.0, abs=1e-4)
+
+
+@pytest.mark.parametrize("m, n", [(1.44140625, 3), (0.5, 6), (2.0, 2), (1.3, 9)])
+def test_wave_peak_is_the_partial_sum_s_true_maximum(m, n):
+    """Against scipy's bounded search on |sum b_j sin(j phi)| around each of a fine grid's local
+    maxima (an independent maximiser): equal to 1e-12, never short of it (a grid alone falls
+    short by up to (pi / samples)^2 n^2 / 2: 5.6e-8 at m = 1.44, n = 3, which a reach check
+    at 1e-9 catches)."""
+    from scipy.optimize import minimize_scalar
+
+    b = np.asarray(dg.harmonic_coefficients(m, n), dtype=float)
+    j = np.arange(1, n + 1)
+
+    def g(p):
+        return abs(float(np.sin(j * p) @ b))
+
+    grid = np.linspace(0, 2 * np.pi, 1000, endpoint=False)
+    vals = np.array([g(p) for p in grid])
+    best = 0.0
+    for k in np.flatnonzero((vals >= np.roll(vals, 1)) & (vals >= np.roll(vals, -1))):
+        r = minimize_scalar(lambda p: -g(p), bounds=(grid[k] - 0.01, grid[k] + 0.01), method="bounded",
+                            options={"xatol": 1e-12})
+        best = max(best, -r.fun)
+    assert dg.wave_peak(m, n) == pytest.approx(best, rel=1e-12)
+    assert dg.wave_peak(m, n) >= best * (1 - 1e-14)
