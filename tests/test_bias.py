@@ -84,6 +84,7 @@ def turns():
     return {k: multibody.swim_gait(FISH, FISH.gait_params(bias=v)) for k, v in (("+", b), ("-", -b), ("0", None))}
 
 
+@pytest.mark.slow
 def test_a_bias_turns_the_chain_toward_its_bent_side_and_the_mirror_the_other_way(turns):
     # A positive relative angle turns each link counter-clockwise from its parent: with the body
     # swimming toward its -x, the tail is bent to the fish's right (+y, seen from above with +z
@@ -112,6 +113,7 @@ def test_mujoco_turns_a_biased_chain_the_same_way():
     np.testing.assert_allclose(rates[-1.0], -rates[1.0], rtol=0.15)
 
 
+@pytest.mark.slow
 def test_turn_left_means_a_positive_heading_rate_on_a_chain(turns):
     left, right = manoeuvre.Manoeuvre("turn", turn="left"), manoeuvre.Manoeuvre("turn", turn="right")
     p = FISH.gait_params(bias=-math.radians(5.0))  # bent to the left: a left turn

@@ -428,6 +428,7 @@ def test_the_command_writes_standard_json_and_says_a_clamped_query_once(tmp_path
                      "message": query["message"]} and "outside the map" in query["message"]
 
 
+@pytest.mark.slow
 def test_a_map_of_gaits_that_do_not_turn_or_swim_one_speed_is_refused_more_points_than_that():
     """Symmetric gaits alone (m = 1, no bias) turn by round-off: several heading-rate columns
     would rank it. (The tiny family's rows repeated: its compiled program.)"""

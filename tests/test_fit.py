@@ -101,6 +101,7 @@ def pipeline_fit():
     return fit.fit_midlines(bodyframe.preprocess(rec, steady=None))
 
 
+@pytest.mark.slow
 def test_fit_recovers_through_pipeline(pipeline_fit):
     # heading turning 0.5 rad, drift, 0.5 mm noise (0.25% L), 5% of points missing, m = 1.6
     res = pipeline_fit

@@ -86,6 +86,7 @@ def test_nonharmonic_gait_is_eq11_on_every_ray():
     np.testing.assert_allclose(theta, amp * ref, atol=1e-13)
 
 
+@pytest.mark.slow
 def test_gradients_of_ray_angles():
     t = jnp.linspace(0, 1, 7)
 

@@ -405,6 +405,7 @@ def test_zero_thrust_gait_gives_speed_zero_and_finite_gradients():
 # ---- objective contract ------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_objective_jit_vmap_match_plain_calls():
     lam = jnp.asarray([0.2, 0.6])
     ms = jnp.asarray([0.7, 1.9])

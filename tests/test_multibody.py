@@ -190,6 +190,7 @@ def test_drag_only_coast_matches_closed_form():
     assert np.all(np.diff(ke) < 0) and ke[-1] < 0.2 * ke[0]
 
 
+@pytest.mark.slow
 def test_joint_torques_match_numpy_newton_euler():
     """Torques the module reports along a start from rest in water, against a numpy Newton-Euler
     balance of each distal part, with finite-difference kinematics and the fluid loads of
