@@ -37,8 +37,11 @@ The loop, once per beat (a beat: one period of the generator's frequency when it
    turning back (measured on a unicycle turning on a circle of 3.7 body lengths, a square of 4:
    giving up misses the third corner; chasing passes all four).
 3. **Control**: ``r = Kp err + Ki integral(err)``, ``err`` the heading error wrapped to (-pi, pi],
-   taken on the heading predicted ``LEAD`` blend times ahead at the heading rate measured over the
-   last beat (a lead against the blend's lag), the integral held while the command saturates
+   taken ``LEAD`` blend times ahead (a lead against the blend's lag): the heading predicted at
+   the heading rate measured over the last beat, and the line of sight at its own rate over the
+   last beat (a robot circling a point turns its line of sight with its heading; predicting the
+   heading alone makes such an orbit an equilibrium: measured, carangiform4 circling 1200 mm
+   ahead and 800 mm to the right at a lead of 2.1 s), the integral held while the command saturates
    (anti-windup); the speed command is the leg's cruise speed times ``max(cos(err), 0)`` (slower in
    a sharp turn, a tighter circle), raised or lowered to what the map reaches at that heading rate
    (its ``speed_range``). The map's heading rates are a few columns: the turn a cell leaves undone
@@ -302,11 +305,13 @@ def los(start, end, position, lookahead):
 
 class Controller(NamedTuple):
     """The guidance's state: the active waypoint's index, the heading error's integral (rad s),
-    and the heading held while the waypoint is inside the turning circle (rad; None: not held)."""
+    and the heading held while the waypoint is inside the turning circle (rad; None: not held),
+    and the last beat's line of sight (its leg, its angle rad; None before the first beat)."""
 
     leg: int = 0
     integral: float = 0.0
     hold: float | None = None
+    bearing: tuple[int, float] | None = None
 
 
 def guidance(points, radii, state: Controller, position, heading, dt, gains: Gains, heading_rate=0.0):
@@ -317,7 +322,7 @@ def guidance(points, radii, state: Controller, position, heading, dt, gains: Gai
     ahead at the measured ``heading_rate`` (rad/s). ``points`` (W + 1, 2) m: the start, then
     the waypoints; ``radii`` (W,) m; ``heading`` rad; ``dt`` the beat's duration, s. The last
     waypoint is never given up."""
-    leg, integral, hold = state
+    leg, integral, hold, bearing = state
     W = len(points) - 1
     passed = None
     if leg < W:
@@ -329,7 +334,9 @@ def guidance(points, radii, state: Controller, position, heading, dt, gains: Gai
             leg += 1
     k = min(leg, W - 1)
     chi, _, _, _ = los(points[k], points[k + 1], position, gains.lookahead)
-    err = _wrap(chi - (heading + gains.lead * heading_rate))
+    # the line of sight turns too (circling a point it turns with the heading): both predicted ahead
+    chi_rate = _wrap(chi - bearing[1]) / dt if bearing is not None and bearing[0] == k and dt > 0 else 0.0
+    err = _wrap(chi + gains.lead * chi_rate - (heading + gains.lead * heading_rate))
     R = gains.turning_radius or 0.0
     if isinstance(R, tuple):  # (left, right)
         R = R[0] if err > 0 else R[1]
@@ -346,7 +353,7 @@ def guidance(points, radii, state: Controller, position, heading, dt, gains: Gai
     rate = gains.kp * held + gains.ki * (integral + held * dt)
     if abs(rate) < gains.rate_limit:  # anti-windup: integrate only while the command is not saturated
         integral += held * dt
-    return rate, Controller(leg, integral, hold), passed, (err if hold is None else held)
+    return rate, Controller(leg, integral, hold, (k, chi)), passed, (err if hold is None else held)
 
 
 def unicycle(points, radii, gains: Gains, speed, seconds, dt=0.05, lag=0.0):
@@ -704,9 +711,10 @@ def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: floa
                  gains: Gains | None = None, tau: float | None = None, adapt: bool = True,
                  **mujoco_options) -> Followed:
     """Follow ``route`` in ``engine`` with the command map ``cmap`` (the route's robot's), for at
-    most ``seconds`` s (default: ten times the route's length at the slowest cruise speed, plus
-    10 s: an engine may swim slower than the map's model says); the run stops once the last
-    waypoint is reached. ``tau``: the blend time (default ``commandmap.blend_time``);
+    most ``seconds`` s (default: ten times the route's length, and for each waypoint a circle
+    of the widest of the map's turning cells (their speed over their heading rate; a loop round
+    to a waypoint inside it), at the slowest cruise speed, plus 10 s, at most 3600 s: an engine
+    may swim slower than the map's model says); the run stops once the last waypoint is reached. ``tau``: the blend time (default ``commandmap.blend_time``);
     ``gains``: default ``Gains(lookahead)`` (``KP``, ``KI``, the lead ``LEAD`` blend times).
     ``ValueError`` for an unknown engine, a map of another robot or of speed alone, or a bad
     ``seconds``."""
@@ -729,9 +737,13 @@ def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: floa
     radii = np.array([RADIUS_L * L if w.radius is None else w.radius for w in route.waypoints])
     middle = float(cmap.speeds[len(cmap.speeds) // 2])
     cruise = [middle if w.speed is None else w.speed for w in route.waypoints]
-    if seconds is None:
+    if seconds is None:  # the route ten times over, and a turning circle per waypoint (a loop round to it)
         length = float(np.sum(np.hypot(*np.diff(points, axis=0).T)))
-        seconds = 10 * length / max(min(cruise), 1e-3) + 10
+        turning = cmap.reachable & (np.abs(cmap.heading_rate) > 0)
+        circle = float(np.max(cmap.speed[turning] / np.abs(cmap.heading_rate[turning]))) if turning.any() else 0.0
+        circle = min(circle, 2 * length)  # (a turn of round-off would ask for no end of time)
+        seconds = min(3600.0, (10 * length + len(route.waypoints) * 2 * math.pi * circle) / max(min(cruise), 1e-3)
+                      + 10)
     if not (math.isfinite(float(seconds)) and 0 < float(seconds) <= 3600):
         raise ValueError(f"seconds = {seconds:g} must lie in (0, 3600] s")
     tau = commandmap.blend_time(cmap) if tau is None else float(tau)

@@ -369,6 +369,19 @@ def test_carangiform4_follows_a_turn_in_the_multibody_model_and_the_mirror_route
 
 
 @pytest.mark.slow
+def test_carangiform4_reaches_a_right_turn_it_once_circled(cmap):
+    """1200 mm ahead, then 800 mm to the right: with the heading predicted the yaw's lag ahead
+    (2.1 s) and the line of sight not, the robot circled the second waypoint at 370 mm for ever;
+    predicting both, it reaches both, and the mirrored route too (the same map)."""
+    for sign in (-1, 1):
+        route = follow.route_from_dict({"robot": "carangiform4", "waypoint": [{"x_mm": 1200, "y_mm": 0},
+                                                                              {"x_mm": 1200, "y_mm": sign * 800}]})
+        run = follow.follow_route(route, cmap, "multibody")
+        assert run.lead == run.yaw_lag > 1.0
+        assert np.all(np.isfinite(run.reached)) and np.all(run.miss < run.radii), sign
+
+
+@pytest.mark.slow
 def test_carangiform4_follows_the_turn_in_mujoco(cmap):
     route, L = _route(1)
     run = follow.follow_route(route, cmap, "mujoco")
