@@ -61,7 +61,7 @@ The loop, once per beat (a beat: one period of the generator's frequency when it
    and no pole faster than the robot's own yaw). A lead of half a blend (0.25 s) with Kp 0.8
    leaves knifefish8's heading a damping ratio of 0.2, and it circles past its waypoints
    (measured: knifefish8's stable map, lag 10.4 s, Kp 0.19; carangiform4's 5 x 7 map, lag
-   2.1 s, Kp stays 0.8 and the lead grows from 0.25 s to 2.1 s).
+   2.1 s, Kp stays 0.8 and the lead grows from half its 2 s blend, 1 s, to 2.1 s).
 
    Feedback on the map itself (``adapt``, default on): each heading-rate column's rate as swum
    starts at the map's (the mean over its reachable cells) and, after every beat that held one
