@@ -63,13 +63,20 @@ The loop, once per beat (a beat: one period of the generator's frequency when it
    (measured: knifefish8's stable map, lag 10.4 s, Kp 0.19; carangiform4's 5 x 7 map, lag
    2.1 s, Kp stays 0.8 and the lead grows from half its 2 s blend, 1 s, to 2.1 s).
 
-   Feedback on the map itself (``adapt``, default on): each heading-rate column's rate as swum
-   starts at the map's (the mean over its reachable cells) and, after every beat that held one
-   column for two beats running (for a slow yaw: for the lag), moves ``ADAPT`` of the way to the rate measured; the column is
-   picked by the learned rates, so a map whose model is off by a factor, or whose turn has the
-   wrong sign on this engine, is corrected by the beats swum (the swum speed likewise, for the
-   circle below). A sharpest turn (the rate command at the map's bound) plays its column's
-   tightest circle (the least speed over heading rate among its reachable cells).
+   Feedback on the map itself (``adapt``, default on): each reachable cell's heading rate and
+   speed as swum start at the map's (a cell not yet swum is taken at its word) and, after every
+   beat that held that cell for two beats running (for a slow yaw: for the lag), move ``ADAPT``
+   of the way to the ones measured. Each heading-rate column offers the cell the cruise speed
+   picks there, and the column whose cell's rate as swum is nearest the ask wins
+   (``choose_swum``), so a map whose model is off by a factor, or whose turn has the wrong sign
+   on this engine, is corrected by the beats swum. A sharpest turn (the rate command at the
+   map's bound, or an ask beyond every rate as swum) plays, in the column holding the fastest
+   turn that way as swum, its tightest circle (the least speed over heading rate). Learned cell
+   by cell, a cell that does not turn on this engine gives the sharpest turn up to one that
+   does: knifefish8's stable map turns in MuJoCo with its ray offset (+-10 deg, 0.0087 rad/s
+   as swum) and hardly with m (0.0013), where its hull turns with both alike; learned by
+   column, the loop settled on m and passed no corner after the first (measured: a 3600 s
+   square).
 
    A waypoint inside the circle the robot turns on (its radius the swum speed over the sharpest
    learned rate to that side; ``Gains.turning_radius``) cannot be reached by turning toward it:
@@ -114,10 +121,10 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = ["ENGINES", "STEPS_PER_BEAT", "MAP_GRID", "MAP_FREQUENCIES", "LOOKAHEAD_L", "RADIUS_L", "KP", "KI", "LEAD",
-           "ADAPT", "mirror_map", "Waypoint", "Route", "Gains",
+           "ADAPT", "MAX_SECONDS", "mirror_map", "Waypoint", "Route", "Gains",
            "Followed", "route_from_dict", "load_route", "los", "guidance", "unicycle", "GenState", "cell_drive",
-           "generator", "choose", "follow_route", "cross_track", "map_from_json", "body_length", "Controller",
-           "default_map", "yaw_lag", "LAG_BEATS", "SLOW_BEATS"]
+           "generator", "choose", "choose_swum", "follow_route", "cross_track", "map_from_json", "body_length",
+           "Controller", "default_map", "yaw_lag", "LAG_BEATS", "SLOW_BEATS"]
 
 ENGINES = ("multibody", "mujoco")
 STEPS_PER_BEAT = 24
@@ -149,6 +156,8 @@ SLOW_BEATS = 2.0
 slow robot's (module doc, 3)."""
 MIN_LEG = 1e-3
 """m: a waypoint this close to the point before it is refused."""
+MAX_SECONDS = 3600.0
+"""s: the longest run (and the default time's bound)."""
 
 _ROUTE_KEYS = {"robot": "str", "lookahead_mm": "num", "waypoint": "list"}
 _WAYPOINT_KEYS = {"x_mm": "num", "y_mm": "num", "radius_mm": "num", "speed_m_s": "num"}
@@ -474,6 +483,47 @@ def choose(cmap, speed, rate):
     return look.index, look.clamped, look.message
 
 
+def choose_swum(cmap, rate, speed_of, speed, ask, sharpest=False):
+    """The cell for a beat's command by the cells' heading rates and speeds as swum (module doc,
+    3): ``rate``, ``speed_of`` (N, M) rad/s and m/s, nan where the map does not reach. Each
+    heading-rate column offers the cell ``choose`` picks there at the cruise ``speed`` m/s; the
+    column whose cell's rate is nearest the asked ``ask`` rad/s wins. A ``sharpest`` turn (the
+    guidance's command at the map's bound), or an ask beyond every rate as swum (by more than
+    the map's half column), plays the sharpest turn to that side instead (``_sharpest``: in the
+    column holding the fastest turn, the tightest circle). ``((i, j), clamped, message)``:
+    clamped where ``choose`` clamps the ask or it lies beyond the rates as swum."""
+    M = cmap.shape[1]
+    cells = [tuple(int(v) for v in cmap.plays[choose(cmap, speed, float(cmap.heading_rates[k]))[0]])
+             if cmap.reachable[:, k].any() else None for k in range(M)]
+    swum = np.array([np.nan if c is None else rate[c] for c in cells])
+    i, j = cells[int(np.nanargmin(np.abs(swum - ask)))]
+    reach = np.isfinite(rate)
+    lo, hi = float(np.min(rate[reach])), float(np.max(rate[reach]))
+    beyond = ask > hi + cmap.tolerance[1] or ask < lo - cmap.tolerance[1]
+    if sharpest or beyond:
+        best = _sharpest(rate, speed_of, math.copysign(1.0, ask))
+        if best is not None:
+            i, j = best
+    _, clamped, message = choose(cmap, speed, ask)
+    if beyond and not clamped:
+        clamped, message = True, (f"heading rate {ask:.4g} rad/s is beyond what the map's gaits turn as swum "
+                                  f"({lo:.4g} to {hi:.4g} rad/s): clamped")
+    return (i, j), clamped, message
+
+
+def _sharpest(rate, speed, side):
+    """The cell (i, j) of the sharpest turn to ``side`` (+1 left, -1 right) at the learned
+    ``rate`` and ``speed`` (N, M; nan: not reachable): in the column holding the fastest turn
+    that way, the tightest circle (speed over heading rate); None where no cell turns that way."""
+    turns = np.isfinite(rate) & (side * rate > 0) & (speed > 0)
+    if not turns.any():
+        return None
+    toward = np.where(turns, side * rate, -np.inf)
+    j = int(np.argmax(np.max(toward, axis=0)))
+    rows = np.flatnonzero(turns[:, j])
+    return int(rows[np.argmin(speed[rows, j] / toward[rows, j])]), j
+
+
 # ----------------------------------------------------------------------------- engines
 
 
@@ -641,12 +691,13 @@ class Followed:
     lead: float = 0.0
 
 
-def _side_radius(learned, speed, side):
-    """The tightest circle to one side (``side`` +1 left, -1 right) at the learned column rates
-    (rad/s) and the speed swum (m/s), m; 0 (the rule off) where no column turns that way."""
-    rates = side * np.asarray(learned)
-    best = np.nanmax(rates) if np.any(np.isfinite(rates)) else 0.0
-    return float(abs(speed) / best) if best > 0 and speed > 0 else 0.0
+def _side_radius(rate, speed, side):
+    """The tightest circle to one side (``side`` +1 left, -1 right) among the cells' learned
+    heading rates ``rate`` (rad/s) and speeds ``speed`` (m/s; nan: not reachable), m; 0 (the rule
+    off) where no cell turns that way."""
+    rate, speed = np.asarray(rate, float), np.asarray(speed, float)
+    turns = np.isfinite(rate) & (side * rate > 0) & (speed > 0)
+    return float(np.min(speed[turns] / (side * rate[turns]))) if turns.any() else 0.0
 
 
 def default_map(preset):
@@ -707,20 +758,38 @@ def body_length(preset) -> float:
     return float(np.sum(np.asarray(multibody.preset_body(preset).lengths)))
 
 
-def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: float | None = None,
+def _length(points) -> float:
+    return float(np.sum(np.hypot(*np.diff(points, axis=0).T)))
+
+
+def _default_seconds(points, circle: float, speed: float) -> float:
+    """A route's default time, s (``follow_route``): the route ten times over and a turning
+    ``circle`` (radius m) per waypoint, at ``speed`` m/s, plus 10 s; at most ``MAX_SECONDS``."""
+    turns = (len(points) - 1) * 2 * math.pi * circle
+    return min(MAX_SECONDS, (10 * _length(points) + turns) / max(speed, 1e-3) + 10)
+
+
+def follow_route(route: Route, cmap, engine="multibody", *, seconds: float | None = None,
                  gains: Gains | None = None, tau: float | None = None, adapt: bool = True,
                  **mujoco_options) -> Followed:
     """Follow ``route`` in ``engine`` with the command map ``cmap`` (the route's robot's), for at
     most ``seconds`` s (default: ten times the route's length, and for each waypoint a circle
     of the widest of the map's turning cells (their speed over their heading rate; a loop round
-    to a waypoint inside it), at the slowest cruise speed, plus 10 s, at most 3600 s: an engine
-    may swim slower than the map's model says); the run stops once the last waypoint is reached. ``tau``: the blend time (default ``commandmap.blend_time``);
+    to a waypoint inside it), at the slowest cruise speed, plus 10 s; raised as the run goes to
+    the same sum on the turning circles and the speed as swum (the cells learned, module doc, 3:
+    an engine may swim slower, and turn wider, than the map's model says), at most
+    ``MAX_SECONDS``); the run stops once the last waypoint is reached.
+    ``tau``: the blend time (default ``commandmap.blend_time``);
     ``gains``: default ``Gains(lookahead)`` (``KP``, ``KI``, the lead ``LEAD`` blend times).
+    ``engine``: one of ``ENGINES``, or a callable returning a fresh engine of one's own (an object
+    whose ``beat`` swims a beat, the protocol of the module's engines, "Every engine's beat"; the
+    yaw lag is then measured on it, there being no model of it to ask).
     ``ValueError`` for an unknown engine, a map of another robot or of speed alone, or a bad
     ``seconds``."""
     from diffgait import chain, commandmap
 
-    if engine not in ENGINES:
+    own = callable(engine)
+    if not own and engine not in ENGINES:
         raise ValueError(f"engine {engine!r} is not one of {', '.join(ENGINES)}")
     preset = route.preset
     model = commandmap._model(preset)
@@ -737,35 +806,35 @@ def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: floa
     radii = np.array([RADIUS_L * L if w.radius is None else w.radius for w in route.waypoints])
     middle = float(cmap.speeds[len(cmap.speeds) // 2])
     cruise = [middle if w.speed is None else w.speed for w in route.waypoints]
-    if seconds is None:  # the route ten times over, and a turning circle per waypoint (a loop round to it)
-        length = float(np.sum(np.hypot(*np.diff(points, axis=0).T)))
+    budget = seconds is None  # the default time: the map's to start with, raised as the engine swims
+    if budget:
         turning = cmap.reachable & (np.abs(cmap.heading_rate) > 0)
         circle = float(np.max(cmap.speed[turning] / np.abs(cmap.heading_rate[turning]))) if turning.any() else 0.0
-        circle = min(circle, 2 * length)  # (a turn of round-off would ask for no end of time)
-        seconds = min(3600.0, (10 * length + len(route.waypoints) * 2 * math.pi * circle) / max(min(cruise), 1e-3)
-                      + 10)
-    if not (math.isfinite(float(seconds)) and 0 < float(seconds) <= 3600):
-        raise ValueError(f"seconds = {seconds:g} must lie in (0, 3600] s")
+        circle = min(circle, 2 * _length(points))  # (a turn of round-off would ask for no end of time)
+        seconds = _default_seconds(points, circle, min(cruise))
+    if not (math.isfinite(float(seconds)) and 0 < float(seconds) <= MAX_SECONDS):
+        raise ValueError(f"seconds = {seconds:g} must lie in (0, {MAX_SECONDS:g}] s")
     tau = commandmap.blend_time(cmap) if tau is None else float(tau)
     lookahead = LOOKAHEAD_L * L if route.lookahead is None else route.lookahead
-    lag, lag_period = yaw_lag(preset, cmap, cruise[0], tau)
+    lag, lag_period = yaw_lag(preset, cmap, cruise[0], tau, engine=engine if own else None)
     slow = lag > SLOW_BEATS * lag_period
     if gains is None:  # a slow yaw: lead by its lag, the gain for a critically damped heading (module doc, 3)
         gains = Gains(lookahead, kp=min(KP, 2.0 / lag), lead=lag) if slow else Gains(lookahead)
     hold_beats = max(2, math.ceil(lag / lag_period)) if slow else 2
     gains = dataclasses.replace(gains, rate_limit=float(np.max(np.abs(cmap.heading_rates))))
     fixed_radius = gains.turning_radius
-    M = cmap.shape[1]
-    # each column's heading rate as swum (module doc, 3): the map's to start with, then learned
-    learned = np.array([np.mean(cmap.heading_rate[cmap.reachable[:, j], j]) if cmap.reachable[:, j].any()
-                        else np.nan for j in range(M)])
-    usable = np.isfinite(learned)
-    swum_speed = float(np.nanmax(cmap.speed[cmap.reachable])) if cmap.reachable.any() else 0.0
+    # each reachable cell's heading rate and speed as swum (module doc, 3): the map's to start
+    # with (a cell not yet swum is taken at its word), then learned from the beats that held it
+    rate_of = np.where(cmap.reachable, cmap.heading_rate, np.nan)
+    speed_of = np.where(cmap.reachable, cmap.speed, np.nan)
+    held = np.zeros(cmap.shape, bool)  # the cells learned
     fixed_lead = gains.lead
 
     def lead(period):  # default: half the blend's lag
         return fixed_lead if fixed_lead > 0 else LEAD * tau
-    if model == "fin":
+    if own:
+        sim = engine()
+    elif model == "fin":
         sim = _FinHull(preset) if engine == "multibody" else _FinMujoco(preset, **mujoco_options)
     else:
         sim = _Multibody(preset) if engine == "multibody" else _Mujoco(preset, **mujoco_options)
@@ -786,14 +855,19 @@ def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: floa
         if beat_t[-1] > 0:  # after the first beat (the robot still at rest before it)
             measured = (beat_h[-1] - beat_h[-2]) / (beat_t[-1] - beat_t[-2]) if len(beat_t) > 2 else 0.0
             swum = float(np.hypot(*(beat_xy[-1] - beat_xy[-2])) / (beat_t[-1] - beat_t[-2]))
-            if adapt and len(cells) >= hold_beats and len({c[1] for c in cells[-hold_beats:]}) == 1:  # a column held
-                j = cells[-1][1]
-                learned[j] += ADAPT * (measured - learned[j])
-                swum_speed += ADAPT * (swum - swum_speed)
+            if adapt and len(cells) >= hold_beats and len(set(cells[-hold_beats:])) == 1:  # a cell held
+                c = cells[-1]
+                rate_of[c] += ADAPT * (measured - rate_of[c])
+                speed_of[c] += ADAPT * (swum - speed_of[c])
+                held[c] = True
             if fixed_radius is None:
-                radius = (_side_radius(learned, swum_speed, 1.0), _side_radius(learned, swum_speed, -1.0))
+                radius = (_side_radius(rate_of, speed_of, 1.0), _side_radius(rate_of, speed_of, -1.0))
             else:
                 radius = fixed_radius
+            if budget and held.any():  # the default time on the circles and speeds as swum (module doc, 2)
+                circle = max(radius) if isinstance(radius, tuple) else float(radius)
+                seconds = max(seconds, _default_seconds(points, circle,
+                                                        min(min(cruise), float(np.median(speed_of[held])))))
             rate, ctrl, passed, err = guidance(points, radii, ctrl, beat_xy[-1], beat_h[-1], period,
                                                dataclasses.replace(gains, lead=lead(period), turning_radius=radius),
                                                measured)
@@ -805,19 +879,10 @@ def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: floa
         else:
             rate, speed = 0.0, cruise[0]
         ask = rate + carry / period  # the turn the last beats' cells left undone (sigma-delta)
-        if adapt:  # the column whose learned rate is nearest the ask, looked up at the map's rate
-            jj = int(np.nanargmin(np.where(usable, np.abs(learned - ask), np.nan)))
-            beyond = ask > np.nanmax(learned) + cmap.tolerance[1] or ask < np.nanmin(learned) - cmap.tolerance[1]
-            if abs(rate) >= gains.rate_limit:  # a sharpest turn: the tightest circle of its column
-                rows = np.flatnonzero(cmap.reachable[:, jj] & (np.abs(cmap.heading_rate[:, jj]) > 0))
-                if rows.size:
-                    speed = float(cmap.speed[rows[np.argmin(cmap.speed[rows, jj]
-                                                              / np.abs(cmap.heading_rate[rows, jj]))], jj])
-            (i, j), was_clamped, msg = choose(cmap, speed, float(cmap.heading_rates[jj]))
-            if beyond and not was_clamped:
-                was_clamped, msg = True, (f"heading rate {ask:.4g} rad/s is beyond what the map's gaits turn as "
-                                          f"swum ({np.nanmin(learned):.4g} to {np.nanmax(learned):.4g} rad/s): clamped")
-            predicted = learned[j] if np.isfinite(learned[j]) else cmap.heading_rate[i, j]
+        if adapt:  # the cell by the rates as swum (module doc, 3)
+            (i, j), was_clamped, msg = choose_swum(cmap, rate_of, speed_of, speed, ask,
+                                                   sharpest=abs(rate) >= gains.rate_limit)
+            predicted = rate_of[i, j]
         else:
             (i, j), was_clamped, msg = choose(cmap, speed, ask)
             predicted = cmap.heading_rate[i, j]
@@ -853,7 +918,7 @@ def follow_route(route: Route, cmap, engine: str = "multibody", *, seconds: floa
                         for w in range(W)])
     bxy = np.array(beat_xy)
     rms = float(np.sqrt(np.mean(cross_track(points, bxy) ** 2)))
-    return Followed(engine, points, radii, reached, miss, rms, T, XY[:, 0], XY[:, 1], H, np.array(beat_t), bxy,
+    return Followed("own" if own else engine, points, radii, reached, miss, rms, T, XY[:, 0], XY[:, 1], H, np.array(beat_t), bxy,
                     np.array(beat_h), np.array(commands).reshape(-1, 2), np.array(cells).reshape(-1, 2), clamped,
                     message, lookahead, L, tau, lag, gains.kp, lead(0.0))
 

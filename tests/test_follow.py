@@ -195,6 +195,48 @@ def test_the_yaw_lag_is_a_first_order_response_s_time_constant(a):
     assert still == (0.0, 0.5)
 
 
+class _Unicycle:
+    """A fake engine for ``follow_route``: a unicycle swimming each beat at the cell's speed (the
+    toy map's, by its frequency: 1.5 Hz 0.1 m/s, 2 Hz 0.2 m/s) and turning at its rate (the mean
+    bend read back, ``-0.5 r``), reached through a first-order lag of half a beat; the cell
+    ``liar`` (speed row 0, the turn's sign ``side``) turns a tenth of what the map says."""
+
+    def __init__(self, side):
+        self.side, self.r, self.h, self.xy = side, 0.0, 0.0, np.zeros(2)
+
+    def beat(self, period, now, target, tau):
+        row = int(float(target.f) > 1.75)  # 1.5 Hz: row 0, 2 Hz: row 1
+        r = -2.0 * float(target.wm[0]) / float(target.f)
+        if row == 0 and self.side * r > 0:
+            r *= 0.1
+        u = 0.1 * (1 + row)
+        t = np.linspace(0.0, period, 9)
+        rate = r + (self.r - r) * np.exp(-t / (0.5 * period))
+        heading = self.h + np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))])
+        xy = self.xy + np.concatenate([[np.zeros(2)], np.cumsum(
+            u * np.diff(t)[:, None] * np.stack([np.cos(heading[1:]), np.sin(heading[1:])], -1), axis=0)])
+        self.r, self.h, self.xy = float(rate[-1]), float(heading[-1]), xy[-1]
+        return t, xy, heading, None, target._replace(psi=0.0)
+
+
+@pytest.mark.parametrize("side", [1, -1])
+def test_a_cell_that_does_not_turn_as_the_map_says_gives_the_sharpest_turn_up(side):
+    """A map whose tightest left circle (cell (0, 2), 1 m at its word) turns a tenth of that on
+    the engine (``_Unicycle``): learned cell by cell, the sharpest turn moves to (1, 2), the
+    cell that turns (2 m), which plays the rest of the route's sharp turns; both waypoints are
+    reached. The right turn with the liar (0, 0) the mirror way."""
+    cm = _toy_map()
+    route = follow.route_from_dict({"robot": "carangiform4", "waypoint": [
+        {"x_mm": 3000, "y_mm": 0}, {"x_mm": 3000, "y_mm": side * 4000}]})
+    run = follow.follow_route(route, cm, lambda: _Unicycle(side), seconds=300.0)
+    assert run.engine == "own" and np.all(np.isfinite(run.reached)) and np.all(run.miss < run.radii)
+    turn = 1 + side
+    sharp = [tuple(c) for c, (_, r) in zip(run.cells.tolist(), run.commands) if side * r >= 0.1]
+    assert (0, turn) in sharp and sharp[-1] == (1, turn)
+    last = max(k for k, c in enumerate(sharp) if c == (0, turn))
+    assert all(c == (1, turn) for c in sharp[last + 1:]) and len(sharp) - last > 5
+
+
 def test_a_command_outside_the_map_is_clamped_with_its_reason():
     cm = _toy_map()
     (i, j), clamped, msg = follow.choose(cm, 0.15, 0.0)
@@ -203,6 +245,41 @@ def test_a_command_outside_the_map_is_clamped_with_its_reason():
     assert clamped and j == 2 and "heading rate 2 rad/s is outside the map" in msg
     (i, j), clamped, msg = follow.choose(cm, 5.0, 0.0)  # a cruise speed beyond the map: lowered to its reach
     assert i == 1 and not clamped
+
+
+def _swum(cm):
+    return cm.heading_rate.copy(), cm.speed.copy()
+
+
+def test_the_sharpest_turn_moves_to_the_cell_that_turns_as_swum_and_its_mirror_the_mirror_way():
+    """Cells learned one by one (module doc, 3): the sharpest left turn is the tightest circle of
+    the fastest column, (0, 2) at the map's word; once (0, 2) is swum at a tenth of its rate, or
+    turning the wrong way, the sharpest turn is (1, 2), the cell that turns; the mirrored map
+    with the mirrored rates picks the mirrored cell to the right."""
+    cm = _toy_map()
+    rate, speed = _swum(cm)
+    assert follow.choose_swum(cm, rate, speed, 0.15, 0.1, sharpest=True)[0] == (0, 2)
+    for weak in (0.01, -0.05):
+        rate[0, 2] = weak
+        assert follow.choose_swum(cm, rate, speed, 0.15, 0.1, sharpest=True)[0] == (1, 2)
+        mirror = follow.mirror_map(cm)
+        cell, clamped, _ = follow.choose_swum(mirror, -rate[:, ::-1], speed[:, ::-1], 0.15, -0.1, sharpest=True)
+        assert cell == (1, 0) and not clamped
+
+
+def test_an_ask_beyond_the_rates_as_swum_is_the_sharpest_turn_and_said():
+    """Every cell swum at a fifth of the map's rate: an ask within the map lies beyond them by more
+    than a half column, so it plays the sharpest turn (the tightest circle of the
+    fastest column) and is clamped with its reason; an ask within them is the column nearest."""
+    cm = _toy_map()
+    rate, speed = _swum(cm)
+    rate *= 0.2
+    rate[1, 2] = 0.05  # the fastest left turn as swum, and the tightest circle: 4 m against (0, 2)'s 5 m
+    cell, clamped, msg = follow.choose_swum(cm, rate, speed, 0.1, 0.12)
+    assert cell == (1, 2) and clamped and "beyond what the map's gaits turn as swum (-0.02 to 0.05 rad/s)" in msg
+    cell, clamped, msg = follow.choose_swum(cm, rate, speed, 0.1, 0.02)
+    assert cell == (0, 2) and not clamped and msg == ""  # the column nearest, at the cruise speed's row
+    assert follow.choose_swum(cm, rate, speed, 0.1, 0.0)[0] == (0, 1)
 
 
 def test_a_map_read_back_from_its_json_is_the_map():
