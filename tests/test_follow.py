@@ -198,18 +198,19 @@ def test_the_yaw_lag_is_a_first_order_response_s_time_constant(a):
 class _Unicycle:
     """A fake engine for ``follow_route``: a unicycle swimming each beat at the cell's speed (the
     toy map's, by its frequency: 1.5 Hz 0.1 m/s, 2 Hz 0.2 m/s) and turning at its rate (the mean
-    bend read back, ``-0.5 r``), reached through a first-order lag of half a beat; the cell
-    ``liar`` (speed row 0, the turn's sign ``side``) turns a tenth of what the map says."""
+    bend read back, ``-0.5 r``), reached through a first-order lag of half a beat; the cell of
+    speed row 0 turning to ``side`` (+1 left, -1 right, 0 neither) turns a tenth of what the map
+    says, and every cell swims ``slow`` times the map's speed."""
 
-    def __init__(self, side):
-        self.side, self.r, self.h, self.xy = side, 0.0, 0.0, np.zeros(2)
+    def __init__(self, side=0, slow=1.0):
+        self.side, self.slow, self.r, self.h, self.xy = side, slow, 0.0, 0.0, np.zeros(2)
 
     def beat(self, period, now, target, tau):
         row = int(float(target.f) > 1.75)  # 1.5 Hz: row 0, 2 Hz: row 1
         r = -2.0 * float(target.wm[0]) / float(target.f)
         if row == 0 and self.side * r > 0:
             r *= 0.1
-        u = 0.1 * (1 + row)
+        u = 0.1 * (1 + row) * self.slow
         t = np.linspace(0.0, period, 9)
         rate = r + (self.r - r) * np.exp(-t / (0.5 * period))
         heading = self.h + np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))])
@@ -235,6 +236,21 @@ def test_a_cell_that_does_not_turn_as_the_map_says_gives_the_sharpest_turn_up(si
     assert (0, turn) in sharp and sharp[-1] == (1, turn)
     last = max(k for k, c in enumerate(sharp) if c == (0, turn))
     assert all(c == (1, turn) for c in sharp[last + 1:]) and len(sharp) - last > 5
+
+
+def test_the_default_time_grows_for_an_engine_slower_than_the_map():
+    """An engine swimming a twentieth of the map's speed: the map's default time (the route ten
+    times over at the cruise speed, and a turning circle) ends before the waypoint 3 m ahead; the
+    default, raised on the speed as swum, reaches it."""
+    cm = _toy_map()
+    route = follow.route_from_dict({"robot": "carangiform4", "waypoint": [{"x_mm": 3000, "y_mm": 0}]})
+    # the map's: its widest turning circle 0.2 m/s over 0.1 rad/s, its middle speed 0.2 m/s
+    first = follow._default_seconds(np.array([[0.0, 0.0], [3.0, 0.0]]), 2.0, 0.2)
+    assert first == pytest.approx((30 + 2 * math.pi * 2) / 0.2 + 10)
+    short = follow.follow_route(route, cm, lambda: _Unicycle(slow=0.05), seconds=first)
+    assert np.isnan(short.reached[0]) and short.beat_times[-1] == pytest.approx(first)
+    run = follow.follow_route(route, cm, lambda: _Unicycle(slow=0.05))
+    assert np.isfinite(run.reached[0]) and run.reached[0] > first
 
 
 def test_a_command_outside_the_map_is_clamped_with_its_reason():
