@@ -300,7 +300,10 @@ def los(start, end, position, lookahead):
     """Line of sight on the leg ``start -> end`` (m, (2,) each) at ``position``: ``(chi_d, e,
     along, length)``, the desired heading (rad), the cross-track distance (m, positive to the
     leg's left), the distance along the leg from its start and its length (m). Within a
-    lookahead of the leg's end (and past it) the line of sight is to the end itself."""
+    lookahead of the leg's end (and past it) the line of sight is to the end itself; before the
+    leg's start, to the point a lookahead into the leg (the segment's, not its line's: a robot
+    behind the leg's start steering for the line's point a lookahead ahead of it heads off
+    along the line the wrong way)."""
     d = np.asarray(end, float) - np.asarray(start, float)
     length = float(np.hypot(*d))
     t = d / length
@@ -309,6 +312,8 @@ def los(start, end, position, lookahead):
     e = float(t[0] * r[1] - t[1] * r[0])
     if along + lookahead > length:
         return math.atan2(d[1] - r[1], d[0] - r[0]), e, along, length
+    if along < 0:  # before the leg's start: to the point a lookahead into the leg, not onto its line behind
+        return math.atan2(lookahead * t[1] - r[1], lookahead * t[0] - r[0]), e, along, length
     return math.atan2(t[1], t[0]) + math.atan(-e / lookahead), e, along, length
 
 

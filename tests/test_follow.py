@@ -51,6 +51,11 @@ def test_los_is_the_closed_form_geometry():
     assert chi == pytest.approx(math.atan(-0.3 / 0.6))  # left of the leg: steer right, back onto it
     chi, e, _, _ = follow.los([1.0, 1.0], [1.0, 3.0], [1.2, 2.0], 0.4)  # a leg toward +y, the point to its right
     assert e == pytest.approx(-0.2) and chi == pytest.approx(math.pi / 2 + math.atan(0.2 / 0.4))
+    # behind the leg's start: toward the point a lookahead into the leg, (0.6, 0), not the line's
+    chi, e, along, _ = follow.los([0.0, 0.0], [2.0, 0.0], [-3.0, 0.5], 0.6)
+    assert along == pytest.approx(-3.0) and e == pytest.approx(0.5) and chi == pytest.approx(math.atan2(-0.5, 3.6))
+    chi0, _, _, _ = follow.los([0.0, 0.0], [2.0, 0.0], [0.0, 0.5], 0.6)  # continuous at the start
+    assert chi0 == pytest.approx(math.atan(-0.5 / 0.6))
 
 
 def test_the_guidance_brings_a_unicycle_onto_the_leg_at_the_rate_los_predicts():
@@ -132,6 +137,27 @@ def test_a_square_tighter_than_the_turning_circle_is_passed_corner_by_corner_whe
     chased = in_order(False)
     assert np.all(np.isfinite(chased)) and np.all(np.diff(chased) > 0)
     assert np.isnan(in_order(True)[2])
+
+
+@pytest.mark.parametrize("estimate", [0.8, 1.0, 1.25])
+def test_a_square_a_quarter_of_the_turning_circle_is_passed_in_an_hour(estimate):
+    """MuJoCo's knifefish8 as a unicycle: 0.043 m/s on a circle of 17.7 body lengths, a 10 s
+    lag, the square of 4 body lengths, the turning circle known to within -20 % and +25 %: every
+    corner passed in order within half a body length in an hour, a loop round to each (before
+    the segment's line of sight, a robot behind a leg's start followed the leg's line away from
+    it, and the third corner took 2000 s)."""
+    L, U, R = 0.28, 0.043, 17.7 * 0.28
+    points = np.array([[0, 0], [4, 0], [4, 4], [0, 4], [0, 0]]) * L
+    radii = np.full(4, 0.5 * L)
+    g = follow.Gains(1.5 * L, kp=0.19, ki=0.0, rate_limit=U / R, turning_radius=estimate * R, lead=10.0)
+    t, xy, _, _ = follow.unicycle(points, radii, g, U, 3600.0, dt=0.5, lag=10.0)
+    after, out = 0.0, []
+    for w in range(4):
+        hit = np.flatnonzero((np.hypot(*(xy - points[w + 1]).T) <= radii[w]) & (t >= after))
+        assert hit.size, w
+        out.append(t[hit[0]])
+        after = out[-1]
+    assert np.all(np.diff(np.array(out)) < 1000)  # a loop round (2 pi R / U = 720 s) and a leg to each
 
 
 def test_the_generator_is_the_headers_recurrences_as_the_tick_shrinks():
