@@ -28,7 +28,10 @@ The loop, once per beat (a beat: one period of the generator's frequency when it
    active waypoint, with ``e`` the cross-track distance (positive to the leg's left) and
    ``Delta`` the lookahead, the desired heading is ``chi_d = leg + atan(-e / Delta)`` (the
    line of sight to the point ``Delta`` ahead on the leg; within ``Delta`` of the leg's end,
-   and past it, to the waypoint itself). The waypoint is reached when the centre of mass comes
+   and past it, to the waypoint itself; before the leg's start, to the point ``Delta`` into the
+   leg: a robot that turns on a circle wider than the legs falls behind a leg's start, and
+   steering for the leg's line there took a unicycle on knifefish8's MuJoCo circle, 17.7 body
+   lengths, off along the line the wrong way for some 2000 s). The waypoint is reached when the centre of mass comes
    within its radius (``reached_s``), and the next leg begins: every waypoint is chased until
    it is reached or the time is up (the hold rule below keeps a waypoint inside the turning
    circle from being orbited). With ``Gains.give_up`` a waypoint before the last is given up
@@ -103,7 +106,12 @@ and the fin's plates, its servos following the rays' columns likewise). A fin ro
 no cell of the map undoes within a beat or many (the cells' heading rates, as swum from rest,
 are the first beats of that drift), so the default map (``default_map``) of a fin robot whose
 stable gaits turn both ways holds those alone (``commandmap``, "Stable maps"): on knifefish8
-half the envelope, turning at most 0.11 rad/s, a circle of some 3.7 body lengths.
+half the envelope, turning at most 0.11 rad/s, a circle of some 3.7 body lengths. In
+MuJoCo the same cells turn on a circle of 17.7 body lengths (the ray offset's; m's hardly at
+all): the cells learned one by one and the segment's line of sight take it round the square of
+4 body lengths a loop per corner (measured: every corner within its radius, the last at 2740 s).
+An engine of one's own (a rig's driver, a fake for a test) is a callable ``follow_route`` takes
+in place of a name, returning a fresh object that swims a beat as the module's engines do.
 
 Reported (``Followed``): per waypoint ``reached_s`` (None when never within its radius) and
 ``miss`` (closest approach, m), both counted from the time its leg began (a route may end at its
@@ -660,7 +668,8 @@ class _FinMujoco:
 
 @dataclasses.dataclass(frozen=True)
 class Followed:
-    """A closed-loop run (module doc). ``points`` (W + 1, 2) m: the start and the waypoints;
+    """A closed-loop run (module doc) in ``engine`` (a name of ``ENGINES``, or ``"own"``).
+    ``points`` (W + 1, 2) m: the start and the waypoints;
     ``radii`` (W,) m; ``reached`` (W,) s (nan: never within the radius); ``miss`` (W,) m, the
     closest approach (both from the time the waypoint's leg began: a route may pass a later
     waypoint, or end at its start; nan: the run ended before its leg); ``cross_track_rms`` m; the
@@ -786,9 +795,13 @@ def follow_route(route: Route, cmap, engine="multibody", *, seconds: float | Non
     ``MAX_SECONDS``); the run stops once the last waypoint is reached.
     ``tau``: the blend time (default ``commandmap.blend_time``);
     ``gains``: default ``Gains(lookahead)`` (``KP``, ``KI``, the lead ``LEAD`` blend times).
-    ``engine``: one of ``ENGINES``, or a callable returning a fresh engine of one's own (an object
-    whose ``beat`` swims a beat, the protocol of the module's engines, "Every engine's beat"; the
-    yaw lag is then measured on it, there being no model of it to ask).
+    ``engine``: one of ``ENGINES``, or a callable returning a fresh engine of one's own: an object
+    whose ``beat(period, now, target, tau)`` swims one beat (``period`` s) of the generator
+    blending ``now`` toward ``target`` (``GenState``s; ``generator`` gives the joint angles) and
+    returns ``(t (S + 1,) s from the beat's start, xy (S + 1, 2) m, heading (S + 1,) rad in the
+    user frame from the origin heading +x, the joint angles at t (or None), the generator's state
+    at the beat's end)``, as the module's engines do; the yaw lag is then measured on it, there
+    being no model of it to ask.
     ``ValueError`` for an unknown engine, a map of another robot or of speed alone, or a bad
     ``seconds``."""
     from diffgait import chain, commandmap
