@@ -777,9 +777,11 @@ def _length(points) -> float:
 
 
 def _default_seconds(points, circle: float, speed: float) -> float:
-    """A route's default time, s (``follow_route``): the route ten times over and a turning
-    ``circle`` (radius m) per waypoint, at ``speed`` m/s, plus 10 s; at most ``MAX_SECONDS``."""
-    turns = (len(points) - 1) * 2 * math.pi * circle
+    """A route's default time, s (``follow_route``): the route ten times over and two turning
+    ``circle``s (radius m) per waypoint, at ``speed`` m/s, plus 10 s; at most ``MAX_SECONDS``
+    (a waypoint inside the circle is reached by a loop round, after a straight out of it about
+    as long as the radius, and a loop that misses it takes another)."""
+    turns = (len(points) - 1) * 2 * 2 * math.pi * circle
     return min(MAX_SECONDS, (10 * _length(points) + turns) / max(speed, 1e-3) + 10)
 
 
@@ -787,7 +789,7 @@ def follow_route(route: Route, cmap, engine="multibody", *, seconds: float | Non
                  gains: Gains | None = None, tau: float | None = None, adapt: bool = True,
                  **mujoco_options) -> Followed:
     """Follow ``route`` in ``engine`` with the command map ``cmap`` (the route's robot's), for at
-    most ``seconds`` s (default: ten times the route's length, and for each waypoint a circle
+    most ``seconds`` s (default: ten times the route's length, and for each waypoint two circles
     of the widest of the map's turning cells (their speed over their heading rate; a loop round
     to a waypoint inside it), at the slowest cruise speed, plus 10 s; raised as the run goes to
     the same sum on the turning circles and the speed as swum (the cells learned, module doc, 3:

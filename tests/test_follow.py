@@ -265,17 +265,17 @@ def test_a_cell_that_does_not_turn_as_the_map_says_gives_the_sharpest_turn_up(si
 
 
 def test_the_default_time_grows_for_an_engine_slower_than_the_map():
-    """An engine swimming a twentieth of the map's speed: the map's default time (the route ten
-    times over at the cruise speed, and a turning circle) ends before the waypoint 3 m ahead; the
+    """An engine swimming a fiftieth of the map's speed: the map's default time (the route ten
+    times over at the cruise speed, and two turning circles) ends before the waypoint 3 m ahead; the
     default, raised on the speed as swum, reaches it."""
     cm = _toy_map()
     route = follow.route_from_dict({"robot": "carangiform4", "waypoint": [{"x_mm": 3000, "y_mm": 0}]})
     # the map's: its widest turning circle 0.2 m/s over 0.1 rad/s, its middle speed 0.2 m/s
     first = follow._default_seconds(np.array([[0.0, 0.0], [3.0, 0.0]]), 2.0, 0.2)
-    assert first == pytest.approx((30 + 2 * math.pi * 2) / 0.2 + 10)
-    short = follow.follow_route(route, cm, lambda: _Unicycle(slow=0.05), seconds=first)
+    assert first == pytest.approx((30 + 2 * 2 * math.pi * 2) / 0.2 + 10)
+    short = follow.follow_route(route, cm, lambda: _Unicycle(slow=0.02), seconds=first)
     assert np.isnan(short.reached[0]) and short.beat_times[-1] == pytest.approx(first)
-    run = follow.follow_route(route, cm, lambda: _Unicycle(slow=0.05))
+    run = follow.follow_route(route, cm, lambda: _Unicycle(slow=0.02))
     assert np.isfinite(run.reached[0]) and run.reached[0] > first
 
 

@@ -226,6 +226,8 @@ def _follow(args) -> int:
     import math
     from pathlib import Path
 
+    from diffgait import follow
+
     given = [o for o, k in _GAIT_OPTIONS if getattr(args, k) is not None] + (["--backward"] if args.backward else [])
     given += [o for o, v in (("--mjcf", args.mjcf), ("--trials", args.trials), ("--preset", args.preset),
                              ("--robot", args.robot), ("--schedule", args.schedule), ("--animate", args.animate),
@@ -233,15 +235,13 @@ def _follow(args) -> int:
     if given:
         raise _common.UsageError(f"--follow takes the robot from the route and every gait from its command map; it "
                                  f"takes no {', '.join(given)}")
-    if args.seconds is not None and not (math.isfinite(args.seconds) and 0 < args.seconds <= 3600):
-        raise _common.UsageError(f"--seconds {args.seconds:g} must lie in (0, 3600] s")
+    if args.seconds is not None and not (math.isfinite(args.seconds) and 0 < args.seconds <= follow.MAX_SECONDS):
+        raise _common.UsageError(f"--seconds {args.seconds:g} must lie in (0, {follow.MAX_SECONDS:g}] s")
     _common.check_writable(args.figure, "--figure")
     if args.figure:
         from diffgait import plot
 
         plot.check_figure_path(args.figure)
-    from diffgait import follow
-
     route = follow.load_route(args.follow)
     preset = route.preset
     if args.engine == "mujoco":
