@@ -115,6 +115,17 @@ def test_a_waypoint_inside_the_turning_circle_is_orbited_unless_the_course_is_he
                                        dt=0.01)[3][0])
 
 
+def _in_order(t, xy, points, radii):
+    """The times (s) a path ``xy`` (S, 2) at ``t`` first comes within each waypoint's radius,
+    each after the one before (nan: never, and the next counted from the last reached)."""
+    after, out = 0.0, []
+    for w in range(len(points) - 1):
+        hit = np.flatnonzero((np.hypot(*(xy - points[w + 1]).T) <= radii[w]) & (t >= after))
+        out.append(t[hit[0]] if hit.size else np.nan)
+        after = out[-1] if hit.size else after
+    return np.array(out)
+
+
 def test_a_square_tighter_than_the_turning_circle_is_passed_corner_by_corner_when_chased():
     """A slow unicycle (0.043 m/s, a turning circle of 3.7 body lengths of 0.28 m, a 10 s lag,
     the slow gains) on a square of 4 body lengths: chased (the default), it passes every corner in
@@ -127,12 +138,7 @@ def test_a_square_tighter_than_the_turning_circle_is_passed_corner_by_corner_whe
     def in_order(give_up):
         g = follow.Gains(1.5 * L, kp=0.19, ki=0.0, rate_limit=U / R, turning_radius=R, lead=10.0, give_up=give_up)
         t, xy, _, _ = follow.unicycle(points, radii, g, U, 1500.0, dt=0.5, lag=10.0)
-        after, out = 0.0, []
-        for w in range(4):
-            hit = np.flatnonzero((np.hypot(*(xy - points[w + 1]).T) <= radii[w]) & (t >= after))
-            out.append(t[hit[0]] if hit.size else np.nan)
-            after = out[-1] if hit.size else after
-        return np.array(out)
+        return _in_order(t, xy, points, radii)
 
     chased = in_order(False)
     assert np.all(np.isfinite(chased)) and np.all(np.diff(chased) > 0)
@@ -151,13 +157,9 @@ def test_a_square_a_quarter_of_the_turning_circle_is_passed_in_an_hour(estimate)
     radii = np.full(4, 0.5 * L)
     g = follow.Gains(1.5 * L, kp=0.19, ki=0.0, rate_limit=U / R, turning_radius=estimate * R, lead=10.0)
     t, xy, _, _ = follow.unicycle(points, radii, g, U, 3600.0, dt=0.5, lag=10.0)
-    after, out = 0.0, []
-    for w in range(4):
-        hit = np.flatnonzero((np.hypot(*(xy - points[w + 1]).T) <= radii[w]) & (t >= after))
-        assert hit.size, w
-        out.append(t[hit[0]])
-        after = out[-1]
-    assert np.all(np.diff(np.array(out)) < 1000)  # a loop round (2 pi R / U = 720 s) and a leg to each
+    reached = _in_order(t, xy, points, radii)
+    assert np.all(np.isfinite(reached))
+    assert np.all(np.diff(reached) < 1000)  # a loop round (2 pi R / U = 720 s) and a leg to each
 
 
 def test_the_generator_is_the_headers_recurrences_as_the_tick_shrinks():
