@@ -279,29 +279,64 @@ STYLES = {"planned": ("multibody, open loop (the plan)", "C0", "-"),
           "closed_loop_mujoco": ("MuJoCo, closed loop", "C3", ":")}
 
 
+ZOOM = 3.0
+"""A task's panel gets a second one near its waypoints (1.5 L round them) where its paths span
+more than this many times the waypoints' own span (knifefish8's loops in MuJoCo, some 35 L
+across round a square of 4)."""
+
+
+def _span(xy) -> float:
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    return float(np.max(np.ptp(xy, axis=0))) if len(xy) else 0.0
+
+
+def _panel(ax, t: dict, paths: list, waypoints: np.ndarray) -> None:
+    """One task's paths (body lengths), its start and its waypoints' circles (the targets')."""
+    for key, xy in paths:
+        label, colour, style = STYLES[key]
+        ax.plot(xy[:, 0], xy[:, 1], style, color=colour, lw=1.3, label=label)
+    ax.plot([0], [0], "k>", ms=7)
+    for x, y in waypoints[1:]:
+        ax.add_patch(plt.Circle((x, y), TARGETS["closed_loop_mujoco_square_miss_L"], fill=False, color="0.6", lw=0.8))
+        ax.add_patch(plt.Circle((x, y), TARGETS["planned_miss_L"], fill=False, color="k", lw=0.8))
+    skipped = [STYLES[k][0] for k in STYLES if "skipped" in t.get(k, {})]
+    if skipped:
+        ax.text(0.02, 0.02, "not run: " + "; ".join(skipped), transform=ax.transAxes, fontsize=6, va="bottom")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x (body lengths, the start's swimming direction)")
+    ax.set_ylabel("y (body lengths, to the start's left)")
+    ax.grid(alpha=0.3)
+
+
 def figure(name: str, entry: dict, path: Path) -> None:
     tasks = entry["tasks"]
     L = entry["body_length_mm"] / 1e3
-    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 4.2), squeeze=False)
-    for ax, (tname, t) in zip(axes[0], tasks.items()):
-        for key, (label, colour, style) in STYLES.items():
-            p = t.get(key, {}).get("path")
-            if p is not None:
-                ax.plot(np.asarray(p["x_m"]) / L, np.asarray(p["y_m"]) / L, style, color=colour, lw=1.3, label=label)
-        ax.plot([0], [0], "k>", ms=7)
-        for w in t["task"]["waypoint"]:
-            x, y = w["x_mm"] / 1e3 / L, w["y_mm"] / 1e3 / L
-            ax.add_patch(plt.Circle((x, y), TARGETS["closed_loop_mujoco_square_miss_L"], fill=False, color="0.6",
-                                    lw=0.8))
-            ax.add_patch(plt.Circle((x, y), TARGETS["planned_miss_L"], fill=False, color="k", lw=0.8))
-        skipped = [STYLES[k][0] for k in STYLES if "skipped" in t.get(k, {})]
-        if skipped:
-            ax.text(0.02, 0.02, "not run: " + "; ".join(skipped), transform=ax.transAxes, fontsize=6, va="bottom")
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.set_xlabel("x (body lengths, the start's swimming direction)")
-        ax.set_ylabel("y (body lengths, to the start's left)")
-        ax.set_title(f"{name}: {tname}", fontsize=9)
-        ax.grid(alpha=0.3)
+
+    def waypoints(t):
+        return np.array([[0.0, 0.0]] + [[w["x_mm"] / 1e3 / L, w["y_mm"] / 1e3 / L] for w in t["task"]["waypoint"]])
+
+    def paths(t):
+        return [(key, np.stack([np.asarray(p["x_m"]) / L, np.asarray(p["y_m"]) / L], -1))
+                for key in STYLES if (p := t.get(key, {}).get("path")) is not None]
+
+    zoom = {tname: _span(np.concatenate([xy for _, xy in paths(t)] or [np.zeros((0, 2))]))
+            > ZOOM * max(_span(waypoints(t)), 1.0) for tname, t in tasks.items()}
+    rows = 2 if any(zoom.values()) else 1
+    fig, axes = plt.subplots(rows, len(tasks), figsize=(4.2 * len(tasks), 4.2 * rows), squeeze=False)
+    for col, (tname, t) in enumerate(tasks.items()):
+        for row in range(rows):
+            ax = axes[row][col]
+            if row == 1 and not zoom[tname]:
+                ax.axis("off")
+                continue
+            _panel(ax, t, paths(t), waypoints(t))
+            ax.set_title(f"{name}: {tname}" + (" (near the waypoints)" if row == 1 else ""), fontsize=9)
+            if row == 1:
+                w = waypoints(t)
+                lo, hi = w.min(axis=0) - 1.5, w.max(axis=0) + 1.5
+                ax.set_aspect("equal", adjustable="box")
+                ax.set_xlim(lo[0], hi[0])
+                ax.set_ylim(lo[1], hi[1])
     axes[0][0].legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     buf = io.BytesIO()
