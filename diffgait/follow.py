@@ -129,7 +129,7 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = ["ENGINES", "STEPS_PER_BEAT", "MAP_GRID", "MAP_FREQUENCIES", "LOOKAHEAD_L", "RADIUS_L", "KP", "KI", "LEAD",
-           "ADAPT", "MAX_SECONDS", "mirror_map", "Waypoint", "Route", "Gains",
+           "ADAPT", "MAX_SECONDS", "NEWS_S", "mirror_map", "Waypoint", "Route", "Gains",
            "Followed", "route_from_dict", "load_route", "los", "guidance", "unicycle", "GenState", "cell_drive",
            "generator", "choose", "choose_swum", "follow_route", "cross_track", "map_from_json", "body_length",
            "Controller", "default_map", "yaw_lag", "LAG_BEATS", "SLOW_BEATS"]
@@ -166,6 +166,8 @@ MIN_LEG = 1e-3
 """m: a waypoint this close to the point before it is refused."""
 MAX_SECONDS = 3600.0
 """s: the longest run (and the default time's bound)."""
+NEWS_S = 300.0
+"""s simulated between a run's progress calls (``follow_route``)."""
 
 _ROUTE_KEYS = {"robot": "str", "lookahead_mm": "num", "waypoint": "list"}
 _WAYPOINT_KEYS = {"x_mm": "num", "y_mm": "num", "radius_mm": "num", "speed_m_s": "num"}
@@ -786,7 +788,7 @@ def _default_seconds(points, circle: float, speed: float) -> float:
 
 
 def follow_route(route: Route, cmap, engine="multibody", *, seconds: float | None = None,
-                 gains: Gains | None = None, tau: float | None = None, adapt: bool = True,
+                 gains: Gains | None = None, tau: float | None = None, adapt: bool = True, progress=None,
                  **mujoco_options) -> Followed:
     """Follow ``route`` in ``engine`` with the command map ``cmap`` (the route's robot's), for at
     most ``seconds`` s (default: ten times the route's length, and for each waypoint two circles
@@ -795,7 +797,10 @@ def follow_route(route: Route, cmap, engine="multibody", *, seconds: float | Non
     the same sum on the turning circles and the speed as swum (the cells learned, module doc, 3:
     an engine may swim slower, and turn wider, than the map's model says), at most
     ``MAX_SECONDS``); the run stops once the last waypoint is reached.
-    ``tau``: the blend time (default ``commandmap.blend_time``);
+    ``progress(k, t, seconds, passed)``, if given, is called as the leg to waypoint ``k``
+    (0-based) ends at ``t`` s (``passed``: reached, or given up under ``Gains.give_up``) and
+    every ``NEWS_S`` s simulated between (``passed`` False, ``k`` the waypoint sought),
+    ``seconds`` the run's time as it then stands (a long run's news). ``tau``: the blend time (default ``commandmap.blend_time``);
     ``gains``: default ``Gains(lookahead)`` (``KP``, ``KI``, the lead ``LEAD`` blend times).
     ``engine``: one of ``ENGINES``, or a callable returning a fresh engine of one's own: an object
     whose ``beat(period, now, target, tau)`` swims one beat (``period`` s) of the generator
@@ -870,6 +875,7 @@ def follow_route(route: Route, cmap, engine="multibody", *, seconds: float | Non
     active = np.full(len(route.waypoints), np.inf)  # when each waypoint's leg began
     active[0] = 0.0
     W = len(route.waypoints)
+    news = NEWS_S
     while t0 < seconds - 1e-9 and ctrl.leg < W:
         period = min(1.0 / now.f, seconds - t0)
         if beat_t[-1] > 0:  # after the first beat (the robot still at rest before it)
@@ -893,6 +899,11 @@ def follow_route(route: Route, cmap, engine="multibody", *, seconds: float | Non
                                                measured)
             if passed is not None and passed + 1 < W:
                 active[passed + 1] = beat_t[-1]
+            if progress is not None and passed is not None:
+                progress(passed, beat_t[-1], seconds, True)
+            elif progress is not None and beat_t[-1] >= news:
+                progress(min(ctrl.leg, W - 1), beat_t[-1], seconds, False)
+            news = NEWS_S * (1 + beat_t[-1] // NEWS_S)
             if ctrl.leg >= W:
                 break
             speed = cruise[ctrl.leg] * max(math.cos(err), 0.0)  # slower in a sharp turn: a tighter circle

@@ -269,7 +269,7 @@ def test_a_cell_that_does_not_turn_as_the_map_says_gives_the_sharpest_turn_up(si
 def test_the_default_time_grows_for_an_engine_slower_than_the_map():
     """An engine swimming a fiftieth of the map's speed: the map's default time (the route ten
     times over at the cruise speed, and two turning circles) ends before the waypoint 3 m ahead; the
-    default, raised on the speed as swum, reaches it."""
+    default, raised on the speed as swum, reaches it, with news every ``NEWS_S`` s simulated."""
     cm = _toy_map()
     route = follow.route_from_dict({"robot": "carangiform4", "waypoint": [{"x_mm": 3000, "y_mm": 0}]})
     # the map's: its widest turning circle 0.2 m/s over 0.1 rad/s, its middle speed 0.2 m/s
@@ -277,8 +277,14 @@ def test_the_default_time_grows_for_an_engine_slower_than_the_map():
     assert first == pytest.approx((30 + 2 * 2 * math.pi * 2) / 0.2 + 10)
     short = follow.follow_route(route, cm, lambda: _Unicycle(slow=0.02), seconds=first)
     assert np.isnan(short.reached[0]) and short.beat_times[-1] == pytest.approx(first)
-    run = follow.follow_route(route, cm, lambda: _Unicycle(slow=0.02))
+    news = []
+    run = follow.follow_route(route, cm, lambda: _Unicycle(slow=0.02), progress=lambda *a: news.append(a))
     assert np.isfinite(run.reached[0]) and run.reached[0] > first
+    # the run's news: every NEWS_S s simulated, then the waypoint passed, the time raised past the map's
+    assert [k for k, _, _, _ in news] == [0] * len(news) and [p for *_, p in news] == [False] * (len(news) - 1) + [True]
+    times = np.array([t for _, t, _, _ in news])
+    assert len(news) == 1 + int(times[-1] // follow.NEWS_S) and np.all(np.diff(times[:-1] // follow.NEWS_S) == 1)
+    assert news[-1][2] > first
 
 
 def test_a_command_outside_the_map_is_clamped_with_its_reason():

@@ -265,7 +265,13 @@ def _follow(args) -> int:
         cmap = follow.default_map(preset)
         if cmap.note:
             print(f"diffgait: note: {cmap.note}", file=sys.stderr)
-    run = follow.follow_route(route, cmap, args.engine, seconds=args.seconds)
+    W = len(route.waypoints)
+
+    def progress(k, t, seconds, passed):
+        what = f"waypoint {k + 1} of {W} passed by" if passed else f"heading for waypoint {k + 1} of {W} at"
+        print(f"diffgait: {what} {t:.4g} s simulated (at most {seconds:.4g} s)", file=sys.stderr)
+
+    run = follow.follow_route(route, cmap, args.engine, seconds=args.seconds, progress=progress)
     if run.clamped:
         print(f"diffgait: warning: {run.clamped} beat(s) asked a command outside the map; the first: {run.message}",
               file=sys.stderr)
