@@ -227,6 +227,7 @@ def test_the_gait_space_tunes_a_bounded_bias_and_holds_a_robot_files_bias():
     assert optimize.GaitSpace.from_preset(FISH).to_gait(start).bias is None  # no bias: the gait as before
 
 
+@pytest.mark.slow
 def test_a_turn_job_tunes_the_bias_unless_it_is_held():
     from diffgait import optimize_job
 

@@ -84,6 +84,7 @@ def test_intervals_cover_the_truth_about_95_percent_of_seeds():
     assert inside_half / total <= 0.88  # and not too wide: half the width covers about 68 %
 
 
+@pytest.mark.slow
 def test_the_interval_scales_with_the_residual_scatter_of_one_quantity():
     # one measured quantity, no sd column: the scatter estimated from the residuals sets the width
     rows, logs = _truth_log_predictions(("speed", "thrust"))
@@ -102,6 +103,7 @@ def fit_sd(noise):
     return float(np.sqrt(np.sum(r * r) / (r.size - 1)))
 
 
+@pytest.mark.slow
 def test_a_bootstrap_replaces_a_poor_laplace_interval_and_agrees_on_a_near_linear_fit():
     q = ("speed", "thrust")
     rows, logs = _truth_log_predictions(q)

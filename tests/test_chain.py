@@ -279,6 +279,7 @@ def test_preset_tables_serial_and_manta():
     assert lim[1] == min(MANTA.ray_limits[1], MANTA.chain.joint_limits[0]) and lim.shape == (4,)
 
 
+@pytest.mark.slow
 def test_paper_serial_example_quick(tmp_path, capsys):
     import importlib.util
     from pathlib import Path

@@ -131,6 +131,7 @@ def test_preset_limits_are_enforced():
     assert np.max(np.abs(tab.command_deg[:, 1] - 90.0)) == 20.0
 
 
+@pytest.mark.slow
 def test_cli_export_files_and_check(tmp_path, capsys):
     out = tmp_path / "gait.h"
     assert main(["export", "--preset", "paper-serial", "--rate", "10", "--out", str(out)]) == 0
@@ -158,6 +159,7 @@ def test_cli_export_files_and_check(tmp_path, capsys):
     assert "resolution > 0" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_cli_gait_serial_presets(capsys):
     assert main(["gait", "--preset", "manta", "--rate", "8", "--angle", "exact"]) == 0
     rows = list(csv.reader(io.StringIO(capsys.readouterr().out)))

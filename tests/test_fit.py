@@ -135,6 +135,7 @@ def test_cycle_jackknife_sees_noise(pipeline_fit):
     assert abs(float(pipeline_fit.params.frequency) - TRUE["f"]) < 5 * se["frequency_hz"] + 2e-3
 
 
+@pytest.mark.slow
 def test_fit_detects_backward_wave():
     t, xy, _ = _synth.make_points(frames=100, points=12, backward=True, m=0.7, noise=0.0003, seed=5)
     rec = data.Recording(t=t, frame=np.arange(t.size), xy=xy, mask=np.isfinite(xy).all(-1),

@@ -262,6 +262,7 @@ def test_forward_wave_swims_forward_and_the_symmetries_hold():
     assert 0 < float(fwd.efficiency) < 1 and np.all(np.asarray(fwd.torque_peak) >= np.asarray(fwd.torque_rms))
 
 
+@pytest.mark.slow
 def test_periodic_state_is_periodic_under_plain_integration():
     """The Newton solution, integrated plainly for two periods, comes back to itself, and the
     speed plain integration gives matches swim's (different step counts: 160 against 24)."""

@@ -88,6 +88,7 @@ def test_from_gait_round_trips_and_stays_inside_the_reach_margin():
 # ---- the optimiser on a known optimum -----------------------------------------------------
 
 
+@pytest.mark.slow
 def test_recovers_known_parameters_from_a_fit_to_their_wave():
     res = optimize.optimise(FIT, START, steps=400, starts=4, seed=0, learning_rate=0.05, chunk=100)
     p = res.params
@@ -109,6 +110,7 @@ def test_m_stays_inside_m_range_at_every_step_even_with_a_wild_step_size():
     assert np.ptp(m) > 0.5  # the wild steps do roam across the range
 
 
+@pytest.mark.slow
 def test_same_seed_same_result_and_kill_after_k_steps_then_resume_is_the_uninterrupted_run(tmp_path):
     kw = dict(steps=60, starts=3, seed=7, learning_rate=0.05, chunk=20)
     full = optimize.optimise(FIT, START, **kw)
@@ -186,6 +188,7 @@ def test_bad_optimiser_names_and_settings_are_clear_errors():
         optimize.init(problem, optimize.make_optimizer(), SPACE.from_gait(PRESET.gait_params()), seed=2**64)
 
 
+@pytest.mark.slow
 def test_projection_meets_every_limit_exactly_scaled():
     # a gait far over the limits: after projection every margin is >= 0 and the binding one ~ 0
     limits = losses.ServoLimits(angle=(math.radians(20),) * 8, speed=2.0)
