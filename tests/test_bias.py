@@ -41,6 +41,7 @@ def test_no_bias_leaves_the_gait_pytree_unchanged():
     assert len(jax.tree_util.tree_leaves(p)) == len(jax.tree_util.tree_leaves(FIN.gait_params(bias=0.1))) - 1
 
 
+@pytest.mark.slow
 def test_the_chain_carries_the_bias_on_its_relative_angles_and_its_harmonics_mean():
     ch = chain.preset_chain(FISH)
     b = np.array([0.02, -0.03, 0.05, 0.01])

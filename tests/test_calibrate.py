@@ -118,6 +118,7 @@ def test_a_bootstrap_replaces_a_poor_laplace_interval_and_agrees_on_a_near_linea
     assert np.all((0.5 < ratio) & (ratio < 1.6)), ratio
 
 
+@pytest.mark.slow
 def test_a_flat_direction_is_named_not_fitted():
     # speed alone: with C_T = 0 the self-propelled speed depends on C_N / S only
     q = ("speed",)

@@ -216,6 +216,7 @@ def test_gradients_in_link_lengths_and_time():
                 order=1, modes=("fwd", "rev"), eps=1e-6, atol=1e-7, rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_implicit_beats_a_short_unrolled_newton():
     # central differences of the converged solve are the oracle; the implicit derivative
     # matches them, an unrolled 1-step Newton differentiates an unconverged approximation

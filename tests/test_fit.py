@@ -236,6 +236,7 @@ def test_to_serial_preset_scales_into_joint_limits(lamprey):
         fit.to_preset(lamprey, tight)
 
 
+@pytest.mark.slow
 def test_cli_fit_json_and_files(lamprey, tmp_path, capsys):
     rc = cli.main(["fit", str(LAMPREY), "--json", "--to-preset", "knifefish8", "--out", str(tmp_path)])
     assert rc == 0

@@ -480,6 +480,7 @@ def test_cli_evaluate_json_keys_and_values(capsys):
     assert doc["model"] == "reactive" and doc["speed_m_s"] == 0.05 and "self_propelled_speed_m_s" not in doc
 
 
+@pytest.mark.slow
 def test_cli_evaluate_table_and_errors(capsys):
     assert main(["evaluate", "--preset", "knifefish8", "--model", "reactive", "--speed", "0.1"]) == 0
     out = capsys.readouterr().out

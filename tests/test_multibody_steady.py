@@ -130,6 +130,7 @@ def test_every_gait_of_a_fixed_random_sample_converges(random_pairs):
     assert np.ptp(speed) > 0.05 and np.abs(turn).max() > 0.01  # the sample spans slow to fast, straight to turning
 
 
+@pytest.mark.slow
 def test_an_unconverged_gait_is_flagged_by_simulate_and_sweeps(monkeypatch, capsys):
     """With a tolerance no state meets (rtol = 0, the same compiled solve), simulate --engine
     multibody says so in its JSON and in one warning line, and a sweep's multibody objective

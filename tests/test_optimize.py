@@ -102,6 +102,7 @@ def test_recovers_known_parameters_from_a_fit_to_their_wave():
     assert np.min(res.history["loss"][-1]) < 1e-12
 
 
+@pytest.mark.slow
 def test_m_stays_inside_m_range_at_every_step_even_with_a_wild_step_size():
     res = optimize.optimise(FIT, START, steps=100, starts=4, seed=3, optimizer="sgd", learning_rate=50.0, chunk=100)
     m = res.history["m"]
@@ -135,6 +136,7 @@ def test_same_seed_same_result_and_kill_after_k_steps_then_resume_is_the_uninter
         np.testing.assert_array_equal(full.history[k], resumed.history[k])
 
 
+@pytest.mark.slow
 def test_a_failed_checkpoint_write_leaves_the_previous_one_whole(tmp_path, monkeypatch):
     ck = tmp_path / "ck"
     kw = dict(steps=60, starts=3, seed=7, learning_rate=0.05, chunk=20, checkpoint=ck)

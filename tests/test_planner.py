@@ -32,6 +32,7 @@ def _values_of(plan):
             "duration": np.array([s.duration for s in plan.segments])}
 
 
+@pytest.mark.slow
 def test_series_equals_the_schedule_s_numpy_series(task):
     """The jnp FFT of the sampled gait against ``schedule.segment_series`` (numpy), per segment."""
     plan = planner.to_plan(task, VALUES)
@@ -43,6 +44,7 @@ def test_series_equals_the_schedule_s_numpy_series(task):
         np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_joint_table_equals_transient_joint_table(task):
     """Fixed parameters: the jnp closed form equals ``transient.joint_table`` (numpy) to 1e-9,
     angles, rates and accelerations, over the ramps, the switch, the stop and the rests."""

@@ -39,6 +39,7 @@ FIN_PLAN = ("# two knifefish8 gaits at 2 Hz (short runs), a mirror-like pair in 
             "b,2.0,320,0.7692307692307693,0.5,,\n")
 
 
+@pytest.mark.slow
 def test_a_fin_robots_plan_is_rehearsed_on_its_hull_and_fin_in_mujoco(tmp_path, capsys):
     from diffgait import calibrate, mujoco_fin, robots
 

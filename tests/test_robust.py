@@ -105,6 +105,7 @@ def test_the_robust_objective_is_the_mean_of_the_robots_own_objective_over_the_d
     assert np.std(want) > 0.01 * abs(np.mean(want))  # the draws move the objective
 
 
+@pytest.mark.slow
 def test_a_robust_job_and_an_ordinary_one_never_share_a_program(monkeypatch):
     keys = []
 

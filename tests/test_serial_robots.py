@@ -46,6 +46,7 @@ def test_a_mean_bend_turns_the_body_the_documented_way(capsys):
     assert float(res.speed) == pytest.approx(float(mirror.speed), rel=1e-6)
 
 
+@pytest.mark.slow
 def test_chain_robot_without_sections_is_a_clear_error(tmp_path, capsys):
     text = FISH4.read_text().replace("widths_mm  = [40, 36, 30, 22, 12]\n", "")
     (tmp_path / "bare.toml").write_text(text)
