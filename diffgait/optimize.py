@@ -21,7 +21,7 @@ The loop follows optax: ``init`` builds an ``OptState`` (NamedTuple) for several
 once (start 0 from a given gait, the others seeded random perturbations of it in ``u``), and
 ``run_chunk`` advances it ``chunk`` steps under ``lax.scan`` with the starts vmapped; no Python
 runs per step. The best feasible iterate of every start is tracked inside the scan.
-``optimise`` drives the chunks with an optional progress bar and atomic checkpoints (every
+``optimise`` drives the chunks with an optional progress callback and atomic checkpoints (every
 chunk: raw parameters, optimiser state, best iterates, step, PRNG key, loss history), and
 resumes from one so that a killed and resumed run ends exactly where an uninterrupted run with
 the same seed ends (the chunk boundaries are multiples of ``chunk`` from step 0 in both).
@@ -57,7 +57,6 @@ import functools
 import io
 import json
 import math
-import sys
 from pathlib import Path
 from typing import Any, Callable, NamedTuple
 
@@ -66,7 +65,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from diffgait import _aot, _budget, _interrupt, _io, gaits, losses, nonharmonic, waves
+from diffgait import _aot, _interrupt, _io, gaits, losses, nonharmonic, waves
 
 GatedGaitParams = gaits.GatedGaitParams  # defined beside the gait it extends
 
@@ -594,7 +593,7 @@ def _take(tree, i):
 def optimise(problem: Problem, start: RawParams, *, steps: int = 200, starts: int = 4, seed: int = 0,
              optimizer: str | optax.GradientTransformation = "adam", learning_rate: float = 0.05,
              init_scale: float = 0.5, chunk: int = 50, checkpoint=None, resume: bool = False,
-             fingerprint: dict | None = None, progress: bool = False, stop_after: int | None = None,
+             fingerprint: dict | None = None, progress=None, stop_after: int | None = None,
              cache_key: str | None = None) -> Result:
     """Minimise ``loss_terms(problem, .)["loss"]`` from ``starts`` starts for ``steps`` steps.
 
@@ -606,7 +605,8 @@ def optimise(problem: Problem, start: RawParams, *, steps: int = 200, starts: in
       checkpoint: a directory; the state is written there atomically after every chunk.
       resume: continue from the checkpoint in that directory (its settings must match).
       fingerprint: JSON-able settings stored with the checkpoint and compared on resume.
-      progress: show a progress bar on stderr when it is a terminal.
+      progress: ``progress(done, steps)`` after every chunk (``diffgait._progress``: a bar or a
+        heartbeat); None (or False): nothing is said.
       stop_after: stop once this many steps are done (as if killed after that checkpoint).
       cache_key: text that fixes ``problem`` (its settings and robot), so the loop's program is
         kept on disk and a later process skips its trace (``diffgait._aot``); ``None``: not kept.
@@ -639,31 +639,24 @@ def optimise(problem: Problem, start: RawParams, *, steps: int = 200, starts: in
     elif resume:
         raise ValueError("resume needs a checkpoint directory")
     done = int(state.step)
-    bar = _progress_bar(steps, done, progress)
-    estimate = _budget.Estimate("optimise") if progress else None
-    try:
-        while done < steps and (stop_after is None or done < stop_after):
-            if cache_key is None:
-                state, record = run_chunk(state, steps, problem=problem, optimizer=optimizer, chunk=chunk)
-            else:  # the loop's program traced once per machine (diffgait._aot)
-                state, record = _aot.call("optimise_chunk", functools.partial(run_chunk, problem=problem,
-                                                                              optimizer=optimizer, chunk=chunk),
-                                          (state, jnp.asarray(steps, jnp.int32)),
-                                          static=f"{cache_key}|{json.dumps(opt_label, sort_keys=True)}|{chunk}")
-            new = int(state.step)
-            history = {k: np.concatenate([history[k], np.asarray(record[k], dtype=float)[: new - done]]) for k in names}
-            if bar is not None:
-                bar.update(new - done)
-                bar.set_postfix(loss=f"{float(np.min(history['loss'][-1])):.4g}")
-            done = new
-            if path is not None:
-                _save_checkpoint(path, state, history, meta)
-            if estimate is not None:
-                estimate.update(done, steps)
-            _interrupt.check()  # after the checkpoint: a Ctrl-C that something swallowed still stops here
-    finally:
-        if bar is not None:
-            bar.close()
+    if progress:
+        progress(done, steps)
+    while done < steps and (stop_after is None or done < stop_after):
+        if cache_key is None:
+            state, record = run_chunk(state, steps, problem=problem, optimizer=optimizer, chunk=chunk)
+        else:  # the loop's program traced once per machine (diffgait._aot)
+            state, record = _aot.call("optimise_chunk", functools.partial(run_chunk, problem=problem,
+                                                                          optimizer=optimizer, chunk=chunk),
+                                      (state, jnp.asarray(steps, jnp.int32)),
+                                      static=f"{cache_key}|{json.dumps(opt_label, sort_keys=True)}|{chunk}")
+        new = int(state.step)
+        history = {k: np.concatenate([history[k], np.asarray(record[k], dtype=float)[: new - done]]) for k in names}
+        done = new
+        if path is not None:
+            _save_checkpoint(path, state, history, meta)
+        if progress:
+            progress(done, steps)
+        _interrupt.check()  # after the checkpoint: a Ctrl-C that something swallowed still stops here
     found = bool(np.any(np.isfinite(np.asarray(state.best_loss))))
     if found:
         best = np.asarray(state.best_loss)
@@ -676,14 +669,6 @@ def optimise(problem: Problem, start: RawParams, *, steps: int = 200, starts: in
         raw = _take(state.raw, i)
     return Result(raw=raw, params=problem.space.to_gait(raw), start=i, loss=float(best[i]), final_loss=best,
                   history=history, steps=done, state=state, feasible_found=found)
-
-
-def _progress_bar(total, initial, enabled):
-    if not enabled or not sys.stderr.isatty():
-        return None
-    from tqdm import tqdm
-
-    return tqdm(total=total, initial=initial, desc="optimise", unit="step", file=sys.stderr, leave=False)
 
 
 def _save_checkpoint(path: Path, state: OptState, history: dict, meta: dict) -> None:

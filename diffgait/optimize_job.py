@@ -71,7 +71,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from diffgait import _io, gaits, losses, manoeuvre, nonharmonic, optimize, robots, waves
+from diffgait import _io, _progress, gaits, losses, manoeuvre, nonharmonic, optimize, robots, waves
 
 __all__ = ["JobConfig", "load_config", "build_problem", "run_job", "RobustDraws", "robust_draws", "robust_objective",
            "ROBUST_FACTOR", "write_outputs", "summary_table", "objective_label",
@@ -699,9 +699,12 @@ def _share_of_m(j: float, j1: float, scale: float, minimised: bool) -> tuple[flo
     return (j - j1) / j, None
 
 
-def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progress: bool = False,
+def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progress=None,
             stop_after: int | None = None) -> dict:
-    """Run a job; returns the report (``"json"``: the JSON document) and the objects behind it."""
+    """Run a job; returns the report (``"json"``: the JSON document) and the objects behind it.
+
+    ``progress``: told of every run's steps (``optimize.optimise``), each further run (the nominal
+    one a robust job is compared with, m or the bias held) as its own part (``_progress.phase``)."""
     import diffgait
     from diffgait import hydro
 
@@ -719,7 +722,9 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
     result = optimize.optimise(problem, start, steps=config.steps, starts=config.starts, seed=config.seed,
                                optimizer=config.optimizer, learning_rate=config.learning_rate,
                                init_scale=config.init_scale, chunk=config.checkpoint_every, checkpoint=checkpoint,
-                               resume=resume, fingerprint=fingerprint, progress=progress, stop_after=stop_after,
+                               resume=resume, fingerprint=fingerprint,
+                               progress=_progress.phase(progress, "the robust optimum") if config.robust else progress,
+                               stop_after=stop_after,
                                # the settings and the robot fix the problem (a fit target's file may change)
                                cache_key=None if config.fit_target is not None
                                else json.dumps(fingerprint, sort_keys=True, default=str))
@@ -770,7 +775,8 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
     }
     if config.robust:
         # the ordinary run's optimum, evaluated over the same draws
-        nominal = run_job(dataclasses.replace(config, robust=False, robust_samples=None), progress=progress)
+        nominal = run_job(dataclasses.replace(config, robust=False, robust_samples=None),
+                          progress=_progress.phase(progress, "the nominal optimum"))
         doc["robust"] = robust_report(config, problem, final, nominal["final"])
         doc["robust"]["nominal_run"] = {"objective": nominal["json"]["optimised"]["objective"],
                                         "params": nominal["json"]["optimised"]["params"]}
@@ -785,7 +791,8 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
                             "baseline_loads": manoeuvre.reached(man, preset, baseline, model=model)[1]}
         if config.compare_m1 and config.m_fixed is None and resolved_waveform(config) != "harmonic":
             # the same job with m held at 1: what the non-harmonic shape adds to the manoeuvre
-            fixed = run_job(dataclasses.replace(config, m_fixed=1.0, compare_m1=False), progress=False)
+            fixed = run_job(dataclasses.replace(config, m_fixed=1.0, compare_m1=False),
+                            progress=_progress.phase(progress, "the same job with m held at 1"))
             f_doc = fixed["json"]
             doc["m_fixed_1"] = {"objective": f_doc["optimised"]["objective"], "params": f_doc["optimised"]["params"],
                                 "loads": f_doc["manoeuvre"]["optimised_loads"]}
@@ -796,7 +803,7 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
         if config.compare_m1 and man.name == "turn" and tunes_bias(config):
             # the same job with the bias held at 0: what the bias adds (m held at 1 above: what m adds)
             held = run_job(dataclasses.replace(config, bias=None, bias_fixed_deg=0.0, compare_m1=False),
-                           progress=False)
+                           progress=_progress.phase(progress, "the same job with the bias held at 0"))
             h_doc = held["json"]
             doc["bias_fixed_0"] = {"objective": h_doc["optimised"]["objective"], "params": h_doc["optimised"]["params"],
                                    "loads": h_doc["manoeuvre"]["optimised_loads"]}

@@ -25,8 +25,6 @@ import json
 import math
 import re
 import shutil
-import sys
-import time
 import zipfile
 from pathlib import Path
 from typing import Callable
@@ -36,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from diffgait import _budget, _interrupt
+from diffgait import _interrupt
 from diffgait._io import atomic_write_bytes, atomic_write_text
 from diffgait.sweep import Objective, Space, point_params
 
@@ -202,34 +200,6 @@ def _check_fits(size, points, max_memory) -> None:
         )
 
 
-class _Progress:
-    """A one-line progress bar on a stream (chunks done, points per second, time left)."""
-
-    def __init__(self, total: int, points: int, stream, enabled: bool):
-        self.total, self.points, self.stream, self.enabled = total, points, stream, enabled
-        self.t0 = time.perf_counter()
-        self.done = 0
-        self.done_points = 0
-
-    def update(self, n_points: int, computed: bool = True) -> None:
-        self.done += 1
-        if not computed:
-            self.t0 = time.perf_counter()
-        else:
-            self.done_points += n_points
-        if not self.enabled:
-            return
-        dt = time.perf_counter() - self.t0
-        rate = self.done_points / dt if dt > 0 else 0.0
-        frac = self.done / self.total
-        bar = "#" * int(24 * frac) + "." * (24 - int(24 * frac))
-        left = (self.total - self.done) / self.done * dt if self.done and computed else 0.0
-        self.stream.write(f"\rsweep [{bar}] {self.done}/{self.total} chunks  {rate:.3g} points/s  ETA {left:.0f} s")
-        if self.done == self.total:
-            self.stream.write("\n")
-        self.stream.flush()
-
-
 def _columns(space: Space, g: int, start: int, rows: np.ndarray, values: np.ndarray) -> dict:
     n = rows.shape[0]
     cols = {"index": np.arange(start, start + n, dtype=np.int64) + g * space.group_size}
@@ -264,7 +234,7 @@ def _same_sweep(a: dict, b: dict) -> bool:
 
 def run_sweep(space: Space, objective: Objective | Callable, *, out=None, max_memory=DEFAULT_MEMORY,
               chunk_size: int | None = None, max_chunk: int = DEFAULT_MAX_CHUNK, resume: bool = False,
-              progress: bool | None = None, devices=None, process_index: int | None = None,
+              progress=None, devices=None, process_index: int | None = None,
               process_count: int | None = None, on_chunk: Callable | None = None,
               batch: int = DEFAULT_BATCH) -> SweepResult:
     """Score every point of ``space`` with ``objective``; see the module doc.
@@ -279,7 +249,8 @@ def run_sweep(space: Space, objective: Objective | Callable, *, out=None, max_me
         multiple of the device count). On ``resume`` the stored chunk size is used.
       resume: keep the finished chunks of the same sweep under ``<out>.parts`` and do the rest.
         Without it, earlier parts are discarded.
-      progress: a progress bar on stderr (default: when stderr is a terminal).
+      progress: ``progress(done, total)`` in points, after each chunk (``diffgait._progress``: a bar
+        or a heartbeat); None (or False): nothing is said.
       devices: the devices to shard over (default ``jax.local_devices()``).
       process_index, process_count: this process's share (default from ``jax.distributed``).
       on_chunk: called as ``on_chunk(chunk_id)`` after each chunk is safely on disk.
@@ -386,10 +357,6 @@ def _run(space, objective, out, parts, resume, chunk_size, max_chunk, max_memory
                 results[k] = part
                 continue
         todo.append(k)
-    bar = _Progress(len(mine), space.n_points, sys.stderr,
-                    sys.stderr.isatty() if progress is None else bool(progress))
-    for _ in range(len(mine) - len(todo)):
-        bar.update(0, computed=False)
 
     itype = jnp.result_type(int)
 
@@ -403,8 +370,10 @@ def _run(space, objective, out, parts, resume, chunk_size, max_chunk, max_memory
         return compiled(jax.device_put(idx, shard), jax.device_put(seed, NamedSharding(shard.mesh, PartitionSpec())))
 
     computed = []
-    estimate = _budget.Estimate("sweep")
-    done_points = sum(plan[k][2] - plan[k][1] for k in mine if k not in todo)
+    done_points = sum(plan[k][2] - plan[k][1] for k in mine if k not in todo)  # kept from an earlier run
+    total_points = sum(plan[k][2] - plan[k][1] for k in mine)
+    if progress:
+        progress(done_points, total_points)
     pending = launch(todo[0]) if todo else None
     for n, k in enumerate(todo):
         current = pending
@@ -416,9 +385,9 @@ def _run(space, objective, out, parts, resume, chunk_size, max_chunk, max_memory
             atomic_write_bytes(parts / f"chunk_{k:06d}.npz", _npz_bytes(cols))
         results[k] = cols
         computed.append(k)
-        bar.update(stop - start)
         done_points += stop - start
-        estimate.update(done_points, sum(plan[k][2] - plan[k][1] for k in mine))
+        if progress:
+            progress(done_points, total_points)
         _interrupt.check()  # the chunk is on disk: a Ctrl-C, even one swallowed elsewhere, stops here
         if on_chunk is not None:
             on_chunk(k)

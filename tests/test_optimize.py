@@ -232,12 +232,15 @@ class _Terminal:
         pass
 
 
-@pytest.mark.parametrize("progress", [True, False])
-def test_progress_bar_on_a_terminal_only_and_never_when_quiet(monkeypatch, progress):
+@pytest.mark.parametrize("quiet", [False, True])
+def test_progress_bar_on_a_terminal_only_and_never_when_quiet(monkeypatch, quiet):
+    from diffgait import _progress
+
     term = _Terminal()
     monkeypatch.setattr(sys, "stderr", term)
-    optimize.optimise(FIT, START, steps=40, starts=3, seed=7, learning_rate=0.05, chunk=20, progress=progress)
-    assert ("optimise" in term.text and "40/40" in term.text) if progress else term.text == ""
+    with _progress.Progress("optimize", quiet=quiet) as bar:
+        optimize.optimise(FIT, START, steps=40, starts=3, seed=7, learning_rate=0.05, chunk=20, progress=bar)
+    assert ("diffgait optimize" in term.text and "40/40" in term.text) if not quiet else term.text == ""
 
 
 @pytest.mark.slow

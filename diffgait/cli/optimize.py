@@ -48,7 +48,7 @@ def register(sub) -> None:
     p.add_argument("--checkpoint", default=None, metavar="DIR", help="save the run here atomically every chunk")
     p.add_argument("--resume", action="store_true", help="continue the run saved in --checkpoint")
     p.add_argument("--json", action="store_true", help="print the JSON result instead of the table")
-    p.add_argument("--quiet", action="store_true", help="no progress bar, no table")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or heartbeat, no table")
     add_animate_option(p, "the baseline and the optimised gait side by side")
     p.set_defaults(run=run)
 
@@ -117,15 +117,21 @@ def run(args) -> int:
 
         plot.check_animation_path(args.animate)
         _common.check_writable(args.animate, "--animate")
-    job = optimize_job.run_job(config, checkpoint=args.checkpoint, resume=args.resume, progress=not args.quiet)
-    if args.out:
-        optimize_job.write_outputs(job, args.out)
-    if args.animate:
-        doc = job["json"]
-        unit = doc["objective_unit"]
-        notes = tuple(f"{doc['objective_name']} {d['objective']:.4g} {unit}" for d in (doc["baseline"], doc["optimised"]))
-        plot.animate_comparison(job["preset"], job["baseline"], job["final"], args.animate, notes=notes,
-                                angle=doc["config"]["angle"])
+    from diffgait import _progress
+
+    with _progress.Progress("optimize", quiet=args.quiet) as bar:
+        job = optimize_job.run_job(config, checkpoint=args.checkpoint, resume=args.resume, progress=bar)
+        if args.out:
+            bar(0, None, f"writing {args.out}")
+            bar.wrote(*optimize_job.write_outputs(job, args.out))
+        if args.animate:
+            bar(0, None, f"drawing {args.animate}")
+            doc = job["json"]
+            unit = doc["objective_unit"]
+            notes = tuple(f"{doc['objective_name']} {d['objective']:.4g} {unit}" for d in (doc["baseline"], doc["optimised"]))
+            plot.animate_comparison(job["preset"], job["baseline"], job["final"], args.animate, notes=notes,
+                                    angle=doc["config"]["angle"])
+            bar.wrote(args.animate)
     if args.json:
         sys.stdout.write(json.dumps(_common.finite_json(job["json"]), indent=2, allow_nan=False) + "\n")
     elif not args.quiet:

@@ -44,8 +44,11 @@ def register(sub) -> None:
     p.add_argument("--figure", default=None, metavar="PNG", help="objective map (default: --out with .png)")
     p.add_argument("--resume", action="store_true", help="keep finished chunks of the same sweep under FILE.parts")
     p.add_argument("--top", type=int, default=5, metavar="K", help="best points to print (default 5)")
-    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                   help="progress bar on stderr (default: when stderr is a terminal)")
+    said = p.add_mutually_exclusive_group()
+    said.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                      help="progress on stderr: a bar on a terminal, else a heartbeat line every 15 s (the default); "
+                           "--no-progress is --quiet")
+    said.add_argument("--quiet", action="store_true", help="no progress bar or heartbeat on stderr")
     d = p.add_argument_group("several machines (jax.distributed)")
     d.add_argument("--coordinator", default=None, metavar="HOST:PORT", help="address of process 0")
     d.add_argument("--num-processes", type=int, default=None, metavar="P", help="number of processes")
@@ -93,9 +96,12 @@ def run(args) -> int:
         raise ValueError(f"--out {args.out!r} must end in .npz")
     _common.check_writable(out)
     _common.check_writable(args.figure, "--figure")
+    from diffgait import _progress
+
     t0 = time.perf_counter()
-    result = run_sweep(space, objective, out=out, max_memory=args.max_memory, chunk_size=args.chunk,
-                       resume=args.resume, progress=args.progress)
+    with _progress.Progress("sweep", unit="points", quiet=args.quiet or args.progress is False) as bar:
+        result = run_sweep(space, objective, out=out, max_memory=args.max_memory, chunk_size=args.chunk,
+                           resume=args.resume, progress=bar)
     dt = time.perf_counter() - t0
     if jax.process_index() != 0:
         print(f"process {jax.process_index()}: {len(result.computed)} chunk(s) written under {_parts_dir(out)}")
@@ -144,8 +150,7 @@ def run(args) -> int:
                   file=sys.stderr)
     fig = Path(args.figure) if args.figure else out.with_suffix(".png")
     sweep_map(result, fig)
-    wrote = [str(out)] + ([str(out.with_suffix(".csv"))] if n <= CSV_LIMIT else []) + [str(fig)]
-    print("wrote " + ", ".join(wrote))
+    _progress.wrote(out, out.with_suffix(".csv") if n <= CSV_LIMIT else None, fig)
     return 0
 
 
