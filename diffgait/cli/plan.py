@@ -9,6 +9,7 @@ import math
 import os
 import sys
 
+from diffgait import _progress
 from diffgait.cli import _common
 
 __all__ = ["register", "run"]
@@ -32,6 +33,7 @@ def register(sub) -> None:
     p.add_argument("--from", dest="start_plan", default=None, metavar="PLAN.toml",
                    help="start from this plan (one 'diffgait plan' wrote: the same robot, segments and transitions): "
                         "refine it, or go on with the one an interrupted run kept in DIR/plan.toml")
+    _progress.add_quiet_option(p)
     p.set_defaults(run=run)
 
 
@@ -60,9 +62,11 @@ def run(args) -> int:
 
     if args.out:
         os.makedirs(args.out, exist_ok=True)
-    res = planner.optimise(task, steps=args.steps, starts=args.starts, seed=args.seed, initial=initial,
-                           learning_rate=args.learning_rate,
-                           checkpoint=keep if args.out else None)
+    per_start, total = args.steps + 1, args.starts * (args.steps + 1)  # the points planner.optimise evaluates
+    with _progress.Progress("plan", quiet=args.quiet) as bar:  # then its verification by a multibody run
+        res = planner.optimise(task, steps=args.steps, starts=args.starts, seed=args.seed, initial=initial,
+                               learning_rate=args.learning_rate, checkpoint=keep if args.out else None,
+                               progress=lambda j, i, value: bar(j * per_start + i + 1, total, "optimising the plan"))
     L = float(task.preset.body_length)
     doc = {"task": str(args.task), "robot": task.preset.name,
            "frame": "the task's: +y to the left of +x, heading_deg counter-clockwise seen from above",
@@ -81,7 +85,9 @@ def run(args) -> int:
     except (ImportError, ValueError):
         pass
     if have_mujoco:
-        _, replay = planner.verify(task, res.plan, "mujoco")
+        with _progress.Progress("plan", quiet=args.quiet) as bar:
+            bar(0, None, "replaying the plan in MuJoCo")
+            _, replay = planner.verify(task, res.plan, "mujoco")
         doc["mujoco_waypoints"] = [m.as_json() for m in replay]
     written = []
     if args.out:
@@ -97,6 +103,7 @@ def run(args) -> int:
                          waypoints=[planner._to_run_frame(task, w.x, w.y) for w in task.waypoints])
         written = [plan_path, os.path.join(args.out, "table.csv"), os.path.join(args.out, "path.png")]
         doc["files"] = written
+        _progress.wrote(*written)
     if args.json:
         sys.stdout.write(json.dumps(_common.finite_json(doc), allow_nan=False) + "\n")
     else:
@@ -110,8 +117,6 @@ def run(args) -> int:
                          f"{w['time_s']:.2f} s")
         for i, w in enumerate(doc.get("mujoco_waypoints", []), 1):
             lines.append(f"  waypoint {i}, open-loop replay in MuJoCo: missed by {w['miss_mm']:.1f} mm")
-        if written:
-            lines.append(f"  wrote {', '.join(written)}")
         print("\n".join(lines))
     if res.unreachable:
         i = res.unreachable[0]
