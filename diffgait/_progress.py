@@ -101,8 +101,6 @@ class Progress:
       command: the command's name, the lines' prefix (``diffgait COMMAND: ...``).
       unit: what ``done`` and ``total`` count, plural ("steps", "points", "s simulated").
       quiet: say nothing (``--quiet``).
-      estimate: say how long is left, from the pace since the part's first report (the first
-        report includes the compilation); False where the counts are stages of unequal length.
       stream: where to write (default ``sys.stderr`` as it is at construction).
       clock: seconds, monotonic (default ``time.monotonic``; tests pass a fake one).
       interval: s between heartbeat lines (default ``HEARTBEAT_S`` as it is at construction).
@@ -110,9 +108,9 @@ class Progress:
         timing logic call ``tick`` themselves instead).
     """
 
-    def __init__(self, command: str, *, unit: str = "steps", quiet: bool = False, estimate: bool = True,
-                 stream=None, clock=None, interval: float | None = None, ticker: bool = True):
-        self.command, self.unit, self.estimate = command, unit, estimate
+    def __init__(self, command: str, *, unit: str = "steps", quiet: bool = False, stream=None, clock=None,
+                 interval: float | None = None, ticker: bool = True):
+        self.command, self.default_unit, self.unit, self.bound = command, unit, unit, False
         self.stream = sys.stderr if stream is None else stream
         self.clock = time.monotonic if clock is None else clock
         self.interval = float(HEARTBEAT_S if interval is None else interval)
@@ -137,9 +135,12 @@ class Progress:
             self._thread.start()
 
     # the callback the library layers call --------------------------------------------------
-    def __call__(self, done, total=None, what: str | None = None) -> None:
-        """Report ``done`` of ``total`` (None: not known) in the part ``what`` (a new ``what`` or
-        ``total`` starts a new part: the bar restarts, the pace is measured afresh)."""
+    def __call__(self, done, total=None, what: str | None = None, *, unit: str | None = None,
+                 bound: bool = False) -> None:
+        """Report ``done`` of ``total`` (None: not known, a stage) in the part ``what`` (a new
+        ``what``, or a count that goes back, starts a new part: the bar restarts, the pace is
+        measured afresh). ``unit``: the part's, if not the bar's; ``bound``: ``total`` is at most
+        what the part takes (a route's time; the time left is then "at most")."""
         if self.mode == "off":
             return
         with self._lock:
@@ -149,6 +150,7 @@ class Progress:
             if new_part or self._first is None:
                 self._first = (now, done)
             self.done, self.total, self.what = done, total, what
+            self.unit, self.bound = unit or self.default_unit, bound
             if self.mode == "bar":
                 self._draw(new_part)
             else:
@@ -223,12 +225,12 @@ class Progress:
         body.append(f"{human_time(now - self.t0)} elapsed")
         left = self.left(now)
         if left is not None:
-            body.append(f"about {human_time(max(left, 1.0))} left")
+            body.append(f"{'at most ' if self.bound else ''}about {human_time(max(left, 1.0))} left")
         return "".join(parts) + ": " + ", ".join(body)
 
     def left(self, now: float):
         """s left of the part, from its pace since its first report (None where not known)."""
-        if not self.estimate or self.total is None or self._first is None:
+        if self.total is None or self._first is None:
             return None
         t1, d1 = self._first
         if self.done >= self.total:
@@ -257,8 +259,10 @@ class Progress:
         elif new_part:
             self._bar.reset(total=self.total)
             self._bar.set_description(desc, refresh=False)
+            self._bar.unit = f" {self.unit}"
         elif self._bar.total != self.total:  # a bound raised as the run goes (a route's time)
             self._bar.total = self.total
+        self._bar.bar_format = "{desc} [{elapsed}]" if self.total is None and not self.done else None  # a stage
         step = self.done - self._bar.n
         if step:
             self._bar.update(step)

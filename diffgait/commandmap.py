@@ -400,7 +400,7 @@ def stable_turns(ev: Evaluated) -> bool:
 
 
 def command_map(preset, n_speeds: int = 5, n_turns: int = 5, *, table=None, frequencies=None,
-                evaluated: Evaluated | None = None, stable: bool = False) -> CommandMap:
+                evaluated: Evaluated | None = None, stable: bool = False, progress=None) -> CommandMap:
     """The command map of ``preset`` on an ``n_speeds`` x ``n_turns`` grid (module doc).
 
     ``table``: the candidates (default ``candidate_table(preset, frequencies)``); ``evaluated``:
@@ -409,7 +409,8 @@ def command_map(preset, n_speeds: int = 5, n_turns: int = 5, *, table=None, freq
     keeps only the gaits whose periodic state is stable (Floquet multiplier below 1), a map whose
     every cell holds the state it commands (module doc, "Stable maps"). ``ValueError`` for a grid
     size outside 1 to ``MAX_GRID``, a robot with no model to swim in, no candidate within the
-    limits, or ``stable`` on a serial robot (its model reports no multiplier)."""
+    limits, or ``stable`` on a serial robot (its model reports no multiplier). ``progress``: told as
+    each stage begins, ``progress(0, None, what)`` (``diffgait._progress``)."""
     from diffgait import chain
 
     n_speeds, n_turns = _check_count(n_speeds, "--speeds"), _check_count(n_turns, "--turn-rates")
@@ -421,7 +422,12 @@ def command_map(preset, n_speeds: int = 5, n_turns: int = 5, *, table=None, freq
     if evaluated is not None:
         ev = evaluated
     else:
-        ev = evaluate(preset, candidate_table(preset, frequencies) if table is None else table)
+        table = candidate_table(preset, frequencies) if table is None else table
+        if progress:
+            progress(0, None, f"{len(table)} candidate gaits swum in the {model} model")
+        ev = evaluate(preset, table)
+    if progress:
+        progress(0, None, "each command's least-power gait")
     kept = ev.kept
     if stable:
         unstable = int(np.sum(kept & ~(ev.multiplier < 1)))

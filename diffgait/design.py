@@ -305,9 +305,10 @@ def _gait_key(t) -> tuple:
 
 
 def suggest(preset, n: int, data: trials_mod.Trials | None = None, *, names=None, angle: str = "paper",
-            seed: int = 0, count: int = CANDIDATES) -> Suggestion:
+            seed: int = 0, count: int = CANDIDATES, progress=None) -> Suggestion:
     """The next ``n`` trials to run on ``preset`` (module doc); ``data``: the trials so far (None:
-    a first design, or the robot file's own ``[calibration]`` where it has one).
+    a first design, or the robot file's own ``[calibration]`` where it has one). ``progress``:
+    told as each stage begins, ``progress(0, None, what)`` (``diffgait._progress``).
 
     ``ValueError`` for ``n`` outside 1 to ``MAX_SUGGEST`` or above the playable candidates, a
     robot whose model ``calibrate`` does not fit, or trials that fail ``calibrate``'s checks."""
@@ -324,6 +325,8 @@ def suggest(preset, n: int, data: trials_mod.Trials | None = None, *, names=None
     cov, scatter, note, base = None, ASSUMED_SCATTER, "", preset
     if data is not None:
         checked = calibrate.check_trials(preset, data, model, angle)  # the trials' own rows named
+        if progress:
+            progress(0, None, f"fitting the {len(data.trials)} trials so far")
         try:
             result = calibrate.fit(preset, data, names=names, angle=angle, leave_one_out=False, bootstrap=0)
         except ValueError as e:
@@ -342,6 +345,8 @@ def suggest(preset, n: int, data: trials_mod.Trials | None = None, *, names=None
     scatter = max(scatter, 1e-6)
     theta = np.log([float(getattr(base, calibrate.FIELDS[k][0])) or calibrate.START_IF_ZERO[k] / calibrate.FIELDS[k][1]
                     for k in names])
+    if progress:
+        progress(0, None, f"{count} candidate gaits drawn and checked against the servos")
     pool = []
     tried = set() if data is None else {_gait_key(t) for t in data.trials}
     for t in candidates(preset, count, seed):
@@ -351,6 +356,8 @@ def suggest(preset, n: int, data: trials_mod.Trials | None = None, *, names=None
             pool.append((t, calibrate.gait_of(preset, t)))
         except ValueError:
             continue  # out of reach, or a wave the chain cannot hold
+    if progress:
+        progress(0, None, f"{len(pool)} candidate gaits swum in the {model} model")
     speed, jac, margin = _evaluate(preset, model, names, angle, [g for _, g in pool], theta, count)
     ok = (margin >= HEADROOM) & np.isfinite(speed) & (speed > 0) & np.all(np.isfinite(jac), axis=1)
     keep = np.flatnonzero(ok)

@@ -166,8 +166,8 @@ MIN_LEG = 1e-3
 """m: a waypoint this close to the point before it is refused."""
 MAX_SECONDS = 3600.0
 """s: the longest run (and the default time's bound)."""
-NEWS_S = 300.0
-"""s simulated between a run's progress calls (``follow_route``)."""
+NEWS_S = 20.0
+"""s simulated between a run's progress calls (``follow_route``): a bar's or heartbeat's news."""
 
 _ROUTE_KEYS = {"robot": "str", "lookahead_mm": "num", "waypoint": "list"}
 _WAYPOINT_KEYS = {"x_mm": "num", "y_mm": "num", "radius_mm": "num", "speed_m_s": "num"}
@@ -716,15 +716,18 @@ def _side_radius(rate, speed, side):
     return float(np.min(speed[turns] / (side * rate[turns]))) if turns.any() else 0.0
 
 
-def default_map(preset):
+def default_map(preset, progress=None):
     """The command map a route is followed with when none is given: ``MAP_GRID`` over
     ``MAP_FREQUENCIES`` frequency levels of the gait family (``commandmap``); on a fin robot
     whose stable gaits turn both ways (``commandmap.stable_turns``), those alone (a stable map,
     ``commandmap`` module doc: a cell with an unstable periodic state does not hold its command,
-    and knifefish8's drift into a spin that no cell undoes; module doc, "Engines")."""
+    and knifefish8's drift into a spin that no cell undoes; module doc, "Engines"). ``progress``:
+    told as it begins, ``progress(0, None, what)`` (``diffgait._progress``)."""
     from diffgait import commandmap
 
     table = commandmap.candidate_table(preset, frequencies=MAP_FREQUENCIES)
+    if progress:
+        progress(0, None, f"the command map: {len(table)} candidate gaits swum in the model")
     ev = commandmap.evaluate(preset, table)
     stable = commandmap._model(preset) == "fin" and commandmap.stable_turns(ev)
     return commandmap.command_map(preset, *MAP_GRID, evaluated=ev, stable=stable)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from diffgait import _progress
 from diffgait.cli import _common
 
 __all__ = ["register", "run", "add_animate_option", "check_distinct"]
@@ -56,5 +57,5 @@ def run(args) -> int:
     path = plot.animate_gait(preset, params, args.out, angle=args.angle, frames=args.frames, fps=args.fps)
     if args.still:
         plot.gait_still(preset, params, args.still, angle=args.angle)
-    print(f"wrote {path}" + (f", {args.still}" if args.still else ""))
+    _progress.wrote(path, args.still)
     return 0

@@ -13,6 +13,7 @@ import json
 import sys
 from pathlib import Path
 
+from diffgait import _progress
 from diffgait.cli import _common
 
 __all__ = ["register", "run"]
@@ -36,6 +37,7 @@ def register(sub) -> None:
     p.add_argument("--figure", default=None, metavar="FILE", help="also draw measured against predicted (png, svg, pdf)")
     p.add_argument("--angle", choices=("paper", "exact"), default="paper", help="ray angle form (as the gait commands)")
     p.add_argument("--json", action="store_true", help="print JSON instead of the table")
+    _progress.add_quiet_option(p)
     p.set_defaults(run=run)
 
 
@@ -75,16 +77,20 @@ def run(args) -> int:
     model = calibrate.model_of(preset)
     names = calibrate.parameters(model, args.params)
     data = trials.read(args.trials)
-    result = calibrate.fit(preset, data, names=names, angle=args.angle)
-    out = calibrate.calibrated(preset, result, data, source=Path(args.trials).name)
-    text = robots.dump(out)
-    robots.loads(text, f"--out {args.out}")  # what is written reads back (and its [calibration] matches)
-    doc = _report(preset, result, data, args)
-    if args.figure is not None:
-        _figure(result, data, args.figure)
+    with _progress.Progress("calibrate", quiet=args.quiet) as bar:
+        bar(0, None, f"fitting {', '.join(names)} to {len(data.trials)} trials")
+        result = calibrate.fit(preset, data, names=names, angle=args.angle)
+        out = calibrate.calibrated(preset, result, data, source=Path(args.trials).name)
+        text = robots.dump(out)
+        robots.loads(text, f"--out {args.out}")  # what is written reads back (and its [calibration] matches)
+        doc = _report(preset, result, data, args)
+        if args.figure is not None:
+            bar(0, None, f"drawing {args.figure}")
+            _figure(result, data, args.figure)
     from diffgait._io import atomic_write_text
 
     atomic_write_text(args.out, text)
+    _progress.wrote(args.out, args.figure)
     if args.json:
         sys.stdout.write(json.dumps(_common.finite_json(doc), allow_nan=False) + "\n")
         return 0
@@ -159,7 +165,6 @@ def _table(doc) -> str:
     for key, e in doc["leave_one_out_error"].items():
         unit = " rad/s" if e["unit"] == "rad/s" else " %"
         lines.append(f"leave-one-out error, {key}: median {e['median']:.3g}{unit}, worst {e['worst']:.3g}{unit}")
-    lines.append(f"wrote {doc['out']}")
     return "\n".join(lines) + "\n"
 
 

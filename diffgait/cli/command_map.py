@@ -13,6 +13,7 @@ import json
 import sys
 from pathlib import Path
 
+from diffgait import _progress
 from diffgait.cli import _common
 
 __all__ = ["register", "run"]
@@ -50,6 +51,7 @@ def register(sub) -> None:
     p.add_argument("--query", default=None, metavar="SPEED_M_S,TURN_RAD_S",
                    help="also say which cell and gait a command picks (clamped to the map, said so)")
     p.add_argument("--json", action="store_true", help="print the map's JSON document on stdout")
+    _progress.add_quiet_option(p)
     p.set_defaults(run=run)
 
 
@@ -87,12 +89,14 @@ def run(args) -> int:
     from diffgait import commandmap
 
     preset = _common.robot_of(args)
-    cmap = commandmap.command_map(preset, args.speeds, args.turn_rates, frequencies=args.frequencies,
-                                  stable=args.stable)
-    tau = commandmap.blend_time(cmap) if args.blend_s is None else args.blend_s
-    doc = commandmap.to_json(cmap, tau_s=tau)
-    text = (json.dumps(doc, allow_nan=False, indent=1) + "\n" if suffix == ".json"
-            else commandmap.to_c_header(cmap, tau_s=tau))
+    with _progress.Progress("command-map", quiet=args.quiet) as bar:
+        cmap = commandmap.command_map(preset, args.speeds, args.turn_rates, frequencies=args.frequencies,
+                                      stable=args.stable, progress=bar)
+        bar(0, None, "the blends between cells")
+        tau = commandmap.blend_time(cmap) if args.blend_s is None else args.blend_s
+        doc = commandmap.to_json(cmap, tau_s=tau)
+        text = (json.dumps(doc, allow_nan=False, indent=1) + "\n" if suffix == ".json"
+                else commandmap.to_c_header(cmap, tau_s=tau))
     from diffgait._io import atomic_write_text
 
     atomic_write_text(args.out, text)
@@ -103,7 +107,8 @@ def run(args) -> int:
           f"{cmap.speeds[0]:.4g} to {cmap.speeds[-1]:.4g} m/s, heading rates {cmap.heading_rates[0]:.4g} to "
           f"{cmap.heading_rates[-1]:.4g} rad/s; {cmap.kept} of {cmap.candidates} candidate gaits within the servo "
           f"limits; blends (tau {tau:g} s) peak at {doc['blend']['peak_joint_speed_deg_s']:.4g} deg/s of the "
-          f"servos' {doc['blend']['speed_limit_deg_s']:.4g}; wrote {args.out}", file=sys.stderr)
+          f"servos' {doc['blend']['speed_limit_deg_s']:.4g}", file=sys.stderr)
+    _progress.wrote(args.out)
     blend = doc["blend"]
     if not blend["within_speed_limit"]:
         print(f"diffgait: warning: a blend from cell {tuple(blend['from_cell'])} to {tuple(blend['to_cell'])} with "

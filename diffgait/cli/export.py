@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 
+from diffgait import _progress
 from diffgait.cli import _common
 
 __all__ = ["register", "run"]
@@ -52,6 +53,7 @@ def run(args) -> int:
     if preset.chain is not None:  # as in ``diffgait gait`` JSON
         meta.update(angles_are="relative", chain_joints=list(preset.chain.joint_names))
     _common.emit(export.render(table, fmt, meta), args.out)
+    _progress.wrote(args.out)
     return 0
 
 

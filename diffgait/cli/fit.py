@@ -11,6 +11,7 @@ import math
 import sys
 from pathlib import Path
 
+from diffgait import _progress
 from diffgait.cli import _common
 from diffgait.cli.animate import add_animate_option
 
@@ -70,14 +71,13 @@ def register(sub) -> None:
                    help="write fit.json, fit.png (and gait_<preset>.csv) here")
     p.add_argument("--json", action="store_true", help="print the JSON report on stdout")
     add_animate_option(p, "the recorded against the fitted midlines")
+    _progress.add_quiet_option(p)
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Execute ``diffgait fit`` (errors are ``ValueError``: one line, exit 2, via ``cli.main``)."""
-    from diffgait import data, fit, bodyframe, robots
-    from diffgait import _io
-    from diffgait._io import atomic_write_text
+    from diffgait import robots
 
     for name, v, lo, hi in (("--points", args.points, 3, MAX_POINTS), ("--harmonics", args.harmonics, 1, MAX_HARMONICS),
                             ("--phase-degree", args.phase_degree, 1, 8), ("--envelope-degree", args.envelope_degree, 0, 8)):
@@ -96,19 +96,33 @@ def run(args: argparse.Namespace) -> int:
 
         plot.check_animation_path(args.animate)
         _common.check_writable(args.animate, "--animate")
+    with _progress.Progress("fit", quiet=args.quiet) as bar:
+        return _fitted(args, preset, bar)
+
+
+def _fitted(args, preset, bar) -> int:
+    """The fit, its report and files, ``bar`` told as each stage begins (``diffgait._progress``)."""
+    from diffgait import _io, bodyframe, data, fit
+    from diffgait._io import atomic_write_text
+
+    bar(0, None, f"reading {args.file}")
     seg = None if args.segment_length is None else args.segment_length * 1e-3
     rec = data.load(args.file, args.format, fps=args.fps, keypoints=args.keypoints, min_score=args.min_score,
                     unit=args.unit, segment_length=seg, degrees=args.degrees, relative=args.relative)
     mid = bodyframe.preprocess(rec, mm_per_unit=args.scale, frames=bodyframe.parse_frames(args.frames),
                           max_gap=args.fill_gaps, n_points=args.points)
+    bar(0, None, f"fitting the wave to {mid.t.size} frames")
     res = fit.fit_midlines(mid, harmonics=args.harmonics, phase_degree=args.phase_degree,
                            envelope_degree=args.envelope_degree)
+    if args.jackknife:
+        bar(0, None, "the jackknife's refits (one cycle left out each)")
     rep = fit.fit_report(res, jackknife=fit.cycle_jackknife(res) if args.jackknife else None)
     attribution = data.attribution_for(args.file)
     if attribution:
         rep["attribution"] = attribution
     gait_text = None
     if preset is not None:
+        bar(0, None, f"the wave onto {preset.name}")
         pg = fit.to_preset(res, preset, angle=args.angle, rate=args.rate, cycles=args.cycles)
         gp = pg.params
         if preset.kind == "parallel":
@@ -131,6 +145,7 @@ def run(args: argparse.Namespace) -> int:
         gait_text = _io.angle_table_csv(pg.t, joint_names, pg.angles)
     text = json.dumps(_common.finite_json(rep), indent=1, allow_nan=False) + "\n"
     if args.out:
+        bar(0, None, f"writing {args.out}")
         out = Path(args.out)
         atomic_write_text(out / "fit.json", text)
         from diffgait import plot
@@ -138,8 +153,14 @@ def run(args: argparse.Namespace) -> int:
         plot.fit_figure(res, out / "fit.png", title=Path(args.file).name, caption=attribution or "")
         if gait_text is not None:
             atomic_write_text(out / f"gait_{preset.name}.csv", gait_text)
+        bar.wrote(out / "fit.json", out / "fit.png", None if gait_text is None else out / f"gait_{preset.name}.csv")
     if args.animate:
+        from diffgait import plot
+
+        bar(0, None, f"drawing {args.animate}")
         plot.animate_fit(res, args.animate, title=Path(args.file).name + ":", caption=attribution or "")
+        bar.wrote(args.animate)
+    bar.close()
     if args.json:
         sys.stdout.write(text)
     else:
@@ -168,7 +189,5 @@ def _summary(rep, out) -> None:
         tp = rep["to_preset"]
         rows.append(("to preset", f"{tp['preset']}: {tp['frequency_hz']:.4g} Hz, lambda {tp['wavelength_mm']:.4g} mm, "
                                   f"amplitude x{tp['amplitude_factor']:.3g}"))
-    if out:
-        rows.append(("written", str(out)))
     w = max(len(r[0]) for r in rows)
     sys.stdout.write("".join(f"{k:<{w}}  {v}\n" for k, v in rows))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+from diffgait import _progress
 from diffgait.cli import _common
 from diffgait.cli.animate import add_animate_option
 
@@ -59,4 +60,5 @@ def run(args) -> int:
     _common.emit(text, args.out)
     if args.animate:
         plot.animate_gait(preset, params, args.animate, angle=args.angle)
+    _progress.wrote(args.out, args.animate)
     return 0

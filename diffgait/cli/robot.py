@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import sys
 
+from diffgait import _progress
 from diffgait.cli import _common
 
 __all__ = ["register", "run", "derived"]
@@ -67,6 +68,7 @@ def run(args) -> int:
 
             text = json.dumps(tomllib.loads(text), indent=1, allow_nan=False) + "\n"
         _common.emit(text, args.out)
+        _progress.wrote(args.out)
         return 0
     doc = derived(preset)
     if args.json:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import sys
 
+from diffgait import _progress
 from diffgait.cli import _common
 from diffgait.cli.animate import add_animate_option, check_distinct
 
@@ -68,6 +69,7 @@ def run(args) -> int:
         plot.schedule_figure(table, plan, args.figure)
     if args.animate:
         plot.animate_table(preset, table.time_s, table.angles, args.animate, title=f"{preset.name}: {args.plan}")
+    _progress.wrote(args.out, args.figure, args.animate)
     peak = np.degrees(np.max(np.abs(table.angles)))
     vpeak = np.degrees(np.max(np.abs(table.speeds)))
     print(f"{plan.duration:g} s in {len(plan.segments)} segment(s), {table.time_s.size} samples at {plan.rate:g} Hz; "

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import sys
 
+from diffgait import _progress
 from diffgait.cli import _common
 from diffgait.cli.animate import add_animate_option, check_distinct
 
@@ -57,22 +58,28 @@ def register(sub) -> None:
                    help="with --schedule: draw the path, the body's outline each beat; with --follow: the route, "
                         "the path and the waypoints' radii")
     add_animate_option(p, "the robot swimming (multibody engine: its path and recoil)")
+    _progress.add_quiet_option(p)
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
+    with _progress.Progress("simulate", quiet=args.quiet) as bar:
+        return _run(args, bar)
+
+
+def _run(args, bar) -> int:
     import numpy as np
 
     from diffgait import multibody
 
     if args.trials is not None or args.out is not None:
-        return _rehearse(args)
+        return _rehearse(args, bar)
     if args.follow is not None:
-        return _follow(args)
+        return _follow(args, bar)
     if args.map is not None:
         raise _common.UsageError("--map is the command map a route is followed with: give --follow ROUTE.toml too")
     if args.schedule is not None:
-        return _schedule(args)
+        return _schedule(args, bar)
     if args.figure is not None:
         raise _common.UsageError("--figure draws a schedule's path (or a route's): give --schedule PLAN.toml or "
                                  "--follow ROUTE.toml too")
@@ -95,13 +102,14 @@ def run(args) -> int:
         mujoco_sim.check_size(float(params.frequency), args.seconds, len(preset.chain.link_lengths))
     _common.check_gait(preset, params, args.angle)
     if fin:
-        return _fin(args, preset, params) if args.engine == "multibody" else _fin_mujoco(args, preset, params)
+        return _fin(args, preset, params, bar) if args.engine == "multibody" else _fin_mujoco(args, preset, params, bar)
     body = multibody.preset_body(preset)
     harmonics = multibody.gait_harmonics(preset, params, args.angle)
     meta = _common.params_json(preset, params, args)
     if args.engine == "multibody":
         if args.mjcf:
             raise _common.UsageError("--mjcf writes the MuJoCo model: give --engine mujoco")
+        bar(0, None, "the periodic swimming (multibody)")
         res = multibody.swim(body, harmonics, params.frequency, wavelength=params.wavelength,
                              fluid=multibody.preset_fluid(preset))  # the robot file's water (calibrated or not)
         doc = {"engine": "multibody", "speed_m_s": float(res.speed), "heading_rate_rad_s": float(res.heading_rate),
@@ -113,8 +121,10 @@ def run(args) -> int:
     else:
         from diffgait import mujoco_sim
 
+        bar(0, None, "swimming in MuJoCo")
         res = mujoco_sim.simulate(body, harmonics, float(params.frequency), seconds=args.seconds, strict=args.strict,
                                   mjcf_out=args.mjcf, torque_limit=preset.torque_limit)
+        bar.wrote(args.mjcf)
         doc = {"engine": "mujoco", "speed_m_s": res.speed, "heading_rate_rad_s": res.heading_rate,
                "joint_torque_peak_n_m": np.asarray(res.torque_peak).tolist(),
                "joint_torque_rms_n_m": np.asarray(res.torque_rms).tolist(), "power_w": res.power,
@@ -126,11 +136,14 @@ def run(args) -> int:
                "converged": bool(res.converged), "seconds": res.seconds, "timestep_s": res.timestep,
                "mjcf": args.mjcf, "warnings": list(res.warnings), "params": meta}
     for w in doc["warnings"]:
-        print(f"diffgait: warning: {w}", file=sys.stderr)
+        bar.say(f"diffgait: warning: {w}", always=True)
     if args.animate:
+        bar(0, None, f"drawing {args.animate}")
         tr = multibody.trajectory(body, harmonics, params.frequency, cycles=3,
                                   initial=multibody.periodic_state(body, harmonics, params.frequency))
         plot.animate_swim(preset, tr, args.animate, title=f"{preset.name} swimming (multibody)")
+        bar.wrote(args.animate)
+    bar.close()
     if args.json:
         sys.stdout.write(json.dumps(_common.finite_json(doc), allow_nan=False) + "\n")
         return 0
@@ -149,7 +162,7 @@ def run(args) -> int:
     return 0
 
 
-def _schedule(args) -> int:
+def _schedule(args, bar) -> int:
     """``simulate --schedule PLAN``: the plan swum from rest (``diffgait.transient``)."""
     import math
 
@@ -181,6 +194,7 @@ def _schedule(args) -> int:
         from diffgait import mujoco_sim
 
         mujoco_sim.check_available()
+    bar(0, None, f"swimming {args.schedule} from rest ({args.engine})")
     run = transient.run(plan, args.engine, angle=args.angle)
     names = [s.name for s in plan.segments]
     beat = max(1, run.times.size // 400)  # at most about 400 samples of the path
@@ -197,11 +211,15 @@ def _schedule(args) -> int:
         from diffgait import plot
 
         plot.path_figure(run, plan, args.figure, title=f"{plan.preset.name}: {args.schedule}")
+        bar.wrote(args.figure)
     if args.animate:
         from diffgait import plot
 
+        bar(0, None, f"drawing {args.animate}")
         plot.animate_swim(plan.preset, run, args.animate, title=f"{plan.preset.name} playing {args.schedule} "
                                                                  f"({run.engine}; x toward the start's heading)")
+        bar.wrote(args.animate)
+    bar.close()
     if args.json:
         sys.stdout.write(json.dumps(_common.finite_json(doc), allow_nan=False) + "\n")
         return 0
@@ -214,14 +232,11 @@ def _schedule(args) -> int:
     lines.append(f"swum {1e3 * run.distance:.0f} mm ({1e3 * run.displacement:.0f} mm from the start); final heading "
                  f"{math.degrees(run.final.heading):.1f} deg ({'left' if run.final.heading > 0 else 'right'} of the "
                  "start's)" + ("" if np.isfinite(run.distance) else ""))
-    for flag, value in (("figure", args.figure), ("animation", args.animate)):
-        if value:
-            lines.append(f"wrote {value} ({flag})")
     sys.stdout.write("\n".join(lines) + "\n")
     return 0
 
 
-def _follow(args) -> int:
+def _follow(args, bar) -> int:
     """``simulate --follow ROUTE``: the route followed in closed loop (``diffgait.follow``)."""
     import math
     from pathlib import Path
@@ -262,16 +277,19 @@ def _follow(args) -> int:
     else:
         print(f"diffgait: building the command map of {preset.name} ({follow.MAP_GRID[0]} x {follow.MAP_GRID[1]}; "
               "--map MAP.json skips this)", file=sys.stderr)
-        cmap = follow.default_map(preset)
+        cmap = follow.default_map(preset, progress=bar)
         if cmap.note:
-            print(f"diffgait: note: {cmap.note}", file=sys.stderr)
+            bar.say(f"diffgait: note: {cmap.note}", always=True)
     W = len(route.waypoints)
 
-    def progress(k, t, seconds, passed):
-        what = f"waypoint {k + 1} of {W} passed by" if passed else f"heading for waypoint {k + 1} of {W} at"
-        print(f"diffgait: {what} {t:.4g} s simulated (at most {seconds:.4g} s)", file=sys.stderr)
+    def progress(k, t, seconds, passed):  # news of each waypoint passed; the bar or heartbeat between
+        if passed:
+            bar.say(f"diffgait: waypoint {k + 1} of {W} passed at {t:.4g} s simulated")
+        bar(t, seconds, f"following {args.follow} ({args.engine})", unit="s simulated", bound=True)
 
+    bar(0, None, f"the heading loop's yaw lag ({args.engine})")
     run = follow.follow_route(route, cmap, args.engine, seconds=args.seconds, progress=progress)
+    bar.close()
     if run.clamped:
         print(f"diffgait: warning: {run.clamped} beat(s) asked a command outside the map; the first: {run.message}",
               file=sys.stderr)
@@ -293,6 +311,7 @@ def _follow(args) -> int:
         from diffgait import plot
 
         plot.route_figure(run, args.figure, title=f"{preset.name} following {args.follow}")
+        bar.wrote(args.figure)
     if args.json:
         sys.stdout.write(json.dumps(_common.finite_json(doc), allow_nan=False) + "\n")
         return 0
@@ -306,13 +325,11 @@ def _follow(args) -> int:
                  f"{run.lead:.3g} s")
     lines.append(f"cross-track error {doc['cross_track_rms_mm']:.1f} mm RMS (body length {doc['body_length_mm']:.0f} mm)"
                  + (f"; {run.clamped} beat(s) clamped to the map" if run.clamped else ""))
-    if args.figure:
-        lines.append(f"wrote {args.figure} (figure)")
     sys.stdout.write("\n".join(lines) + "\n")
     return 0
 
 
-def _fin(args, preset, params) -> int:
+def _fin(args, preset, params, bar) -> int:
     """``simulate --engine multibody`` on a fin robot: its hull swimming free (``diffgait.finbody``)."""
     from diffgait import finbody
     from diffgait.cli import evaluate
@@ -320,7 +337,9 @@ def _fin(args, preset, params) -> int:
     given = [o for o, v in (("--mjcf", args.mjcf), ("--animate", args.animate), ("--seconds", args.seconds)) if v]
     if given:
         raise _common.UsageError(f"a fin robot's hull swims in diffgait's own model alone: it takes no {', '.join(given)}")
+    bar(0, None, "the hull's periodic swimming (multibody)")
     res = finbody.swim_gait(preset, params, angle=args.angle)
+    bar.close()
     doc = {"engine": "multibody", "body": "hull carrying the fin (diffgait.finbody)", **evaluate.fin_swim_doc(res),
            "warnings": evaluate.fin_swim_warnings(res), "params": _common.params_json(preset, params, args)}
     for w in doc["warnings"]:
@@ -340,7 +359,7 @@ def _fin(args, preset, params) -> int:
     return 0
 
 
-def _fin_mujoco(args, preset, params) -> int:
+def _fin_mujoco(args, preset, params, bar) -> int:
     """``simulate --engine mujoco`` on a fin robot: the hull and its fin's plates in MuJoCo
     (``diffgait.mujoco_fin``)."""
     import math
@@ -352,8 +371,11 @@ def _fin_mujoco(args, preset, params) -> int:
     if args.animate:
         raise _common.UsageError("--animate draws the multibody model's swimming: give --engine multibody")
     mujoco_sim.check_available()
+    bar(0, None, "swimming in MuJoCo (the hull and its fin's plates)")
     res = mujoco_fin.simulate(preset, params, seconds=args.seconds, angle=args.angle, strict=args.strict,
                               mjcf_out=args.mjcf, torque_limit=preset.torque_limit)
+    bar.close()
+    bar.wrote(args.mjcf)
     doc = {"engine": "mujoco", "body": "hull carrying the fin's plates (diffgait.mujoco_fin)",
            "speed_m_s": res.speed, "heading_rate_rad_s": res.heading_rate, "sway_m_s": res.sway,
            "yaw_recoil_deg": math.degrees(res.yaw_recoil), "power_w": res.power,
@@ -372,8 +394,6 @@ def _fin_mujoco(args, preset, params) -> int:
             ("servo tracking", f"{max(doc['tracking_rms_deg']):.2f} deg RMS at worst"),
             ("simulated", f"{doc['seconds']:.3g} s at {1e3 * doc['timestep_s']:.3g} ms steps"
              + ("" if doc["converged"] else " (not settled)"))]
-    if args.mjcf:
-        rows.append(("model", f"wrote {args.mjcf}"))
     width = max(len(k) for k, _ in rows)
     sys.stdout.write("".join(f"{k:<{width}}  {v}\n" for k, v in rows))
     return 0
@@ -384,7 +404,7 @@ _GAIT_OPTIONS = (("--m", "m"), ("--harmonics", "harmonics"), ("--frequency", "fr
                  ("--envelope-scale", "envelope_scale"), ("--bias-deg", "bias_deg"))
 
 
-def _rehearse(args) -> int:
+def _rehearse(args, bar) -> int:
     """``simulate --trials PLAN --out TRIALS``: every row of the plan swum in MuJoCo."""
     from pathlib import Path
 
@@ -420,12 +440,14 @@ def _rehearse(args) -> int:
     def settled(r):
         return r.converged if serial else r.settled
 
-    def progress(i, r):
-        print(f"diffgait: {labels[i]} ({i + 1}/{len(labels)}): {r.speed:.4g} m/s, {r.heading_rate:.3g} rad/s, "
-              f"{r.power:.3g} W, {r.seconds:.3g} s simulated" + ("" if settled(r) else " (not settled)"),
-              file=sys.stderr)
+    def progress(i, r):  # each trial's news, then the bar or heartbeat
+        bar.say(f"diffgait: {labels[i]} ({i + 1}/{len(labels)}): {r.speed:.4g} m/s, {r.heading_rate:.3g} rad/s, "
+                f"{r.power:.3g} W, {r.seconds:.3g} s simulated" + ("" if settled(r) else " (not settled)"))
         for w in r.warnings:
-            print(f"diffgait: warning: {labels[i]}: {w}", file=sys.stderr)
+            bar.say(f"diffgait: warning: {labels[i]}: {w}", always=True)
+        bar(i + 1, len(labels), f"the trials of {args.trials} swum in MuJoCo", unit="trials")
+
+    bar(0, len(labels), f"the trials of {args.trials} swum in MuJoCo", unit="trials")
 
     if serial:
         runs = [(multibody.gait_harmonics(preset, g, args.angle), float(g.frequency)) for g in gaits]
@@ -436,6 +458,7 @@ def _rehearse(args) -> int:
 
         results = mujoco_fin.run_trials(preset, gaits, seconds=args.seconds, angle=args.angle, strict=args.strict,
                                         torque_limit=preset.torque_limit, progress=progress)
+    bar.close()
     text, warnings = design.measured_csv(plan, [(r.speed, r.heading_rate, r.power) for r in results],
                                          f"--out {args.out}")
     for w in warnings:
@@ -443,6 +466,7 @@ def _rehearse(args) -> int:
     from diffgait._io import atomic_write_text
 
     atomic_write_text(args.out, text)
+    _progress.wrote(args.out)
     rows = [{"trial": lab, "speed_m_s": r.speed, "heading_rate_rad_s": r.heading_rate, "power_w": r.power,
              "power_kind": "mechanical", "converged": bool(settled(r)), "seconds": r.seconds,
              "warnings": list(r.warnings)} for lab, r in zip(labels, results)]
@@ -455,6 +479,6 @@ def _rehearse(args) -> int:
     lines = [f"{'trial':<{width}}  {'speed m/s':>10}  {'heading rad/s':>13}  {'power W':>9}  simulated"]
     lines += [f"{r['trial']:<{width}}  {r['speed_m_s']:>10.4g}  {r['heading_rate_rad_s']:>13.3g}  "
               f"{r['power_w']:>9.3g}  {r['seconds']:.3g} s" + ("" if r["converged"] else " (not settled)") for r in rows]
-    lines.append(f"wrote {args.out} ({len(rows)} trials, MuJoCo as the robot): diffgait calibrate --trials {args.out}")
+    lines.append(f"{len(rows)} trials, MuJoCo as the robot; next: diffgait calibrate --trials {args.out}")
     sys.stdout.write("\n".join(lines) + "\n")
     return 0

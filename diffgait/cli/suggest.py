@@ -13,6 +13,7 @@ import json
 import sys
 from pathlib import Path
 
+from diffgait import _progress
 from diffgait.cli import _common
 
 __all__ = ["register", "run"]
@@ -40,6 +41,7 @@ def register(sub) -> None:
     p.add_argument("--out", default=None, metavar="PLAN.csv", help="write the plan here instead of stdout")
     p.add_argument("--angle", choices=("paper", "exact"), default="paper", help="ray angle form (as the gait commands)")
     p.add_argument("--json", action="store_true", help="print a JSON document instead of the plan")
+    _progress.add_quiet_option(p)
     p.set_defaults(run=run)
 
 
@@ -65,7 +67,8 @@ def run(args) -> int:
     preset = _common.robot_of(args)
     calibrate.parameters(calibrate.model_of(preset), args.params)  # checked before the trials are read
     data = trials.read(args.trials) if args.trials is not None else None
-    s = design.suggest(preset, n, data, names=args.params, angle=args.angle, seed=args.seed)
+    with _progress.Progress("suggest", quiet=args.quiet) as bar:
+        s = design.suggest(preset, n, data, names=args.params, angle=args.angle, seed=args.seed, progress=bar)
     opt = s.optimum
     gait = (f"{opt.frequency:g} Hz, {opt.wavelength * 1e3:g} mm, m {opt.m:g}, envelope x{opt.envelope_scale:g}")
 
@@ -87,7 +90,8 @@ def run(args) -> int:
         atomic_write_text(args.out, text)
     if s.note:
         print(f"diffgait: warning: {s.note}", file=sys.stderr)
-    print(f"diffgait: {summary}" + (f"; wrote {args.out}" if args.out else ""), file=sys.stderr)
+    print(f"diffgait: {summary}", file=sys.stderr)
+    _progress.wrote(args.out)
     if args.json:
         doc = {"robot": preset.name, "criterion": s.criterion, "coefficients": list(s.names),
                "criterion_why": "the variance of the predicted speed at the model's optimum (c-optimal): the figure "
