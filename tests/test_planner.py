@@ -135,7 +135,9 @@ def test_a_waypoint_out_of_reach_says_so_and_still_writes(tmp_path, capsys):
                                         'x_mm = 0\ny_mm = 3000\n')
     rc = main(["plan", str(tmp_path / "task.toml"), "--steps", "0", "--starts", "1", "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err.strip().splitlines()
-    assert rc == 1 and len(err) == 1
+    wrote = [line for line in err if line.startswith("diffgait: wrote ")]  # the files named first (stderr)
+    err = [line for line in err if line not in wrote]
+    assert rc == 1 and len(err) == 1 and len(wrote) == 1 and str(tmp_path / "o" / "plan.toml") in wrote[0]
     assert "waypoint 1 (0, 3000) mm is out of reach" in err[0] and "closest approach" in err[0]
     assert "written" in err[0] and (tmp_path / "o" / "plan.toml").exists()
 
