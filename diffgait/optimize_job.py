@@ -728,6 +728,8 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
                                # the settings and the robot fix the problem (a fit target's file may change)
                                cache_key=None if config.fit_target is not None
                                else json.dumps(fingerprint, sort_keys=True, default=str))
+    if progress:  # what follows the loop (its programs compiled on a first run): the gait rounded and checked
+        progress(0, None, "the optimum rounded to the servos and checked")
     soft_value = float(problem.objective(result.params))
     if result.steps == 0:  # nothing was optimised: the result is the baseline itself, unchanged
         final, value, soft_value = baseline, base_value, base_value
