@@ -94,7 +94,7 @@ def call(name: str, fn, args: tuple, *, static: str):
                 return fn(*args)
             try:
                 folder.mkdir(parents=True, exist_ok=True)
-                atomic_write_bytes(path, pickle.dumps(blob))
+                atomic_write_bytes(path, pickle.dumps(blob), record=False)
             except OSError:
                 pass  # a read-only cache: this process still uses the program it traced
             _loaded[key] = (exported, blob["out_tree"])

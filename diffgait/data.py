@@ -651,6 +651,9 @@ def load(path, format="auto", *, fps=None, keypoints=None, min_score=0.3, unit="
         format = bundled.format if format == "auto" else format
     if not path.exists():
         raise ValueError(f"{path.name}: no such file ({path}); bundled recordings: {', '.join(datasets.names())}")
+    from diffgait import _bounds, _io
+
+    _io.check_input(path, "recording", limit=_bounds.MAX_RECORDING_BYTES, kind="recording (CSV, H5, .npy or .npz)")
     fmt = _sniff(path) if format == "auto" else format
     if fmt == "midline-csv":
         return load_midline_csv(path, fps)

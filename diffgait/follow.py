@@ -115,8 +115,10 @@ in place of a name, returning a fresh object that swims a beat as the module's e
 
 Reported (``Followed``): per waypoint ``reached_s`` (None when never within its radius) and
 ``miss`` (closest approach, m), both counted from the time its leg began (a route may end at its
-start, or pass a later waypoint early), ``cross_track_rms`` (m; the RMS distance of the beat-end
-positions from the route's polyline), the path at every step and the beats' commands.
+start, or pass a later waypoint early; a waypoint whose leg the time ran out before: its closest
+approach over the whole run, so a miss is always a number), ``cross_track_rms`` (m; the RMS
+distance of the beat-end positions from the route's polyline), the path at every step and the
+beats' commands.
 """
 
 from __future__ import annotations
@@ -127,6 +129,8 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
+
+from diffgait import _bounds
 
 __all__ = ["ENGINES", "STEPS_PER_BEAT", "MAP_GRID", "MAP_FREQUENCIES", "LOOKAHEAD_L", "RADIUS_L", "KP", "KI", "LEAD",
            "ADAPT", "MAX_SECONDS", "NEWS_S", "mirror_map", "Waypoint", "Route", "Gains",
@@ -218,9 +222,11 @@ def route_from_dict(doc: dict, where: str = "route", base: Path | None = None, *
     if len(raw) < 1:
         raise ValueError(f"{where}: a route with one point (the start, the origin, alone): give at least one "
                          "[[waypoint]] with x_mm and y_mm")
+    if len(raw) > _bounds.MAX_WAYPOINTS:
+        raise ValueError(f"{where}: {len(raw)} waypoints; at most {_bounds.MAX_WAYPOINTS} (as a task's)")
     lookahead = None
     if "lookahead_mm" in doc:
-        lookahead = float(doc["lookahead_mm"]) * 1e-3
+        lookahead = float(_bounds.check_coordinate(doc["lookahead_mm"], f"{where}: lookahead_mm")) * 1e-3
         if not lookahead > 0:
             raise ValueError(f"{where}: lookahead_mm = {doc['lookahead_mm']!r} must be > 0")
     points, prev = [], (0.0, 0.0)
@@ -235,6 +241,9 @@ def route_from_dict(doc: dict, where: str = "route", base: Path | None = None, *
         for key in ("x_mm", "y_mm"):
             if key not in w:
                 raise ValueError(f"{where}: waypoint {i}: {key} is missing")
+        for key in ("x_mm", "y_mm", "radius_mm"):
+            if key in w:
+                _bounds.check_coordinate(w[key], f"{where}: waypoint {i}: {key}")
         x, y = 1e-3 * float(w["x_mm"]), 1e-3 * float(w["y_mm"])
         if math.hypot(x - prev[0], y - prev[1]) < MIN_LEG:
             raise ValueError(f"{where}: waypoint {i} ({w['x_mm']:g}, {w['y_mm']:g}) mm is within {1e3 * MIN_LEG:g} mm "
@@ -246,8 +255,9 @@ def route_from_dict(doc: dict, where: str = "route", base: Path | None = None, *
                 raise ValueError(f"{where}: waypoint {i}: radius_mm = {w['radius_mm']!r} must be > 0")
         if "speed_m_s" in w:
             speed = float(w["speed_m_s"])
-            if not speed > 0:
-                raise ValueError(f"{where}: waypoint {i}: speed_m_s = {w['speed_m_s']!r} must be > 0 (forward)")
+            if not 0 < speed <= robots.MAX_SPEED:
+                raise ValueError(f"{where}: waypoint {i}: speed_m_s = {w['speed_m_s']!r} must be > 0 (forward) and "
+                                 f"at most {robots.MAX_SPEED:g}")
         points.append(Waypoint(x, y, radius, speed))
         prev = (x, y)
     if preset is None:
@@ -674,7 +684,8 @@ class Followed:
     ``points`` (W + 1, 2) m: the start and the waypoints;
     ``radii`` (W,) m; ``reached`` (W,) s (nan: never within the radius); ``miss`` (W,) m, the
     closest approach (both from the time the waypoint's leg began: a route may pass a later
-    waypoint, or end at its start; nan: the run ended before its leg); ``cross_track_rms`` m; the
+    waypoint, or end at its start; a leg the run ended before: over the whole run, always a number);
+    ``cross_track_rms`` m; the
     path at every step: ``times`` (S,) s, ``x``, ``y`` m, ``heading`` rad (user frame); per beat:
     ``beat_times`` (B + 1,) s, ``beat_xy`` (B + 1, 2) m, ``beat_heading`` (B + 1,) rad (the
     beat-mean heading), ``commands`` (B, 2) (m/s, rad/s, as asked), ``cells`` (B, 2); ``clamped``
@@ -947,7 +958,8 @@ def follow_route(route: Route, cmap, engine="multibody", *, seconds: float | Non
     T, XY, H = np.concatenate(times), np.concatenate(coms), np.concatenate(heads)
     dist = np.hypot(XY[:, None, 0] - points[None, 1:, 0], XY[:, None, 1] - points[None, 1:, 1])  # (S, W)
     dist = np.where(T[:, None] >= active[None, :], dist, np.inf)  # from the time its leg began
-    miss = np.where(np.isfinite(active), dist.min(axis=0), np.nan)
+    whole = np.hypot(XY[:, None, 0] - points[None, 1:, 0], XY[:, None, 1] - points[None, 1:, 1]).min(axis=0)
+    miss = np.where(np.isfinite(active), dist.min(axis=0), whole)  # a leg never begun: over the whole run
     reached = np.array([T[np.argmax(dist[:, w] <= radii[w])] if np.any(dist[:, w] <= radii[w]) else np.nan
                         for w in range(W)])
     bxy = np.array(beat_xy)

@@ -61,10 +61,6 @@ import io
 import json
 import math
 import os
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
 from pathlib import Path
 
 import jax
@@ -250,11 +246,7 @@ def _type_of(field: dataclasses.Field):
 def load_config(path) -> JobConfig:
     """Read a TOML job file (module doc); ``ValueError`` naming any unknown key or wrong type."""
     path = Path(path)
-    try:
-        with open(path, "rb") as f:
-            doc = tomllib.load(f)
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"config {path}: not valid TOML ({e})") from None
+    doc, _ = _io.read_toml(path, "config")
     fields = {f.name: f for f in dataclasses.fields(JobConfig)}
     values = {}
     for key, value in doc.items():
@@ -301,13 +293,11 @@ def resolved_harmonics(config: JobConfig) -> int:
 
 def _load_target(path: str, n_columns: int):
     """(times s, angles rad) of a gait table file (JSON or CSV as ``diffgait gait`` writes)."""
+    from diffgait import _bounds
+
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as e:
-        raise ValueError(f"fit target {path}: {e.strerror}") from None
-    except UnicodeDecodeError:
-        raise ValueError(f"fit target {path} is not a text file (a gait JSON or CSV from 'diffgait gait')") from None
+    text = _io.read_input_text(p, "fit target", limit=_bounds.MAX_DATA_BYTES,
+                               kind="gait table (a gait JSON or CSV from 'diffgait gait')")
     try:
         if p.suffix.lower() == ".json":
             doc = json.loads(text)

@@ -90,7 +90,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from diffgait import robots, schedule
+from diffgait import _bounds, robots, schedule
 
 __all__ = ["Waypoint", "Task", "Space", "RawPlan", "Miss", "Result", "load_task", "task_from_dict", "space_for",
            "physical", "series", "joint_table", "loss", "optimise", "to_plan", "verify", "plan_toml",
@@ -104,7 +104,7 @@ REACH = 0.1  # a waypoint missed by more than this many body lengths is out of r
 MARGIN = 0.97
 PENALTY = 1e3
 MAX_SEGMENTS = 8
-MAX_WAYPOINTS = 32
+MAX_WAYPOINTS = _bounds.MAX_WAYPOINTS  # a route's too (diffgait.follow)
 _SAMPLES = 64  # per period, as schedule.segment_series
 _ASSUMED_SPEED = 0.25  # body lengths per second, for the default max_segment_s
 
@@ -153,6 +153,10 @@ def _table(doc, keys, where):
             raise ValueError(f"{where}: unknown key {key!r}; known keys: {', '.join(keys)}")
         if not _ok("num", value):
             raise ValueError(f"{where}: {key} = {value!r} must be a finite number")
+        if key in ("x_mm", "y_mm"):
+            _bounds.check_coordinate(value, f"{where}: {key}")
+        if key == "heading_deg" and not abs(value) <= 360:
+            raise ValueError(f"{where}: heading_deg = {value:g} must lie in [-360, 360] deg")
 
 
 def task_from_dict(doc: dict, where: str = "task", base: Path | None = None) -> Task:
@@ -212,6 +216,10 @@ def task_from_dict(doc: dict, where: str = "task", base: Path | None = None) -> 
     elif preset.chain is None:
         raise ValueError(f"{where}: robot {preset.name!r} has no serial body to swim (kind {preset.file_kind!r}); "
                          "plan needs a chain or a fin robot")
+    elif preset.chain.widths is None or preset.chain.heights is None:
+        raise ValueError(f"{where}: robot {preset.name!r} has no free-swimming serial body (its [chain] gives no "
+                         "widths_mm and heights_mm): plan swims a head and links of stated widths and heights, "
+                         "or a fin's hull")
     return Task(preset, int(n), tuple(points), transition,
                 (start.get("x_mm", 0.0) / 1e3, start.get("y_mm", 0.0) / 1e3, math.radians(start.get("heading_deg", 0.0))),
                 None if limit is None else float(limit), name)

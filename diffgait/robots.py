@@ -104,8 +104,6 @@ import dataclasses
 import functools
 import hashlib
 import math
-import os
-import stat
 import unicodedata
 from importlib import resources
 from pathlib import Path
@@ -117,7 +115,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-from diffgait import gaits, waves
+from diffgait import _bounds, gaits, waves
 
 __all__ = ["Preset", "ChainSpec", "PRESETS", "get_preset", "preset_names", "load", "loads", "dump", "resolve",
            "preset_path", "KINDS", "load_robot", "dump_robot", "resolve_robot", "check_wavelength",
@@ -813,6 +811,7 @@ def loads(text: str, where: str = "robot file", *, source: str | None = None) ->
             hydro.size(key, value)
         else:
             hydro.positive(key, value, allow_zero=bound == "nonneg")
+        _bounds.check_hydro(key, value, f"{where}: [hydro] {key}")  # each coefficient's largest (docs/limits.md)
         fields[field] = float(conv(value))
     preset = Preset(name=name, description=top.get("description", ""), frequency=frequency, wavelength=wavelength,
                     envelope=envelope, speed_limit=speed, torque_limit=torque, angle_limit=angle_limit,
@@ -902,34 +901,11 @@ def _chain(where, table, angle_limit, mass, *, hybrid, rays=(), wave=None, wavel
 
 
 def _read_capped(p: Path, what: str) -> str:
-    """The UTF-8 text of the regular file ``p``, at most ``MAX_FILE_BYTES``; ``ValueError`` otherwise.
+    """The UTF-8 text of the regular file ``p``, at most ``MAX_FILE_BYTES``; ``ValueError`` otherwise
+    (``_io.read_input``: a named pipe, ``/dev/zero`` or a folder is one line, not a hang)."""
+    from diffgait import _io
 
-    Opened without blocking (a named pipe is refused, not waited on) and checked to be a plain
-    file before a byte is read, so ``/dev/zero`` or a folder is one line, not a hang or a MemoryError.
-    """
-    try:
-        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
-    except OSError as e:
-        raise ValueError(f"{what} {p}: {e.strerror or e}") from None
-    try:
-        info = os.fstat(fd)
-        if stat.S_ISDIR(info.st_mode):
-            raise ValueError(f"{what} {p} is a folder; give a robot file (.toml)")
-        if not stat.S_ISREG(info.st_mode):
-            raise ValueError(f"{what} {p} is not a regular file (a device or pipe); give a robot file (.toml)")
-        with os.fdopen(os.dup(fd), "rb") as f:
-            data = f.read(MAX_FILE_BYTES + 1)
-    except OSError as e:
-        raise ValueError(f"{what} {p}: {e.strerror or e}") from None
-    finally:
-        os.close(fd)
-    if len(data) > MAX_FILE_BYTES:
-        raise ValueError(f"{what} {p} is larger than {MAX_FILE_BYTES // 1024} KiB; a robot file is a few KB of TOML")
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError:
-        raise ValueError(f"{what} {p}: not a text file (TOML expected)") from None
-    return text
+    return _io.read_input_text(p, what, limit=MAX_FILE_BYTES, kind="robot file (.toml)")
 
 
 def load(path) -> Preset:

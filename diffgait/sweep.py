@@ -370,13 +370,11 @@ def read_target(path) -> dict:
     one row per sample. Returns ``{"time_s": (K,), "joints": names, "angles": (K, n) rad,
     "angle_form": str}``; ``ValueError`` for a file that is not of this form.
     """
+    from diffgait import _bounds, _io
+
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as e:
-        raise ValueError(f"cannot read target file {str(path)!r}: {e.strerror or e}") from None
-    except UnicodeDecodeError:
-        raise ValueError(f"target {str(path)!r} is not a text file (a gait JSON or CSV from 'diffgait gait')") from None
+    text = _io.read_input_text(path, "target", limit=_bounds.MAX_DATA_BYTES,
+                               kind="gait table (a gait JSON or CSV from 'diffgait gait')")
     angle_form = "paper"
     if path.suffix.lower() == ".json":
         try:
@@ -531,11 +529,11 @@ def make_objective(name: str, preset: str | robots.Preset, man: "manoeuvre.Manoe
         manoeuvre.check_target(man, preset)
         return _cached_objective(name, preset, f"{name}:{json.dumps(manoeuvre.describe(man), sort_keys=True)}", man)
     if name.startswith("fit:"):
+        from diffgait import _bounds, _io
+
         path = Path(name[4:])
-        try:
-            data = path.read_bytes()
-        except OSError as e:
-            raise ValueError(f"cannot read target file {str(path)!r}: {e.strerror or e}") from None
+        data = _io.read_input(path, "target", limit=_bounds.MAX_DATA_BYTES,
+                              kind="gait table (a gait JSON or CSV from 'diffgait gait')")
         key = f"fit:{hashlib.sha256(data).hexdigest()[:16]}"
         return _cached_objective(name, preset, key)
     if name in TABLE_OBJECTIVES or name in _hydro_names():

@@ -138,18 +138,13 @@ def read(path) -> Trials:
 def read_text(path, what: str = "trials") -> tuple[str, str]:
     """``(text, sha256)`` of the CSV file ``path`` given as ``--trials``: a regular file of UTF-8
     text (a byte-order mark dropped) of at most ``MAX_FILE_BYTES``; ``ValueError`` in one line."""
+    from diffgait import _io
+
     p = Path(path)
-    if p.is_dir():
-        raise ValueError(f"--trials {path} is a folder; give a CSV file")
-    if not p.exists():
+    if not p.exists() and not p.is_symlink():
         raise ValueError(f"--trials {path}: no such file")
-    if not p.is_file():
-        raise ValueError(f"--trials {path} is not a regular file")
-    with open(p, "rb") as f:
-        data = f.read(MAX_FILE_BYTES + 1)
-    if len(data) > MAX_FILE_BYTES:
-        raise ValueError(f"--trials {path} is larger than {MAX_FILE_BYTES >> 20} MiB; a {what} file is one row per "
-                         f"trial (at most {MAX_TRIALS:,})")
+    data = _io.read_input(p, "--trials", limit=MAX_FILE_BYTES,  # a regular file, its size, before it is read
+                          kind=f"CSV file (a {what} file is one row per trial, at most {MAX_TRIALS:,})")
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as e:
@@ -396,7 +391,14 @@ def read_calibration(where: str, table: dict, hydro_value) -> Calibration:
         if not math.isclose(float(values[i]), float(have), rel_tol=1e-9, abs_tol=0.0):
             raise ValueError(f"{at} values[{i}] = {values[i]:.10g} does not match [hydro] {key} = {have:.10g}: the "
                              "coefficients were changed after the calibration; calibrate again or delete [calibration]")
+    from diffgait import _bounds
+
     c = np.asarray(cov, dtype=float).reshape(p, p)
+    top = _bounds.CALIBRATION_MAX["log_covariance"]
+    if np.max(np.abs(c)) > top:
+        raise ValueError(f"{at} log_covariance holds {np.max(np.abs(c)):.6g}; a variance of a coefficient's natural "
+                         f"log is at most {top:g} (a factor of {math.exp(math.sqrt(top)):.3g} at one standard "
+                         "deviation): calibrate again (docs/limits.md)")
     if not np.allclose(c, c.T, rtol=1e-9, atol=1e-300) or np.any(np.diag(c) <= 0) or \
             np.min(np.linalg.eigvalsh(0.5 * (c + c.T))) < -1e-9 * np.max(np.diag(c)):
         raise ValueError(f"{at} log_covariance is not a covariance (symmetric, positive diagonal, no negative "
@@ -410,8 +412,9 @@ def read_calibration(where: str, table: dict, hydro_value) -> Calibration:
     for key, q in _RESIDUAL_KEYS.items():
         if key in table:
             v = table[key]
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{at} {key} = {v} must be a finite number >= 0")
+            top = _bounds.CALIBRATION_MAX["residual_sd_log" if "_log_" in key else key]
+            if not (math.isfinite(v) and 0 <= v <= top):
+                raise ValueError(f"{at} {key} = {v:.6g} must be a finite number from 0 to {top:g} (docs/limits.md)")
             residual.append((q, float(v)))
     return Calibration(model, tuple(params), tuple(float(v) for v in values), tuple(float(v) for v in cov),
                        int(table["trials"]), int(table["dof"]), tuple(residual), table["source"], sha)

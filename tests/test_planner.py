@@ -186,16 +186,18 @@ def test_a_plan_to_start_from_gives_back_its_values_and_a_wrong_one_is_one_line(
 
 
 def test_ctrl_c_says_how_to_go_on_from_the_plan_kept(tmp_path):
-    """The one line Ctrl-C prints: with ``--out DIR`` and a plan kept there, the same command
-    from it (``--from DIR/plan.toml``, an earlier ``--from`` dropped); without, that nothing was kept."""
+    """The one line Ctrl-C prints: with ``--out DIR`` and a plan this run kept there, the same command
+    from it (``--from DIR/plan.toml``, an earlier ``--from`` dropped); without, that nothing was kept
+    (an earlier run's plan.toml there is not this run's: tests/test_hostile_limits.py)."""
     from diffgait.cli import _resume_hint, build_parser
 
     out = tmp_path / "o"
     argv = ["plan", "t.toml", "--steps", "50", "--from", "old.toml", "--out", str(out)]
     args = build_parser().parse_args(argv)
-    assert "nothing was saved" in _resume_hint(args, argv)
+    assert "saved nothing in" in _resume_hint(args, argv)
     out.mkdir()
     (out / "plan.toml").write_text("# kept\n")
+    args.plan_kept = str(out / "plan.toml")  # as plan's checkpoint sets it once it has written the file
     hint = _resume_hint(args, argv)
     assert hint.startswith(f"the best plan so far is in {out / 'plan.toml'}; go on from it with: diffgait plan t.toml")
     assert "old.toml" not in hint and hint.endswith(f"--out {out} --from {out / 'plan.toml'}")

@@ -15,12 +15,37 @@ from pathlib import Path
 
 from diffgait._io import finite_json  # re-exported for the commands (no JAX)
 
-__all__ = ["UsageError", "add_robot_options", "add_gait_options", "robot_of", "gait_setup", "gait_table",
+__all__ = ["UsageError", "Parser", "add_robot_options", "add_gait_options", "robot_of", "gait_setup", "gait_table",
            "params_json", "emit", "check_writable", "finite_json"]
 
 
 class UsageError(ValueError):
     """A user error to be shown in one line with exit status 2."""
+
+
+class Parser(argparse.ArgumentParser):
+    """The CLI's argument parser (its subcommands' too): an error is one line, ``diffgait: error:
+    CMD: ...; see 'diffgait CMD --help'``, exit 2, instead of argparse's usage block; and an
+    option's value may start with a minus sign (``--bias-deg -5,0,0,0``, ``--seconds -1e3``: read
+    as the value, refused or taken by the option's own check), not only a plain negative number."""
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        import re
+
+        self._negative_number_matcher = re.compile(r"^-\.?\d[\d.eE+\-,]*$")  # argparse's own test, widened
+
+    def parse_known_args(self, args=None, namespace=None):
+        self.argv_seen = list(sys.argv[1:] if args is None else args)  # an error names the command given
+        return super().parse_known_args(args, namespace)
+
+    def error(self, message):
+        cmd = self.prog.removeprefix("diffgait").strip()
+        seen = getattr(self, "argv_seen", [])
+        if not cmd and seen and not seen[0].startswith("-") and "invalid choice" not in message:
+            cmd = seen[0]  # the root parser's "unrecognized arguments" of a command
+        self.exit(2, f"diffgait: error: {cmd + ': ' if cmd else ''}{printable(message)}; see "
+                     f"'diffgait{' ' + cmd if cmd else ''} --help'\n")
 
 
 def add_robot_options(p: argparse.ArgumentParser, *, required: bool = True, default: str | None = None,
@@ -224,7 +249,8 @@ def check_writable(path, what: str = "--out") -> None:
 
     ``what`` ending in ``DIR``: a folder, created if missing (its nearest existing parent must
     be writable). Otherwise a file, whose folder must exist and be writable (nothing is
-    created for a mistyped path).
+    created for a mistyped path). Writable is tried, not read from the permissions: a temporary
+    file is created in that folder and removed.
     """
     if path is None:
         return
@@ -248,6 +274,14 @@ def check_writable(path, what: str = "--out") -> None:
             raise UsageError(f"{flag} {path}: the folder {probe} does not exist")
     if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
         raise UsageError(f"{flag} {path}: {probe} is not a writable folder")
+    import tempfile
+
+    try:  # by trying: permissions say yes in /proc, /sys or a read-only mount where creating fails
+        fd, tmp = tempfile.mkstemp(prefix=".diffgait-probe-", suffix=".tmp", dir=probe)
+    except OSError as e:
+        raise UsageError(f"{flag} {path}: no file can be created in {probe} ({e.strerror or e})") from None
+    os.close(fd)
+    os.unlink(tmp)
 
 
 def printable(text: str) -> str:

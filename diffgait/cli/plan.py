@@ -59,9 +59,8 @@ def run(args) -> int:
 
     def keep(plan):  # the best plan so far, where an interrupted run goes on from (--from)
         atomic_write_text(os.path.join(args.out, "plan.toml"), planner.plan_toml(plan, robot))
+        args.plan_kept = os.path.join(args.out, "plan.toml")  # the Ctrl-C hint names it (this run wrote it)
 
-    if args.out:
-        os.makedirs(args.out, exist_ok=True)
     per_start, total = args.steps + 1, args.starts * (args.steps + 1)  # the points planner.optimise evaluates
     with _progress.Progress("plan", quiet=args.quiet) as bar:  # then its verification by a multibody run
         res = planner.optimise(task, steps=args.steps, starts=args.starts, seed=args.seed, initial=initial,
@@ -96,6 +95,7 @@ def run(args) -> int:
 
         plan_path = os.path.join(args.out, "plan.toml")
         atomic_write_text(plan_path, planner.plan_toml(res.plan, robot))
+        args.plan_kept = plan_path
         table = schedule.play(res.plan)
         atomic_write_text(os.path.join(args.out, "table.csv"), servo_text(res.plan, table, "csv", plan_path))
         plot.path_figure(res.path, res.plan, os.path.join(args.out, "path.png"),

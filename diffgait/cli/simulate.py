@@ -101,6 +101,9 @@ def _run(args, bar) -> int:
 
         mujoco_sim.check_size(float(params.frequency), args.seconds, len(preset.chain.link_lengths))
     _common.check_gait(preset, params, args.angle)
+    if args.engine == "multibody" and args.seconds is not None:
+        raise _common.UsageError(f"--seconds {args.seconds:g} bounds MuJoCo's run; the multibody engine solves the "
+                                 "periodic swimming itself and takes no --seconds")
     if fin:
         return _fin(args, preset, params, bar) if args.engine == "multibody" else _fin_mujoco(args, preset, params, bar)
     body = multibody.preset_body(preset)
@@ -239,7 +242,6 @@ def _schedule(args, bar) -> int:
 def _follow(args, bar) -> int:
     """``simulate --follow ROUTE``: the route followed in closed loop (``diffgait.follow``)."""
     import math
-    from pathlib import Path
 
     from diffgait import follow
 
@@ -264,13 +266,9 @@ def _follow(args, bar) -> int:
 
         mujoco_sim.check_available()
     if args.map is not None:
-        try:
-            doc = json.loads(Path(args.map).read_text(encoding="utf-8"))
-        except OSError as e:
-            raise _common.UsageError(f"--map {args.map}: {e.strerror or e}") from None
-        except (UnicodeDecodeError, json.JSONDecodeError):
-            raise _common.UsageError(f"--map {args.map}: not a JSON file ('diffgait command-map --out MAP.json' "
-                                     "writes one)") from None
+        from diffgait import _io
+
+        doc = _io.read_json(args.map, "--map", hint=" ('diffgait command-map --out MAP.json' writes one)")
         if not isinstance(doc, dict):
             raise _common.UsageError(f"--map {args.map}: not a command map written by 'diffgait command-map'")
         cmap = follow.map_from_json(doc, float(preset.speed_limit), f"--map {args.map}")
@@ -295,7 +293,8 @@ def _follow(args, bar) -> int:
               file=sys.stderr)
     beat = max(1, run.times.size // 400)
     wps = [{"x_mm": 1e3 * float(p[0]), "y_mm": 1e3 * float(p[1]), "radius_mm": 1e3 * float(r),
-            "miss_mm": 1e3 * float(m), "reached_s": None if not math.isfinite(t) else float(t)}
+            "miss_mm": 1e3 * float(m), "reached": bool(math.isfinite(t)),
+            "reached_s": None if not math.isfinite(t) else float(t)}
            for p, r, m, t in zip(run.points[1:], run.radii, run.miss, run.reached)]
     doc = {"engine": run.engine, "route": str(args.follow), "robot": preset.name,
            "frame": "start at the origin swimming toward +x, +y to the robot's left, heading_deg counter-clockwise "
@@ -320,7 +319,7 @@ def _follow(args, bar) -> int:
              f"{'waypoint':>8}  {'x mm':>8}  {'y mm':>8}  {'radius mm':>9}  {'miss mm':>8}  reached"]
     for k, w in enumerate(wps, 1):
         lines.append(f"{k:>8}  {w['x_mm']:>8.0f}  {w['y_mm']:>8.0f}  {w['radius_mm']:>9.0f}  {w['miss_mm']:>8.1f}  "
-                     + ("no" if w["reached_s"] is None else f"{w['reached_s']:.3g} s"))
+                     + ("not reached" if w["reached_s"] is None else f"{w['reached_s']:.3g} s"))
     lines.append(f"heading loop: yaw lag {run.yaw_lag:.3g} s in the map's model, gain {run.kp:.3g} 1/s, lead "
                  f"{run.lead:.3g} s")
     lines.append(f"cross-track error {doc['cross_track_rms_mm']:.1f} mm RMS (body length {doc['body_length_mm']:.0f} mm)"
