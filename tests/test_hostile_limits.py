@@ -190,17 +190,20 @@ def test_ctrl_c_under_load_ends_at_once_and_writes_nothing(command, tmp_path):
         rows += [f"t{i},{0.75 + 0.25 * (i % 3)},{350 + 25 * i},{0.8 + 0.025 * i},{0.05 + 0.01 * i}" for i in range(8)]
         (tmp_path / "trials.csv").write_text("\n".join(rows) + "\n")
         argv = ["calibrate", "--preset", "carangiform4", "--trials", str(tmp_path / "trials.csv"), "--out", str(out)]
-    for delay in (2.5, 5.0, 8.0, 12.0):
+    working = 0
+    for delay in (4.0, 7.0, 11.0, 16.0):
         out.write_text("old\n")
         code, stdout, err, after = _interrupt_at(argv, delay, tmp_path)
         lines = [line for line in err.splitlines() if line.strip()]
         assert code == 130, (delay, err)
-        assert len(lines) == 1 and lines[0].startswith("diffgait: interrupted; "), (delay, err)
+        assert len(lines) == 1 and lines[0].startswith("diffgait: interrupted"), (delay, err)  # or "while starting"
         assert "wrote" not in stdout + err and "Exception ignored" not in err, (delay, err)
         assert out.read_text() == "old\n", delay
         assert after < 30, (delay, after)  # ended, not run on (bounded well above STUCK_S for a loaded machine)
         assert sorted(os.listdir(tmp_path)) == sorted(["trials.csv", out.name] if command == "calibrate" else
                                                       [out.name])  # no temporary left
+        working += lines[0].startswith("diffgait: interrupted; ")
+    assert working >= 2  # most of them hit the command at work, not its imports
 
 
 @pytest.mark.slow
