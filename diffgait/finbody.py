@@ -75,7 +75,7 @@ with ``steps_per_beat`` (default 32) fixed steps per beat; the fin's kinematics 
 at the half steps (``2 steps_per_beat`` instants, ``fin_tables``), so every Runge-Kutta stage
 falls on a tabulated instant. The start is the force balance's speed
 (``hydro.self_propelled_speed``) with no sway or yaw; ``relax`` (default 0) plain beats, then
-``newton`` (default 8) Newton steps on ``R(y) = y(T) - y`` with the 3x3 Jacobian by forward
+``newton`` (default 12) Newton steps on ``R(y) = y(T) - y`` with the 3x3 Jacobian by forward
 mode (one linearised beat), each step capped at half the surge plus 0.1 f L (a far guess
 cannot throw it away). ``ok``: the state finite and the reported beat periodic to within
 ``rtol (|U| + 0.1 f L)`` (``RTOL`` 1e-8; the yaw rate in units of 1/L), and the two starts
@@ -152,13 +152,13 @@ import numpy as np
 from diffgait import gaits, hydro, nonharmonic, robots
 
 __all__ = ["Hull", "FinTables", "FinSwim", "FinState", "FinTransient", "STEPS_PER_BEAT", "NEWTON", "RELAX", "RTOL",
-           "hull_defaults", "preset_hull", "check_fin_robot", "fin_tables", "instant_loads", "rhs", "swim_gait",
+           "hull_defaults", "preset_hull", "check_fin_robot", "check_stable", "fin_tables", "instant_loads", "rhs", "swim_gait",
            "gait_objective", "ray_columns", "tables_of", "transient", "state_at", "as_swum", "FinAsSwum", "AS_SWUM_BEATS",
            "UNCONVERGED"]
 
 STEPS_PER_BEAT = 32
 """Default RK4 steps per beat (the fin's kinematics tabulated at twice as many instants)."""
-NEWTON = 8
+NEWTON = 12
 """Default Newton steps on the beat map (module doc)."""
 RELAX = 0
 """Default plain beats from the force balance's speed before Newton (module doc, "Stability")."""
@@ -169,7 +169,7 @@ UNCONVERGED = ("the hull's periodic steady state was not reached to the solver's
 """The one line the command line prints for a fin gait whose ``FinSwim.ok`` is False."""
 
 _FIELDS = ("hull_added_mass_surge", "hull_added_mass_sway", "hull_inertia_yaw", "hull_added_inertia_yaw",
-           "hull_sway_drag_area", "hull_yaw_drag_arm")
+           "hull_sway_drag_area", "hull_yaw_drag_arm", "hull_keel_span", "hull_trailing_edge", "hull_lateral_centre")
 
 
 class Hull(NamedTuple):
@@ -177,7 +177,9 @@ class Hull(NamedTuple):
 
     mass kg; added_surge, added_sway kg; inertia, added_inertia kg m^2 about z through the
     reference point; drag_factor, sway_drag_factor kg/m and yaw_drag_factor kg m^2: the
-    ``(1/2) rho C_D S``, ``(1/2) rho C_D S_v`` and ``(1/2) rho C_D S_v l^3`` of the three drags.
+    ``(1/2) rho C_D S``, ``(1/2) rho C_D S_v`` and ``(1/2) rho C_D S_v l^3`` of the three drags;
+    lift_factor kg/m the keel's ``(pi/4) rho b^2``; lift_arm and drag_arm m: where its lift and the
+    sway drag act, ahead of the reference point (user frame: negative aft).
     """
 
     mass: float
@@ -188,6 +190,9 @@ class Hull(NamedTuple):
     drag_factor: float
     sway_drag_factor: float
     yaw_drag_factor: float
+    lift_factor: float = 0.0
+    lift_arm: float = 0.0
+    drag_arm: float = 0.0
 
 
 class FinTables(NamedTuple):
@@ -245,6 +250,18 @@ def check_fin_robot(preset) -> None:
                          "hull carries a fin of at least 2 rays (a serial robot swims in diffgait.multibody)")
 
 
+def check_stable(preset, swim: "FinSwim", what: str = "") -> None:
+    """``ValueError`` in words where the hull's steady swimming is unstable (``swim.multiplier``
+    >= 1, module doc "Stability"): its steady turns then need not follow the fin's yaw moment, so
+    a turn is not planned on it. ``what`` names the gait in the message."""
+    mult = float(swim.multiplier)
+    if not mult < 1:
+        raise ValueError(f"robot {preset.name!r}'s hull is unstable swimming straight (Floquet multiplier {mult:.3g} "
+                         f"> 1{', ' + what if what else ''}): its steady turns need not follow its fin's yaw moment; "
+                         "give the hull a keel ([hydro] hull_keel_span_mm) or move its centre of lateral area aft "
+                         "(hull_lateral_centre_mm, hull_trailing_edge_mm)")
+
+
 def hull_defaults(preset, drag_area=None) -> dict:
     """The default hull coefficients of a fin robot (module doc, "Hull"), by ``Preset`` field:
     ``hull_added_mass_surge``, ``hull_added_mass_sway`` (kg), ``hull_inertia_yaw``,
@@ -270,12 +287,15 @@ def preset_hull(preset, coefficients: hydro.Coefficients | None = None) -> Hull:
     values.update({f: float(v) for f, v in given.items() if v is not None})
     c_d = float(preset.drag_coefficient) if coefficients is None else coefficients.drag_coefficient
     half_rho_cd = 0.5 * float(preset.water_density) * c_d
+    x_ref = float(preset.reference[0])  # the fin's frame runs toward the tail: forward is -x
     return Hull(mass=float(preset.mass), added_surge=values["hull_added_mass_surge"],
                 added_sway=values["hull_added_mass_sway"], inertia=values["hull_inertia_yaw"],
                 added_inertia=values["hull_added_inertia_yaw"],
                 drag_factor=half_rho_cd * (float(preset.drag_area) if area is None else area),
                 sway_drag_factor=half_rho_cd * values["hull_sway_drag_area"],
-                yaw_drag_factor=half_rho_cd * values["hull_sway_drag_area"] * values["hull_yaw_drag_arm"] ** 3)
+                yaw_drag_factor=half_rho_cd * values["hull_sway_drag_area"] * values["hull_yaw_drag_arm"] ** 3,
+                lift_factor=math.pi / 4 * float(preset.water_density) * values["hull_keel_span"] ** 2,
+                lift_arm=x_ref - values["hull_trailing_edge"], drag_arm=x_ref - values["hull_lateral_centre"])
 
 
 # ---- the fin's loads at an instant ------------------------------------------------------------
@@ -351,9 +371,12 @@ def rhs(tables: FinTables, k, state, preset, hull: Hull, locked: bool = False,
     X, Y, N, P = instant_loads(tables, k, state, preset, coefficients)
     M1, M2 = hull.mass + hull.added_surge, hull.mass + hull.added_sway
     J = hull.inertia + hull.added_inertia
+    lift = -hull.lift_factor * jnp.abs(u) * (v + r * hull.lift_arm)  # the keel's, at its trailing edge
+    w = v + r * hull.drag_arm  # the sway velocity at the centre of lateral area
+    drag = hull.sway_drag_factor * w * jnp.abs(w)
     du = (X + M2 * v * r - hull.drag_factor * u * jnp.abs(u)) / M1
-    dv = (Y - M1 * u * r - hull.sway_drag_factor * v * jnp.abs(v)) / M2
-    dr = (N + (M1 - M2) * u * v - hull.yaw_drag_factor * r * jnp.abs(r)) / J
+    dv = (Y - M1 * u * r + lift - drag) / M2
+    dr = (N + (M1 - M2) * u * v + hull.lift_arm * lift - hull.drag_arm * drag - hull.yaw_drag_factor * r * jnp.abs(r)) / J
     if locked:
         dv, dr = jnp.zeros_like(dv), jnp.zeros_like(dr)
     return jnp.stack([du, dv, dr, r, P])

@@ -221,7 +221,8 @@ def check_speed(speed) -> None:
 
 _UNITS = {"water_density": "kg/m^3", "drag_area": "m^2", "tail_span": "m", "nominal_speed": "m/s", "mass": "kg",
           "hull_added_mass_surge": "kg", "hull_added_mass_sway": "kg", "hull_inertia_yaw": "kg m^2",
-          "hull_added_inertia_yaw": "kg m^2", "hull_sway_drag_area": "m^2", "hull_yaw_drag_arm": "m"}
+          "hull_added_inertia_yaw": "kg m^2", "hull_sway_drag_area": "m^2", "hull_yaw_drag_arm": "m",
+          "hull_keel_span": "m", "hull_trailing_edge": "m", "hull_lateral_centre": "m"}
 
 
 def check_hydro(preset) -> None:
@@ -236,6 +237,10 @@ def check_hydro(preset) -> None:
             waves.check_positive(name, value, unit)
         elif bound == "nonneg":
             _check_nonnegative(name, value, unit)
+        elif bound == "position":
+            if not (math.isfinite(value) and abs(value) <= robots.MAX_LENGTH_MM * 1e-3):
+                raise ValueError(f"{name} = {value!r} {unit} must be a finite position within "
+                                 f"{robots.MAX_LENGTH_MM * 1e-3:g} m either way")
         else:
             check_speed(value)
 

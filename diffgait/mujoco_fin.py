@@ -212,6 +212,9 @@ def _parts(preset, density):
     if not hull_mass > 0:
         raise ValueError(f"robot {preset.name!r}: mass {float(preset.mass):g} kg is less than its fin's membrane "
                          f"({float(np.sum(masses)):.3g} kg at {MEMBRANE_DENSITY:g} kg/m^2)")
+    span, chord, _ = _keel(preset)
+    keel_mass = MEMBRANE_DENSITY * span * chord
+    hull_mass -= keel_mass
     parts = []
     semi = np.array([length / 2, d / 2, d / 2])
     a2 = semi**2
@@ -221,6 +224,10 @@ def _parts(preset, density):
         semi = np.array([dx[p] / math.sqrt(math.pi), PLATE_THICKNESS / 2, rp[p] / math.sqrt(math.pi)])
         own = _balanced(_plate_inertia(float(masses[p]), dx[p], rp[p]))[0]  # B = A + C: the margin MuJoCo needs
         parts.append((f"panel{p + 1}", float(masses[p]), own, semi))
+    if span > 0:  # the keel: a plate in the hull's x-z plane (its normal the hull's y)
+        semi = np.array([chord / math.sqrt(math.pi), PLATE_THICKNESS / 2, span / math.sqrt(math.pi)])
+        own = _balanced(_plate_inertia(keel_mass, chord, span))[0]  # chord along x, normal y, span z
+        parts.append(("keel", keel_mass, own, semi))
     out = []
     for name, mass, inertia, semi in parts:
         am, ai = mujoco_sim.ellipsoid_added_mass(semi, density)
@@ -230,8 +237,21 @@ def _parts(preset, density):
     return out, x, r, length, d
 
 
+def _keel(preset):
+    """The hull's keel (m): span, chord (``robots.KEEL_CHORD`` of the span) and the fin-frame x of
+    its trailing edge, the robot file's ``hull_keel_span`` and ``hull_trailing_edge`` or their
+    defaults (``robots.hull_defaults``: the same hull ``finbody`` swims)."""
+    from diffgait import robots
+
+    given = {"hull_keel_span": preset.hull_keel_span, "hull_trailing_edge": preset.hull_trailing_edge}
+    if any(v is None for v in given.values()):
+        given = {k: robots.hull_defaults(preset)[k] if v is None else v for k, v in given.items()}
+    span = float(given["hull_keel_span"])
+    return span, robots.KEEL_CHORD * span, float(given["hull_trailing_edge"])
+
+
 def _f(v) -> str:
-    return f"{float(v):.10g}"
+    return f"{float(v):.15g}"
 
 
 def _vec(v) -> str:
@@ -244,7 +264,7 @@ def _servo(parts, x, r, complete, kp, kv, servo_hz, damping_ratio):
     w = 2 * math.pi * servo_hz
     inertia = []
     rp = 0.5 * (r[:-1] + r[1:])
-    for p, part in enumerate(parts[1:]):
+    for p, part in enumerate(_panels(parts)):
         mass = part.mass + (part.m_a if complete else 0.0)
         own = part.inertia + ((part.added_inertia + part.balance) if complete else 0.0)
         inertia += [float(own[0] + mass * (rp[p] / 2) ** 2), float(own[2])]  # roll: about the base line
@@ -324,7 +344,18 @@ def mjcf(preset, *, added_mass: str = "complete", density: float | None = None,
         f"      {inertial(hull, '0 0 0')}",
     ]
     rp = 0.5 * (r[:-1] + r[1:])
-    for p, part in enumerate(parts[1:]):
+    keel = [part for part in parts if part.name == "keel"]
+    if keel:  # welded to the hull (no joint), a body of its own so that its added mass is completed too
+        span, chord, trailing = _keel(preset)
+        centre = f"{_f(X - (trailing - chord / 2))} {_f(Y)} {_f(d / 2 + span / 2)}"
+        lines += [
+            f'      <body name="keel" pos="{centre}">',
+            (f'        <geom name="keel" type="ellipsoid" size="{_vec(keel[0].semi)}" mass="{_f(keel[0].mass)}" '
+             f'fluidshape="ellipsoid" fluidcoef="{_vec(plate_coef)}" rgba="0.3 0.45 0.7 0.8"/>'),
+            f"        {inertial(keel[0], '0 0 0')}",
+            "      </body>",
+        ]
+    for p, part in enumerate(_panels(parts)):
         xc = X - 0.5 * (x[p] + x[p + 1])  # hull x of the panel's middle (forward = the fin's -x)
         centre = f"0 0 {_f(-rp[p] / 2)}"
         lines += [
@@ -339,10 +370,14 @@ def mjcf(preset, *, added_mass: str = "complete", density: float | None = None,
         ]
     lines += ["    </body>", "  </worldbody>", "  <actuator>"]
     limit = "" if torque_limit is None else f' forcerange="{_f(-torque_limit)} {_f(torque_limit)}"'
-    for k, name in enumerate(_hinges(len(parts) - 1)):
+    for k, name in enumerate(_hinges(len(_panels(parts)))):
         lines.append(f'    <position name="{name}" joint="{name}" kp="{_f(kp[k])}" kv="{_f(kv[k])}"{limit}/>')
     lines += ["  </actuator>", "</mujoco>", ""]
     return "\n".join(lines)
+
+
+def _panels(parts):
+    return [part for part in parts if part.name.startswith("panel")]
 
 
 def _hinges(n_panels):

@@ -418,6 +418,10 @@ def _build_problem(config: JobConfig):
         def power(p):
             return multibody.swim_gait(preset, p, config.angle).power
     else:
+        if man.name == "turn" and _free(preset, model or hydro.default_model(preset)):
+            from diffgait import finbody  # a turn is planned on a hull that holds its course (check_stable)
+
+            finbody.check_stable(preset, finbody.swim_gait(preset, baseline, angle=config.angle), "its baseline gait")
         at = man.operating_speed(preset)
         base = manoeuvre.loads(preset, baseline, at, model=model)
         scales = dict(power_scale=max(abs(float(base.power)), 1e-12),
@@ -776,6 +780,8 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
         for key, gait in (("baseline", baseline), ("optimised", final)):
             doc[key].update(_turning(preset, gait, config.angle))
     man = config.manoeuvre()
+    if man is not None and man.name == "turn" and "floquet_multiplier" in doc["optimised"]:
+        _check_fin_turn(preset, man.turn, doc["optimised"])
     if man is not None:
         model = config.model
         ok, got = manoeuvre.reached(man, preset, final, model=model)
@@ -828,6 +834,20 @@ def _free(preset, model: str) -> bool:
     except ValueError:
         return False
     return True
+
+
+def _check_fin_turn(preset, turn: str, optimised: dict) -> None:
+    """``ValueError`` unless a fin robot's optimised turn, on its hull swimming free, goes the way it
+    was asked (its yaw moment's way, which is what the fin model optimises): never a turn the other
+    way, nor one whose steady state is unstable or was not solved."""
+    rate, mult = optimised["heading_rate_rad_s"], optimised["floquet_multiplier"]
+    asked = 1.0 if turn == "left" else -1.0
+    if rate is None or not mult < 1 or asked * rate <= 0:
+        got = ("its periodic state was not solved" if rate is None else
+               f"it turns {'left' if rate > 0 else 'right'} at {rate:+.4g} rad/s, Floquet multiplier {mult:.3g}")
+        raise ValueError(f"the optimised {turn} turn of robot {preset.name!r} does not hold on its hull swimming free "
+                         f"({got}): not returned; give the hull a keel ([hydro] hull_keel_span_mm) or move its centre of "
+                         "lateral area aft (hull_lateral_centre_mm)")
 
 
 def _turning(preset, params, angle: str) -> dict:

@@ -63,6 +63,13 @@ built-in presets are such files in ``diffgait/presets/``, read by the same loade
     hull_added_inertia_yaw_kg_m2 = 0.0019  # the robot's own yaw inertia that of a solid ellipsoid
     hull_sway_drag_area_mm2 = 15700    # of its mass; the side area under C_D, and the yaw drag's
     hull_yaw_drag_arm_mm = 77.5        # lever: -(1/2) rho C_D S_v arm^3 r |r|)
+    hull_keel_span_mm = 71.4           # the depth of the hull's keel at its trailing edge: its
+                                       # slender-body lift (pi/4) rho span^2 |u| w (default: the
+                                       # hull's diameter; 0: no keel)
+    hull_trailing_edge_mm = 280        # x of the keel's trailing edge, as positions_mm (default:
+                                       # the hull's aft end)
+    hull_lateral_centre_mm = 157.1     # x of the hull's centre of lateral area, where its sway
+                                       # drag acts (default: the hull's side area with the keel's)
 
     [calibration]                      # written by ``diffgait calibrate`` (``diffgait.trials``): the
                                        # fit behind [hydro], refused where they no longer match
@@ -216,6 +223,9 @@ class Preset:
     hull_added_inertia_yaw: float | None = None  # kg m^2, the water's about z
     hull_sway_drag_area: float | None = None  # m^2, side area under C_D (sway drag)
     hull_yaw_drag_arm: float | None = None  # m, the yaw drag's lever: -(1/2) rho C_D S_v arm^3 r |r|
+    hull_keel_span: float | None = None  # m, the keel's depth at the trailing edge (its slender-body lift)
+    hull_trailing_edge: float | None = None  # m, x of the keel's trailing edge (as ray positions)
+    hull_lateral_centre: float | None = None  # m, x of the centre of lateral area (the sway drag's)
     bias: float | tuple[float, ...] | None = None  # rad, [wave] bias_deg: one offset, or one per table column
     calibration: object | None = None  # ``trials.Calibration``: the fit behind [hydro] (``diffgait calibrate``)
     source: str = "built-in"  # where it was read from (a path or "built-in"; not part of its identity)
@@ -473,7 +483,8 @@ _RANGES = {"frequency_hz": "pair", "wavelength_mm": "pair"}
 MAX_SPEED = 20.0
 """m/s: no swimming robot or fish comes near it (the fastest fish reach about 10 m/s): the bound on
 a nominal speed here and on every speed in ``diffgait.hydro``."""
-# hydro key -> (Preset field, conversion to SI, bound: "pos" > 0, "nonneg" >= 0 or "speed" |v| <= MAX_SPEED)
+# hydro key -> (Preset field, conversion to SI, bound: "pos" > 0, "nonneg" >= 0, "speed" |v| <= MAX_SPEED or
+# "position" |x| <= MAX_LENGTH_MM)
 _HYDRO = {
     "water_density_kg_m3": ("water_density", _same, "pos"),
     "drag_coefficient": ("drag_coefficient", _same, "pos"),
@@ -494,22 +505,37 @@ _HYDRO = {
     "hull_added_inertia_yaw_kg_m2": ("hull_added_inertia_yaw", _same, "nonneg"),
     "hull_sway_drag_area_mm2": ("hull_sway_drag_area", _mm2, "nonneg"),
     "hull_yaw_drag_arm_mm": ("hull_yaw_drag_arm", _mm, "nonneg"),
+    "hull_keel_span_mm": ("hull_keel_span", _mm, "nonneg"),
+    "hull_trailing_edge_mm": ("hull_trailing_edge", _mm, "position"),
+    "hull_lateral_centre_mm": ("hull_lateral_centre", _mm, "position"),
 }
 HYDRO_BOUNDS = {field: bound for field, _, bound in _HYDRO.values()} | {"mass": "pos"}
 """The one rule for each hydrodynamic field of a ``Preset`` (and its mass): the loader and
 ``hydro.check_hydro`` both apply it. "pos": > 0 (a zero drag, area or normal coefficient leaves the
-self-propelled speed undefined or infinite), "nonneg": >= 0, "speed": a speed within ``MAX_SPEED``."""
+self-propelled speed undefined or infinite), "nonneg": >= 0, "speed": a speed within ``MAX_SPEED``, "position":
+a position along the robot (m) within ``MAX_LENGTH_MM`` either way."""
+
+
+KEEL_CHORD = 0.5
+"""The default keel's chord over its span (a keel half as long as it is deep, at the hull's tail):
+its share of the hull's side area and where that area sits (``hull_defaults``), and the plate
+``diffgait.mujoco_fin`` builds. The slender-body lift does not depend on it."""
 
 
 def hull_defaults(preset, drag_area=None) -> dict:
     """A fin robot's default hull coefficients (``diffgait.finbody``, module doc "Hull"), by ``Preset``
-    field, SI: a prolate ellipsoid as long as the fin (at least as long as wide) whose circular
-    section has the drag area; Tuckerman's added masses (``mujoco_sim.ellipsoid_added_mass``), a
-    solid ellipsoid's yaw inertia of the robot's mass, its side area, and the yaw drag's lever
-    ``(L^3 / (15 pi))^(1/3)`` (strip theory on the ellipse's depth). Plain floats at the robot's
-    drag area; ``drag_area`` (m^2, possibly traced: a calibration's fitted area) in its place gives
-    the same formulas at that area, traced where it is."""
-    from diffgait import mujoco_sim
+    field, SI. The hull: a prolate spheroid as long as the fin (at least as long as wide), centred
+    at the reference point, whose circular section has the drag area, diameter ``d = sqrt(4 S /
+    pi)``, with a keel at its aft end. Lamb's added masses (``diffgait.spheroid``), a solid
+    spheroid's yaw inertia of the robot's mass, the yaw drag's lever ``(L^3 / (15 pi))^(1/3)``
+    (strip theory on the ellipse's depth); the keel ``d`` deep (``hull_keel_span``), its trailing
+    edge at the hull's aft end (``hull_trailing_edge``), ``KEEL_CHORD d`` long; the side area
+    ``pi L d / 4`` of the spheroid plus the keel's, and the centre of that area
+    (``hull_lateral_centre``). Positions are along the base as the rays' (from the first ray
+    toward the tail). A keel span or trailing edge the file gives is used in the others' defaults.
+    Plain floats at the robot's drag area; ``drag_area`` (m^2, possibly traced: a calibration's
+    fitted area) in its place gives the same formulas at that area, traced where it is."""
+    from diffgait import spheroid
 
     area = float(preset.drag_area) if drag_area is None else drag_area
     fin = float(preset.body_length)
@@ -521,12 +547,19 @@ def hull_defaults(preset, drag_area=None) -> dict:
 
         d = jnp.sqrt(4 * area / math.pi)
         length = jnp.maximum(fin, d)
-    added, added_inertia = mujoco_sim.ellipsoid_added_mass([length / 2, d / 2, d / 2], float(preset.water_density))
-    out = {"hull_added_mass_surge": added[0], "hull_added_mass_sway": added[1],
+    surge, sway, added_inertia = spheroid.added_mass(length / 2, d / 2, float(preset.water_density))
+    centre = float(preset.reference[0])
+    span = d if preset.hull_keel_span is None else preset.hull_keel_span
+    trailing = centre + length / 2 if preset.hull_trailing_edge is None else preset.hull_trailing_edge
+    chord = KEEL_CHORD * span
+    side, keel = math.pi * length * d / 4, span * chord
+    out = {"hull_added_mass_surge": surge, "hull_added_mass_sway": sway,
            "hull_inertia_yaw": float(preset.mass) * (length**2 + d**2) / 20,
-           "hull_added_inertia_yaw": added_inertia[2], "hull_sway_drag_area": math.pi * length * d / 4,
-           "hull_yaw_drag_arm": length / (15 * math.pi) ** (1 / 3)}
-    return {k: float(v) for k, v in out.items()} if isinstance(added, np.ndarray) else out
+           "hull_added_inertia_yaw": added_inertia, "hull_sway_drag_area": side + keel,
+           "hull_yaw_drag_arm": length / (15 * math.pi) ** (1 / 3),
+           "hull_keel_span": span, "hull_trailing_edge": trailing,
+           "hull_lateral_centre": (side * centre + keel * (trailing - chord / 2)) / (side + keel)}
+    return {k: float(v) for k, v in out.items()} if isinstance(area, (int, float)) else out
 
 
 _TYPES = {"str": "a string", "num": "a number", "numish": "a number or a list of numbers", "int": "a whole number", "nums": "a list of numbers",
@@ -807,6 +840,10 @@ def loads(text: str, where: str = "robot file", *, source: str | None = None) ->
             if abs(value) > MAX_SPEED:
                 raise ValueError(f"{where}: [hydro] {key} = {value:g} is beyond any swimming robot; give at most "
                                  f"{MAX_SPEED:g} m/s either way")
+        elif bound == "position":
+            if abs(value) > MAX_LENGTH_MM:
+                raise ValueError(f"{where}: [hydro] {key} = {value:g} is beyond any robot; give a position within "
+                                 f"{MAX_LENGTH_MM:g} mm either way")
         elif key == "tail_span_mm":
             hydro.size(key, value)
         else:

@@ -341,6 +341,14 @@ class Calibration:
         return np.asarray(self.log_covariance, dtype=float).reshape(p, p)
 
 
+FIN_HULL = "keel"
+"""The fin hull a fin calibration was fitted on (``diffgait.finbody``: a hull with a keel, its lift
+and its centre of lateral area); written as ``fin_hull`` in a fin's ``[calibration]``. A fin
+calibration without it was fitted on the hull before the keel and is refused."""
+_FIN_HULL_CHANGED = ("was fitted on the fin hull before it had a keel; the hull now has one ([hydro] "
+                     "hull_keel_span_mm, hull_trailing_edge_mm, hull_lateral_centre_mm: the keel's lift and the "
+                     "centre of lateral area), which changes its sway and yaw, so the fitted coefficients no longer "
+                     "hold: calibrate again ('diffgait calibrate TRIALS --robot FILE') or delete [calibration]")
 _CAL_TYPES = {"model": str, "parameters": list, "values": list, "log_covariance": list, "trials": int, "dof": int,
               "source": str, "source_sha256": str}
 _RESIDUAL_KEYS = {"residual_sd_log_speed": "speed", "residual_sd_heading_rate_rad_s": "heading_rate",
@@ -359,6 +367,11 @@ def read_calibration(where: str, table: dict, hydro_value) -> Calibration:
 
     at = f"{where}: [calibration]"
     for key, value in table.items():
+        if key == "fin_hull" and table.get("model") == "fin":
+            if value != FIN_HULL:
+                raise ValueError(f"{at} fin_hull = {value!r} is not this version's fin hull ({FIN_HULL!r}): it "
+                                 + _FIN_HULL_CHANGED)
+            continue
         if key not in _CAL_TYPES and key not in _RESIDUAL_KEYS:
             raise ValueError(f"{at} {key} is not a known key; known keys: {', '.join(list(_CAL_TYPES) + list(_RESIDUAL_KEYS))}")
         kind = _CAL_TYPES.get(key, float)
@@ -372,6 +385,8 @@ def read_calibration(where: str, table: dict, hydro_value) -> Calibration:
     model, params = table["model"], table["parameters"]
     if model not in FITTABLE:
         raise ValueError(f"{at} model = {model!r} is not one of {', '.join(FITTABLE)}")
+    if model == "fin" and "fin_hull" not in table:
+        raise ValueError(f"{at} " + _FIN_HULL_CHANGED)
     if not params or not all(isinstance(p, str) for p in params) or len(set(params)) != len(params):
         raise ValueError(f"{at} parameters must be a list of distinct [hydro] keys")
     for key in params:
@@ -426,6 +441,7 @@ def calibration_lines(cal: Calibration, number, strings) -> list[str]:
     keys = {v: k for k, v in _RESIDUAL_KEYS.items()}
     out = ["", "[calibration]                     # written by diffgait calibrate: the fit behind [hydro]",
            f"model = {strings([cal.model])[1:-1]}",
+           *([f"fin_hull = {strings([FIN_HULL])[1:-1]}   # the fin hull it was fitted on"] if cal.model == "fin" else []),
            f"parameters = {strings(list(cal.parameters))}",
            f"values = [{', '.join(number(v) for v in cal.values)}]   # as in [hydro]",
            f"log_covariance = [{', '.join(number(v) for v in cal.log_covariance)}]   # of their natural logs, row by row",

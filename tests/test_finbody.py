@@ -1,5 +1,6 @@
 """diffgait.finbody: a fin robot's hull swimming free (surge, sway, yaw) under its fin's loads."""
 
+import dataclasses
 import json
 import math
 
@@ -7,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from hypothesis import Phase, given, settings, strategies as st
 from jax.test_util import check_grads
 
 from diffgait import finbody, hydro, robots
@@ -34,7 +36,9 @@ def test_heading_rate_is_zero_at_m_1_and_odd_in_log_m(swims, knife):
     one, up, down = swims[1.0], swims[1.5], swims[1 / 1.5]
     assert all(bool(r.ok) for r in (one, up, down))
     assert abs(float(one.heading_rate)) * knife.body_length < 1e-13 * scale  # round-off
-    assert abs(float(up.heading_rate)) > 1e-2  # m != 1 turns (rad/s)
+    # m != 1 turns (rad/s): a little, since m steers knifefish8 by a side force at mid-fin (its yaw
+    # moment there is round-off), which the keel's lift mostly holds
+    assert abs(float(up.heading_rate)) > 1e-4
     assert float(up.heading_rate) == pytest.approx(-float(down.heading_rate), rel=1e-9)
     assert float(up.sway) == pytest.approx(-float(down.sway), rel=1e-9)
     assert float(up.speed) == pytest.approx(float(down.speed), rel=1e-3)
@@ -131,9 +135,19 @@ def _oracle_rhs(tb, k, state, preset, hull):
         P += -np.sum(dF @ e_th * s * tt[i])
     Xf, Yf, Nf = -F[0], -F[1], M[2]
     M1, M2, J = hull.mass + hull.added_surge, hull.mass + hull.added_sway, hull.inertia + hull.added_inertia
+    # the keel: slender-wing lift (pi/4) rho b^2 U w at its trailing edge, w its sideways velocity
+    # (Jones 1946); the sway drag at the centre of lateral area; both positions from the file's
+    # fin-frame x (toward the tail), so forward of the reference point is X0 - x
+    default = robots.hull_defaults(preset)
+    b, x_t, x_c = (default[k] if getattr(preset, k) is None else getattr(preset, k)
+                   for k in ("hull_keel_span", "hull_trailing_edge", "hull_lateral_centre"))
+    x_t, x_c = X0 - x_t, X0 - x_c
+    lift = -math.pi / 4 * rho * b * b * abs(u) * (v + r * x_t)
+    w_c = v + r * x_c
+    drag = hull.sway_drag_factor * w_c * abs(w_c)
     du = (Xf + M2 * v * r - hull.drag_factor * u * abs(u)) / M1
-    dv = (Yf - M1 * u * r - hull.sway_drag_factor * v * abs(v)) / M2
-    dr = (Nf + (M1 - M2) * u * v - hull.yaw_drag_factor * r * abs(r)) / J
+    dv = (Yf - M1 * u * r + lift - drag) / M2
+    dr = (Nf + (M1 - M2) * u * v + x_t * lift - x_c * drag - hull.yaw_drag_factor * r * abs(r)) / J
     return np.array([du, dv, dr, r, P])
 
 
@@ -151,7 +165,12 @@ def test_rhs_against_a_numpy_oracle(knife):
 def test_hull_defaults_are_the_ellipsoids_and_a_file_overrides_them(knife):
     d = finbody.hull_defaults(knife)
     L, dia = 0.28, math.sqrt(4 * knife.drag_area / math.pi)
-    assert d["hull_sway_drag_area"] == pytest.approx(math.pi * L * dia / 4)
+    keel = dia * robots.KEEL_CHORD * dia  # as deep as the hull, half as long, ending at its aft end
+    assert d["hull_keel_span"] == pytest.approx(dia) and d["hull_trailing_edge"] == pytest.approx(0.28)
+    assert d["hull_sway_drag_area"] == pytest.approx(math.pi * L * dia / 4 + keel)
+    side = math.pi * L * dia / 4  # the spheroid's side area centred mid-fin, the keel's centred half its chord ahead
+    centre = (side * 0.14 + keel * (0.28 - robots.KEEL_CHORD * dia / 2)) / (side + keel)
+    assert d["hull_lateral_centre"] == pytest.approx(centre) and 0.14 < centre < 0.28
     assert d["hull_inertia_yaw"] == pytest.approx(knife.mass * (L**2 + dia**2) / 20)
     # slender-body limits of a prolate spheroid of aspect 3.9: sway near its displaced mass, surge far below
     displaced = knife.water_density * 4 / 3 * math.pi * (L / 2) * (dia / 2) ** 2
@@ -179,21 +198,54 @@ def test_speed_gradient_in_frequency(knife):
 
 
 @pytest.mark.slow
-def test_evaluate_multibody_on_a_fin_robot_prints_a_heading_rate(capsys, swims):
+def test_evaluate_multibody_on_a_fin_robot_prints_a_heading_rate(capsys, swims, tmp_path, knife):
     code, out, err = run(capsys, "evaluate", "--preset", "knifefish8", "--model", "multibody", "--m", "1.5",
                          "--harmonics", "3", "--json")
     assert code == 0, err
     doc = json.loads(out)
-    assert doc["model"] == "multibody" and doc["converged"] is True
-    assert doc["heading_rate_rad_s"] < 0 and doc["speed_m_s"] > 0  # m > 1: right, as the exact spline's
-    assert float(swims[1.5].heading_rate) < 0
-    assert doc["stable"] is False and "unstable" in err
+    assert doc["model"] == "multibody" and doc["converged"] is True and doc["speed_m_s"] > 0
+    assert doc["stable"] is True and "unstable" not in err
+    bare = tmp_path / "bare.toml"  # without its keel the hull is unstable, and evaluate says so
+    bare.write_text(robots.dump(_keelless(knife)))
+    code, out, err = run(capsys, "evaluate", "--robot", str(bare), "--model", "multibody", "--m", "1.5",
+                         "--harmonics", "3", "--json")
+    assert code == 0 and json.loads(out)["stable"] is False and "unstable" in err
     code, out, err = run(capsys, "evaluate", "--preset", "knifefish8", "--model", "multibody", "--m", "1.5",
                          "--harmonics", "3")
     assert code == 0 and "heading rate" in out
     code, out, err = run(capsys, "simulate", "--preset", "knifefish8", "--engine", "multibody", "--m", "1.5",
                          "--harmonics", "3", "--json")
     assert code == 0 and json.loads(out)["heading_rate_rad_s"] == doc["heading_rate_rad_s"]
+
+
+def _keelless(preset):
+    """The robot with no keel: its hull is the spheroid alone (this package's fin hull before the keel)."""
+    return dataclasses.replace(preset, hull_keel_span=0.0)
+
+
+def test_the_keel_makes_knifefish8_swim_straight_stably(swims, knife):
+    """The spheroid alone is unstable in yaw (Munk's moment turns it broadside, and nothing aft holds
+    it); the keel's lift at the tail makes the straight swimming attract (multiplier < 1)."""
+    assert float(swims[1.0].multiplier) < 0.9 and bool(swims[1.0].ok)
+    bare = _keelless(knife)
+    assert bare.hull_keel_span == 0.0 and finbody.preset_hull(bare).lift_factor == 0.0
+    res = finbody.swim_gait(bare, _gait(bare, 1.0))
+    assert bool(res.ok) and float(res.multiplier) > 1.2  # measured 1.34 (module doc, "Stability")
+    with pytest.raises(ValueError, match=r"unstable swimming straight \(Floquet multiplier 1\.\d+ > 1\).*keel"):
+        finbody.check_stable(bare, res)
+    finbody.check_stable(knife, swims[1.0])  # a stable hull passes
+
+
+def test_a_bias_turns_the_way_its_yaw_moment_asks(knife):
+    """Offset steering: the bias's mean yaw moment (the fin model's, at the swimming speed) and the
+    hull's steady heading rate agree in sign, left for a positive bias, and mirror exactly."""
+    from diffgait import manoeuvre
+
+    for b in (4.0, 12.0):
+        left, right = (finbody.swim_gait(knife, _gait(knife, 1.0, s * b)) for s in (1, -1))
+        moment = float(manoeuvre.loads(knife, _gait(knife, 1.0, b), float(left.speed)).yaw_moment)
+        assert moment > 0 and float(left.heading_rate) > 1e-3 and float(left.multiplier) < 1
+        assert float(right.heading_rate) == pytest.approx(-float(left.heading_rate), rel=1e-9)
 
 
 def test_a_negative_hull_key_is_refused_in_one_line(capsys, tmp_path, knife):
@@ -281,3 +333,67 @@ def test_ray_columns_pick_the_rays_from_the_joint_table(name):
     cols = finbody.ray_columns(preset)
     assert [names[c] for c in cols] == list(preset.ray_names)
     assert len(cols) == len(preset.ray_positions) == len(set(cols))
+
+
+@settings(max_examples=6, deadline=None, derandomize=True, phases=(Phase.explicit, Phase.generate))
+@given(lift=st.floats(0.0, 2.5), arm=st.floats(0.5, 1.0), centre=st.floats(-0.5, 1.0), sway=st.floats(0.5, 2.0),
+       bias=st.floats(2.0, 20.0))
+def test_a_stable_hull_turns_the_way_its_yaw_moment_asks_and_an_unstable_one_is_refused(knife, lift, arm, centre,
+                                                                                        sway, bias):
+    """Property over hulls (knifefish8's fin, its hull's keel, centre of lateral area and sway added
+    mass drawn, the keel's trailing edge in the hull's aft half; the hull is traced, so one compiled
+    solve): where the steady swimming is stable the bias turns the robot the way the fin's yaw
+    moment asks (left for a positive bias), the mirror the other way at the same speed; where it is
+    not, ``check_stable`` refuses it in words; a solve that did not converge says so (``ok``), and
+    the turn job does not return it."""
+    from diffgait import optimize_job
+
+    base = finbody.preset_hull(knife)
+    half = knife.body_length / 2
+    hull = base._replace(lift_factor=lift * base.lift_factor, lift_arm=-arm * half, drag_arm=-centre * half,
+                         added_sway=sway * base.added_sway)
+    left, right = (finbody.swim_gait(knife, _gait(knife, 1.0, s * bias), hull=hull) for s in (1, -1))
+    if not bool(left.ok):
+        with pytest.raises(ValueError, match="not solved"):
+            optimize_job._check_fin_turn(knife, "left", {"heading_rate_rad_s": None,
+                                                         "floquet_multiplier": float(left.multiplier)})
+        return
+    assert float(right.heading_rate) == pytest.approx(-float(left.heading_rate), rel=1e-8, abs=1e-13)
+    assert float(right.speed) == pytest.approx(float(left.speed), rel=1e-8)
+    if float(left.multiplier) < 1:
+        assert float(left.heading_rate) > 0
+    else:
+        with pytest.raises(ValueError, match="unstable swimming straight"):
+            finbody.check_stable(knife, left)
+
+
+@pytest.mark.slow
+@settings(max_examples=6, deadline=None, derandomize=True, phases=(Phase.explicit, Phase.generate))
+@given(rays=st.integers(3, 7), spacing=st.floats(25.0, 60.0), ray=st.floats(40.0, 120.0), mass=st.floats(0.5, 3.0),
+       area=st.floats(1500.0, 8000.0), keel=st.floats(0.0, 1.5), bias=st.floats(3.0, 15.0))
+def test_random_fin_robots_turn_the_way_their_yaw_moment_asks_or_are_refused(rays, spacing, ray, mass, area, keel,
+                                                                             bias):
+    """Property over fin robots (ray count, spacing and length, mass, drag area and keel drawn): a
+    stable hull's steady turn has the sign of the fin's mean yaw moment at its speed, and mirrors;
+    an unstable one is refused by ``check_stable``; an unsolved one is flagged and not returned."""
+    from diffgait import manoeuvre, optimize_job
+
+    d = math.sqrt(4 * area / math.pi)
+    text = (f'name = "random"\nkind = "rays"\nmass_kg = {mass}\n[rays]\n'
+            f"positions_mm = {[round(i * spacing, 3) for i in range(rays)]}\nlengths_mm = {[ray] * rays}\n"
+            f"[wave]\nenvelope_poly_mm = [{0.4 * ray:.3f}]\nwavelength_mm = {max(4, rays - 1) * spacing:.3f}\n"
+            f"frequency_hz = 1.0\n[hydro]\ndrag_area_mm2 = {area}\nhull_keel_span_mm = {keel * d:.3f}\n")
+    robot = robots.loads(text)
+    left, right = (finbody.swim_gait(robot, _gait(robot, 1.0, s * bias)) for s in (1, -1))
+    if not bool(left.ok):  # the solver says so, and the turn job does not return it
+        with pytest.raises(ValueError, match="not solved"):
+            optimize_job._check_fin_turn(robot, "left", {"heading_rate_rad_s": None,
+                                                         "floquet_multiplier": float(left.multiplier)})
+        return
+    assert float(right.heading_rate) == pytest.approx(-float(left.heading_rate), rel=1e-8, abs=1e-13)
+    moment = float(manoeuvre.loads(robot, _gait(robot, 1.0, bias), float(left.speed)).yaw_moment)
+    if float(left.multiplier) < 1:
+        assert np.sign(float(left.heading_rate)) == np.sign(moment) != 0
+    else:
+        with pytest.raises(ValueError, match="unstable swimming straight"):
+            finbody.check_stable(robot, left)
