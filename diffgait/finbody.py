@@ -15,8 +15,9 @@ tips sweep at rest, z = x cross y the rays' rest direction, the robot heading to
 that frame turned half a turn about z: forward = -x, left = -y, and both share +z. So the fin's
 thrust pushes the hull forward, its lateral force ``F_y`` pushes it by ``-F_y`` to its left,
 and its yaw moment ``N`` about +z through the reference point (``Preset.reference``) turns it
-by ``+N``. The hull's centre of mass, centre of drag and the point its added mass refers to
-are all taken at that reference point (a hull symmetric about it, fore and aft, left and right).
+by ``+N``. The hull's centre of mass and the point its added mass refers to are taken at that
+reference point (a spheroid symmetric about it); its keel's lift acts at the keel's trailing edge
+and its sway drag at its centre of lateral area, aft of it (below, "Hull").
 
 Fin loads at an instant (``instant_loads``). The fin model's normal-force law on the membrane
 (``hydro`` module doc, fin model) taken at one instant instead of averaged, with the hull's
@@ -39,26 +40,42 @@ Hull (``Hull``, ``preset_hull``; the robot file's ``[hydro]`` ``hull_*`` keys, e
 ``hull_defaults``). Kirchhoff's equations for a body of mass m with added masses a_u (surge),
 a_v (sway), yaw inertia I and added yaw inertia a_r, ``M1 = m + a_u``, ``M2 = m + a_v``,
 ``J = I + a_r`` (Newman 1977, Marine Hydrodynamics, sec. 4.13; Fossen 2011, Handbook of
-Marine Craft Hydrodynamics, ch. 6)::
+Marine Craft Hydrodynamics, ch. 6), with a keel's lift ``L`` and the sway drag ``D_v`` acting
+aft of the reference point::
 
-    M1 du/dt = X + M2 v r - D_u,       D_u = (1/2) rho C_D S u |u|
-    M2 dv/dt = Y - M1 u r - D_v,       D_v = (1/2) rho C_D S_v v |v|
-    J  dr/dt = N + (M1 - M2) u v - D_r, D_r = (1/2) rho C_D S_v l^3 r |r|
-    dpsi/dt = r
+    M1 du/dt = X + M2 v r - D_u,                           D_u = (1/2) rho C_D S u |u|
+    M2 dv/dt = Y - M1 u r + L - D_v,                       L   = -(pi/4) rho b^2 |u| (v + r x_t)
+    J  dr/dt = N + (M1 - M2) u v + x_t L - x_c D_v - D_r,  D_v = (1/2) rho C_D S_v w |w|, w = v + r x_c
+    dpsi/dt = r                                            D_r = (1/2) rho C_D S_v l^3 r |r|
 
 (X, Y, N: the fin's surge force, sway force and yaw moment above; ``(M1 - M2) u v`` is Munk's
-moment, which turns a slender hull broadside). Defaults (``hull_defaults``), chosen: a prolate
-ellipsoid as long as the fin (first to last ray; at least as long as it is wide) whose circular
-cross-section has the file's frontal ``drag_area`` S, so its diameter is ``d = sqrt(4 S / pi)``.
-Its added masses and added yaw inertia are Tuckerman's (1925) potential-flow values
-(``mujoco_sim.ellipsoid_added_mass``), the robot's own yaw inertia that of a solid ellipsoid of
-the robot's mass, ``m (L^2 + d^2) / 20``; the sway drag acts on its side area
-``S_v = pi L d / 4`` with the file's ``drag_coefficient`` C_D, and the yaw drag on the same
-area spread along the length as the ellipse's depth (strip theory: ``int h |xi|^3 dxi =
-d L^4 / 60``), so ``l^3 = L^3 / (15 pi)``. The fin itself resists sway and yaw too, through
-the correction above (the larger part on the presets). For knifefish8 (280 mm long, 71 mm
-across): a_u 0.063 kg, a_v 0.64 kg, I 0.0063 kg m^2, a_r 0.0019 kg m^2, S_v 15,700 mm^2,
-l 77.5 mm.
+moment, which turns a slender hull broadside; x_t and x_c the keel's trailing edge and the
+centre of lateral area, ahead of the reference point, so negative aft.) The keel's lift is
+slender-body theory's: a slender body whose section ends in a trailing edge of span b sheds the
+lateral momentum of its virtual mass ``(pi/4) rho b^2`` per length there, a side force
+``-(pi/4) rho b^2 U w`` at the trailing edge, w its sideways velocity (Lighthill 1960, J Fluid
+Mech 9:305; for a wing alone it is Jones's low-aspect-ratio lift, ``(pi/4) rho U^2 b^2 alpha``,
+NACA Report 835, 1946; Newman 1977, sec. 7.7). A hull that ends in a point (the spheroid alone,
+b = 0) sheds none, and nothing holds its heading against Munk's moment: its straight swimming is
+unstable ("Stability"). The keel's own added mass (``(pi/4) rho b^2`` times its chord) is left
+out: a thin keel of short chord, as the default's. ``|u|``: the lift acts where the flow leaves,
+the same point swimming backward (a keel then ahead of the flow, destabilising, as it is).
+
+Defaults (``hull_defaults``, from ``robots.hull_defaults``), chosen: a prolate spheroid as long
+as the fin (first to last ray; at least as long as it is wide), centred at the reference point,
+whose circular cross-section has the file's frontal ``drag_area`` S, so its diameter is ``d =
+sqrt(4 S / pi)``, ending in a keel as deep as the hull (b = d) whose trailing edge is the
+spheroid's aft end, ``robots.KEEL_CHORD`` d long. Its added masses and added yaw inertia are
+Lamb's closed form (``diffgait.spheroid``; the same numbers as Tuckerman's integrals that
+MuJoCo's fluid model uses, ``tests/test_spheroid.py``), the robot's own yaw inertia that of a
+solid spheroid of the robot's mass, ``m (L^2 + d^2) / 20``; the sway drag acts on its side area,
+the spheroid's ``pi L d / 4`` plus the keel's, with the file's ``drag_coefficient`` C_D, at the
+centre of that area, and the yaw drag on the spheroid's side area spread along the length as the
+ellipse's depth (strip theory: ``int h |xi|^3 dxi = d L^4 / 60``), so ``l^3 = L^3 / (15 pi)``. The
+fin itself resists sway and yaw too, through the correction above (the larger part on the
+presets). For knifefish8 (280 mm long, 71 mm across): a_u 0.063 kg, a_v 0.64 kg, I 0.0063 kg m^2,
+a_r 0.0019 kg m^2, S_v 18,200 mm^2, l 77.5 mm, keel 71 mm deep with its trailing edge at the last
+ray (140 mm aft of the reference point), centre of lateral area 17 mm aft of it.
 
 Water coefficients given (``coefficients``, a ``hydro.Coefficients``: C_N, C_T, the drag area
 S and C_D, possibly traced: ``diffgait.calibrate`` fits them). ``swim_gait``, ``as_swum``,
@@ -99,13 +116,17 @@ Stability. Newton finds a periodic state whether or not it attracts; ``multiplie
 largest modulus of its Floquet multipliers (the eigenvalues of the beat map's Jacobian there),
 above 1 where a disturbance grows. Started straight (no plain beats, ``relax = 0``), Newton
 stays on the periodic state continued from straight swimming, and the two starts find the
-same one. Measured: the manta's is stable (multiplier 0.62 at m = 1 and 1.5); knifefish8's is
-not (1.34 at m = 1, 1.30 at m = 1.5): its fin's side resistance is centred at the reference
-point, so nothing holds the heading against the hull's Munk moment, and the model robot
-drifts into a turn of either sense at m = 1 (about 0.14 rad/s, from a nudge) and into a right
-turn of about 0.22 rad/s at m = 1.5, whose mirror m = 1/1.5 turns left. ``swim_gait`` reports
-the straight-continued state (odd in log m, zero at m = 1) and says it is unstable; plain
-beats first (``relax > 0``) can land on another state.
+same one. Measured (``tests/test_finbody.py``): with the default keel knifefish8's straight
+swimming is stable (multiplier 0.75 at m = 1 and 1.5) and so is the manta's (0.63); without it
+(``hull_keel_span_mm = 0``, the spheroid alone) knifefish8's is not (1.34 at m = 1, 1.30 at m =
+1.5): its fin's side resistance is centred at the reference point, so nothing holds the heading
+against the hull's Munk moment, and the model robot drifts into a turn of either sense. On an
+unstable hull the steady turns are not those the fin's loads ask for (a bias whose yaw moment is
+to the left turned it right), so ``check_stable`` refuses to plan a turn on it, in words, and
+``optimize --objective turn`` never returns a turn the other way (``optimize_job``). On a stable
+one a bias turns the robot the way its yaw moment asks (a property test over hulls and over
+random fin robots). ``swim_gait`` reports the straight-continued state (odd in log m, zero at m =
+1) and says whether it is stable; plain beats first (``relax > 0``) can land on another state.
 
 What ``swim_gait`` reports (``FinSwim``), over the reported beat from the periodic state:
 ``heading_rate`` ``Omega = (psi(T) - psi(0)) / T``; ``speed`` the mean velocity along the
@@ -128,10 +149,11 @@ Started from ``FinSwim.state`` with the gait's own table it swims the steady bea
 (``tests/test_finbody.py``). The manta's table (``ray_columns``) gives its middle ray the
 angle of the servo at its root, the chain's first joint: the undulation plus the flapping,
 where ``swim_gait`` (``fin_tables``) plays the undulation alone, so a schedule on the manta
-swims a little differently from the periodic solve of its gait. Knifefish8's straight swimming
-is unstable (below): a transient from rest drifts into a turn within some beats, whichever
-way its start's asymmetry pushes it (measured: the default gait from rest, 12 s, -1.4 deg;
-m = 1.5, +37 deg, a left turn, where the periodic solve's unstable branch turns right).
+swims a little differently from the periodic solve of its gait. On an unstable hull (knifefish8
+without its keel, "Stability") a transient from rest drifts into a turn within some beats,
+whichever way its start's asymmetry pushes it (measured on that hull: the default gait from
+rest, 12 s, -1.4 deg; m = 1.5, +37 deg, a left turn, where the periodic solve's unstable branch
+turns right).
 
 Locked sway and yaw (``locked=True``): the hull surges only (v = r = 0), the loads still
 instantaneous. Its mean speed differs from the force balance (thrust of the mean loads at a

@@ -34,7 +34,16 @@ The model (``mjcf``), every choice stated:
   ``finbody``'s sway drag on the side area ``pi L d / 4`` broadside; no slender (skin-friction)
   term, which the file's ``C_D`` already holds; MuJoCo's angular drag, Kutta and Magnus lift
   as ``mujoco_sim.FLUIDCOEF``. Its added masses are MuJoCo's (Tuckerman's ellipsoid), the
-  values ``finbody``'s default hull uses.
+  values ``finbody``'s default hull has (from Lamb's closed form, ``diffgait.spheroid``).
+* Keel. The robot file's keel (``hull_keel_span_mm``, ``hull_trailing_edge_mm``, or their
+  defaults: the keel ``finbody`` swims, ``robots.hull_defaults``): a thin plate in the hull's
+  x-z plane, ``b`` deep and ``robots.KEEL_CHORD b`` long, its trailing edge at the file's, standing
+  on the hull's back (where along z changes no planar force), a body welded to the hull (no
+  joint) so that the ``complete`` mode completes its added mass too; an ellipsoid geom of the
+  plate's area, ``PLATE_THICKNESS`` thick, the fin plates' fluid coefficients; its mass the
+  membrane's areal density times its area, out of the hull's. MuJoCo's own Kutta lift and
+  added mass on it hold the heading, where ``finbody`` uses slender-body theory's lift at the
+  trailing edge: the same keel, two models of its water. None where the span is 0.
 * Fin. One thin plate per panel between neighbouring rays i and i + 1 (spacing ``dx``, mean
   ray length ``r``): an ellipsoid geom, ``fluidshape="ellipsoid"``, ``PLATE_THICKNESS`` (1 mm)
   thick, with semi-axes ``(dx / sqrt(pi), t / 2, r / sqrt(pi))`` so that its ellipse has the
@@ -62,7 +71,7 @@ The model (``mjcf``), every choice stated:
   the fin's side velocity by. ``panel_angles`` gives both; ``tests/test_mujoco_fin.py`` checks
   the plate's normal in MuJoCo against the membrane's in numpy.
 * Membrane mass: ``MEMBRANE_DENSITY`` 0.5 kg/m^2 (a 0.5 mm sheet of silicone rubber), a thin
-  rectangular plate's inertia; 11 g of knifefish8's 1.5 kg. The rays' own mass is in the hull's.
+  rectangular plate's inertia; 11 g of knifefish8's 1.5 kg (its keel 1.3 g more). The rays' own mass is in the hull's.
 * Servos. One ``<position>`` actuator per hinge, ``kp (target - q) - kv qdot``, the gain stated
   as a bandwidth as ``mujoco_sim`` does: ``kp = I (2 pi servo_hz)^2``, ``kv = 2 damping_ratio I
   2 pi servo_hz``, I the panel's inertia about the hinge with the water's added mass and
