@@ -495,29 +495,38 @@ class OptState(NamedTuple):
 
 
 def init(problem: Problem, optimizer: optax.GradientTransformation, start: RawParams, *, starts: int = 1,
-         seed: int = 0, init_scale: float = 0.5) -> OptState:
-    """Initial state: start 0 at ``start``, starts 1.. at ``start + init_scale * N(0, 1)`` (seeded)."""
+         seed: int = 0, init_scale: float = 0.5, also: RawParams | None = None) -> OptState:
+    """Initial state: start 0 at ``start``, starts 1.. at ``start + init_scale * N(0, 1)`` (seeded);
+    ``also``: raw points with a leading axis of k <= ``starts`` that take the last k starts' places
+    (a warm start, such as another run's optimum)."""
     if int(starts) != starts or starts < 1:
         raise ValueError(f"starts = {starts} must be a whole number >= 1")
+    k = 0 if also is None else int(np.shape(jax.tree_util.tree_leaves(also)[0])[0])
+    if not k <= starts:
+        raise ValueError(f"{k} given starts (also) do not fit in starts = {starts}")
     if not (math.isfinite(init_scale) and init_scale >= 0):
         raise ValueError(f"init scale {init_scale:g} must be a finite number >= 0")
     if int(seed) != seed or not -2**63 <= int(seed) < 2**63:
         raise ValueError(f"seed = {seed} must be a whole number in [-2^63, 2^63)")
-    return _init(start, jnp.asarray(float(init_scale)), jax.random.PRNGKey(int(seed)), optimizer=optimizer,
+    return _init(start, jnp.asarray(float(init_scale)), jax.random.PRNGKey(int(seed)), also, optimizer=optimizer,
                  starts=int(starts))
 
 
 @functools.partial(jax.jit, static_argnames=("optimizer", "starts"))  # one program, not an eager op per leaf
-def _init(start: RawParams, init_scale, seed_key, *, optimizer, starts: int) -> OptState:
+def _init(start: RawParams, init_scale, seed_key, also, *, optimizer, starts: int) -> OptState:
     key, sub = jax.random.split(seed_key)
     leaves, treedef = jax.tree_util.tree_flatten(start)
+    given = [None] * len(leaves) if also is None else jax.tree_util.tree_leaves(also)
     keys = jax.random.split(sub, len(leaves))
     batched = []
-    for k, leaf in zip(keys, leaves):
+    for k, leaf, extra in zip(keys, leaves, given):
         leaf = jnp.asarray(leaf)
         noise = init_scale.astype(leaf.dtype) * jax.random.normal(k, (starts,) + leaf.shape, dtype=leaf.dtype)
         noise = noise.at[0].set(0.0)
-        batched.append(leaf[None] + noise)
+        row = leaf[None] + noise
+        if extra is not None:
+            row = row.at[starts - extra.shape[0]:].set(jnp.asarray(extra, leaf.dtype))
+        batched.append(row)
     raw = jax.tree_util.tree_unflatten(treedef, batched)
     dtype = batched[0].dtype
     with jax.numpy_dtype_promotion("standard"):  # optax's own arithmetic is not strict-clean
@@ -594,7 +603,7 @@ def optimise(problem: Problem, start: RawParams, *, steps: int = 200, starts: in
              optimizer: str | optax.GradientTransformation = "adam", learning_rate: float = 0.05,
              init_scale: float = 0.5, chunk: int = 50, checkpoint=None, resume: bool = False,
              fingerprint: dict | None = None, progress=None, stop_after: int | None = None,
-             cache_key: str | None = None) -> Result:
+             cache_key: str | None = None, also: RawParams | None = None) -> Result:
     """Minimise ``loss_terms(problem, .)["loss"]`` from ``starts`` starts for ``steps`` steps.
 
     Args:
@@ -611,6 +620,7 @@ def optimise(problem: Problem, start: RawParams, *, steps: int = 200, starts: in
       cache_key: text that fixes ``problem`` (its settings and robot), so the loop's program is
         kept on disk and a later process skips its trace (``diffgait._aot``); ``None``: not kept.
         Only with a named optimizer.
+      also: raw points (leading axis k <= ``starts``) in place of the last k seeded starts (``init``).
     """
     steps, chunk = int(steps), int(chunk)
     if steps < 0:
@@ -623,7 +633,7 @@ def optimise(problem: Problem, start: RawParams, *, steps: int = 200, starts: in
     else:
         opt_label = {"optimizer": "custom"}
         cache_key = None  # nothing names a custom transformation
-    state = init(problem, optimizer, start, starts=starts, seed=seed, init_scale=init_scale)
+    state = init(problem, optimizer, start, starts=starts, seed=seed, init_scale=init_scale, also=also)
     meta = {"format": _CHECKPOINT_FORMAT, "version": _CHECKPOINT_VERSION, "starts": int(starts), "seed": int(seed),
             "chunk": chunk, "init_scale": float(init_scale), **opt_label,
             "leaves": [[list(np.shape(a)), str(np.asarray(a).dtype)] for a in jax.tree_util.tree_leaves(state)],

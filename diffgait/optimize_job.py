@@ -42,9 +42,13 @@ serial body's in the multibody model, a fin robot's from its hull swimming free 
 calibration's posterior (Gaussian in the log coefficients, ``[calibration]``) where the robot is
 calibrated on the model in use, else log-uniform within ``ROBUST_FACTOR`` (2) either way of each
 coefficient the calibration would fit (robot files carry no coefficient ranges; a coefficient at 0
-stays 0). The samples are vmapped inside the loss; the report's ``robust`` section gives, for the
-robust optimum and for the ordinary run's optimum (run too), the mean, the 10th percentile and
-the standard deviation over the same draws (``robust_report``). Fin and free-swimming models
+stays 0). The samples are vmapped inside the loss. The ordinary job runs first; its optimum's raw
+point takes the place of the robust run's last start (with one start, the only one), and the job
+returns the robust run's finished gait unless the ordinary optimum's mean over the same draws is
+higher, when it returns that one and says so (``robust_choice``): on the draws it optimised, the
+robust optimum is never below the nominal one. The report's ``robust`` section gives, for both,
+the mean, the 10th percentile and the standard deviation over the same draws, and their paired
+difference with its standard error (``robust_report``). Fin and free-swimming models
 only (the reactive model has no coefficient a calibration fits); not for a manoeuvre.
 
 The objective enters the loss divided by the baseline's magnitude, so one learning rate suits
@@ -571,8 +575,13 @@ def robust_summary(values) -> dict:
 
 def robust_report(config: JobConfig, problem, final, nominal_final) -> dict:
     """The JSON ``robust`` section: the draws' source and the robust and nominal optima's
-    statistics over the same draws (common random numbers)."""
+    statistics over the same draws (common random numbers), and ``difference``: the paired
+    difference robust - nominal per draw, its ``mean`` and standard error ``se``
+    (``sd / sqrt(K)``, sd with K - 1 degrees of freedom; None where a draw gave no number)."""
     draws, per_draw = problem.objective.robust
+    rob, nom = np.asarray(per_draw(final), dtype=float), np.asarray(per_draw(nominal_final), dtype=float)
+    d = rob - nom
+    ok = bool(np.all(np.isfinite(d)))
     return {
         "samples": int(len(draws.values)),
         "seed": config.seed,
@@ -581,10 +590,43 @@ def robust_report(config: JobConfig, problem, final, nominal_final) -> dict:
         "spread": draws.note,
         "coefficients": {k: {"robot_file": c * _key_unit(k), "draws": (draws.values[:, i] * _key_unit(k)).tolist()}
                          for i, (k, c) in enumerate(zip(draws.keys, draws.center))},
-        "robust_optimum": robust_summary(per_draw(final)),
-        "nominal_optimum": robust_summary(per_draw(nominal_final)),
+        "robust_optimum": robust_summary(rob),
+        "nominal_optimum": robust_summary(nom),
+        "difference": {"mean": float(np.mean(d)) if ok else None,
+                       "se": float(np.std(d, ddof=1) / math.sqrt(d.size)) if ok else None},
         "percentile": ROBUST_PERCENTILE,
     }
+
+
+def robust_choice(problem, final, nominal_final, result, warm: bool) -> dict:
+    """Which gait a robust job returns: the robust run's finished optimum ``final``, unless the
+    nominal optimum ``nominal_final`` scores a higher mean over the same draws (or the robust
+    one gives no finite number there), when it is the nominal one. So the robust optimum is never
+    worse than the nominal on its own objective on these draws, exactly: both means are
+    ``robust_summary``'s of the same ``per_draw`` evaluations. ``result``: the robust run
+    (``optimize.Result``); ``warm``: its last start was the nominal optimum's raw point.
+
+    Returns the JSON ``robust.choice``: ``kept`` (``"robust"`` or ``"nominal"``), the two means,
+    ``start`` (the robust run's best start), ``from_nominal_start`` and ``note`` in words."""
+    _, per_draw = problem.objective.robust
+    m_rob = robust_summary(per_draw(final))["mean"]
+    m_nom = robust_summary(per_draw(nominal_final))["mean"]
+    starts = int(np.shape(result.final_loss)[0])
+    from_nominal = bool(warm and result.steps and result.start == starts - 1)
+    robust_ok = math.isfinite(m_rob) and (not math.isfinite(m_nom) or m_rob >= m_nom)
+    if robust_ok or not math.isfinite(m_nom):
+        where = ("its last start, the nominal optimum" if from_nominal
+                 else f"start {result.start}, the baseline" if result.start == 0
+                 else f"start {result.start}, the baseline perturbed")
+        note = (f"the robust run's optimum, reached from {where}; its mean over these draws is at least the "
+                "nominal optimum's")
+        kept = "robust"
+    else:
+        note = (f"the robust run's finished gait scored below the nominal optimum on these draws (mean "
+                f"{m_rob:.6g} < {m_nom:.6g}): the nominal optimum is returned as the robust optimum")
+        kept = "nominal"
+    return {"kept": kept, "robust_run_mean": m_rob, "nominal_mean": m_nom, "start": int(result.start),
+            "from_nominal_start": from_nominal, "note": note}
 
 
 def _key_unit(key: str) -> float:
@@ -695,7 +737,9 @@ def _share_of_m(j: float, j1: float, scale: float, minimised: bool) -> tuple[flo
 
 def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progress=None,
             stop_after: int | None = None) -> dict:
-    """Run a job; returns the report (``"json"``: the JSON document) and the objects behind it.
+    """Run a job; returns the report (``"json"``: the JSON document) and the objects behind it
+    (a robust job's ``"nominal"``: the ordinary job it ran first, whose optimum is one of its
+    starts and the floor of its result, ``robust_choice``).
 
     ``progress``: told of every run's steps (``optimize.optimise``), each further run (the nominal
     one a robust job is compared with, m or the bias held) as its own part (``_progress.phase``)."""
@@ -708,11 +752,17 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
     fingerprint = {"diffgait_version": diffgait.__version__, "preset": preset.name, "robot": preset.fingerprint,
                    "config": {k: v for k, v in dataclasses.asdict(config).items()
                               if k != "steps" and (config.robust or not k.startswith("robust"))}}
+    also = None  # a robust run's warm start: the nominal optimum
     if config.robust:  # the draws themselves (the loop's program holds them as constants)
         import hashlib
 
         fingerprint["robust_draws"] = hashlib.sha256(np.ascontiguousarray(
             problem.objective.robust[0].values, dtype=np.float64).tobytes()).hexdigest()
+        # the ordinary run first: its optimum is one of the robust run's starts, and its rival in the report
+        nominal = run_job(dataclasses.replace(config, robust=False, robust_samples=None),
+                          progress=_progress.phase(progress, "the nominal optimum"))
+        also = (None if nominal["result"].steps == 0
+                else jax.tree_util.tree_map(lambda a: jnp.asarray(a)[None], nominal["result"].raw))
     result = optimize.optimise(problem, start, steps=config.steps, starts=config.starts, seed=config.seed,
                                optimizer=config.optimizer, learning_rate=config.learning_rate,
                                init_scale=config.init_scale, chunk=config.checkpoint_every, checkpoint=checkpoint,
@@ -721,14 +771,22 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
                                stop_after=stop_after,
                                # the settings and the robot fix the problem (a fit target's file may change)
                                cache_key=None if config.fit_target is not None
-                               else json.dumps(fingerprint, sort_keys=True, default=str))
+                               else json.dumps(fingerprint, sort_keys=True, default=str),
+                               also=also)
     if progress:  # what follows the loop (its programs compiled on a first run): the gait rounded and checked
         progress(0, None, "the optimum rounded to the servos and checked")
-    soft_value = float(problem.objective(result.params))
     if result.steps == 0:  # nothing was optimised: the result is the baseline itself, unchanged
         final, value, soft_value = baseline, base_value, base_value
     else:
         final, _ = optimize.finalise(problem, result.raw)
+    choice = None
+    if config.robust:  # never worse than the nominal optimum on the draws it optimised (exact)
+        choice = robust_choice(problem, final, nominal["final"], result, also is not None)
+        if choice["kept"] == "nominal":
+            final, result = nominal["final"], dataclasses.replace(result, raw=nominal["result"].raw,
+                                                                   params=nominal["result"].params)
+    if result.steps:
+        soft_value = float(problem.objective(result.params))
         value = float(problem.objective(final))
     optimised = params_json(preset, final, config.angle)
     if result.steps:
@@ -769,11 +827,8 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
         "config": {**{k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(config).items()},
                    "waveform": resolved_waveform(config), "harmonics": resolved_harmonics(config)},
     }
-    if config.robust:
-        # the ordinary run's optimum, evaluated over the same draws
-        nominal = run_job(dataclasses.replace(config, robust=False, robust_samples=None),
-                          progress=_progress.phase(progress, "the nominal optimum"))
-        doc["robust"] = robust_report(config, problem, final, nominal["final"])
+    if config.robust:  # both optima over the same draws (common random numbers)
+        doc["robust"] = {**robust_report(config, problem, final, nominal["final"]), "choice": choice}
         doc["robust"]["nominal_run"] = {"objective": nominal["json"]["optimised"]["objective"],
                                         "params": nominal["json"]["optimised"]["params"]}
     if _free(preset, doc["model"]):  # a free body: its turning, in the user's frame (docs/turning.md)
@@ -817,7 +872,7 @@ def run_job(config: JobConfig, *, checkpoint=None, resume: bool = False, progres
                     row.update(_turning(preset, gait, config.angle))
                 doc["contributions"][key] = row
     return {"json": doc, "preset": preset, "problem": problem, "baseline": baseline, "final": final,
-            "result": result}
+            "result": result, **({"nominal": nominal} if config.robust else {})}
 
 
 def _free(preset, model: str) -> bool:
@@ -962,6 +1017,13 @@ def summary_table(doc: dict) -> str:
             # a minimised objective is shown as its loss: its worst tail is the high one
             lines.append(f"{name:16s} {sign * st['mean']:11.5g} {sign * st['p10']:11.5g} {st['sd']:11.5g}"
                          + ("" if st["finite"] else "  (NOT finite for some draws: no number)"))
+        diff = r.get("difference") or {}
+        if diff.get("mean") is not None:
+            lines.append(f"{'robust - nominal':16s} {sign * diff['mean']:+11.4g}  (the same draws, paired; standard "
+                         f"error {diff['se']:.3g})")
+        if r.get("choice"):
+            lines += textwrap.wrap(f"returned: {r['choice']['note']}", 100, subsequent_indent="  ",
+                                   break_on_hyphens=False)
     if "from_m" in doc:
         fm = doc["from_m"]
         share = (f" ({fm['share_note']})" if fm["share"] is None

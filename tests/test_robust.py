@@ -5,6 +5,7 @@ refusals (bad --samples, a manoeuvre, the reactive model)."""
 import dataclasses
 import json
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -107,22 +108,25 @@ def test_the_robust_objective_is_the_mean_of_the_robots_own_objective_over_the_d
 
 @pytest.mark.slow
 def test_a_robust_job_and_an_ordinary_one_never_share_a_program(monkeypatch):
-    keys = []
+    """A robust job's loop is its own program; the ordinary job it runs first is the ordinary job's."""
+    keys, real = [], optimize.optimise
 
     class Stop(Exception):
         pass
 
     def capture(*args, cache_key=None, **kw):
         keys.append(cache_key)
-        raise Stop
+        if "robust_samples" in cache_key or not robust:
+            raise Stop
+        return real(*args, **{**kw, "steps": 0})  # the nominal run inside a robust job: no steps
 
     monkeypatch.setattr(optimize, "optimise", capture)
-    for robust in (True, False):
+    for robust, samples in ((True, K), (False, None), (True, K + 1)):
         with pytest.raises(Stop):
-            optimize_job.run_job(dataclasses.replace(CONFIG, robust=robust, robust_samples=K if robust else None))
-    with pytest.raises(Stop):
-        optimize_job.run_job(dataclasses.replace(CONFIG, robust_samples=K + 1))
-    assert len(set(keys)) == 3 and "robust_samples" in keys[0] and "robust" not in keys[1]
+            optimize_job.run_job(dataclasses.replace(CONFIG, robust=robust, robust_samples=samples))
+    nominal_in_k, robust_k, ordinary, nominal_in_k1, robust_k1 = keys
+    assert nominal_in_k == ordinary == nominal_in_k1 and "robust" not in ordinary
+    assert len({robust_k, robust_k1, ordinary}) == 3 and "robust_samples" in robust_k
 
 
 def test_a_calibrated_robot_file_s_job_draws_from_its_posterior(tmp_path):
@@ -135,6 +139,60 @@ def test_a_calibrated_robot_file_s_job_draws_from_its_posterior(tmp_path):
     assert draws.source == "calibration" and "posterior" in draws.note
     assert draws.values.shape == (K, 3) and np.all(draws.values[:, 1] > 0)  # C_T drawn about 0.05, not held at 0
     assert base_value == pytest.approx(float(np.mean(np.asarray(per_draw(baseline)))), rel=1e-12)
+
+
+# ---- the nominal optimum as a start, and as the floor ------------------------------------------
+
+
+def test_given_starts_take_the_last_places_and_leave_the_seeded_ones_as_they_were():
+    space = optimize.GaitSpace.from_preset(KF, waveform="nonharmonic", harmonics=3)
+    problem = optimize.Problem(space, objective=lambda p: p.frequency)
+    start = space.from_gait(KF.gait_params())
+    warm = space.from_gait(KF.gait_params(frequency=1.7, wavelength=0.25))
+    also = jax.tree_util.tree_map(lambda a: jnp.asarray(a)[None], warm)
+    opt = optimize.make_optimizer()
+    plain = optimize.init(problem, opt, start, starts=3, seed=5)
+    given = optimize.init(problem, opt, start, starts=3, seed=5, also=also)
+    for a, b, w in zip(jax.tree_util.tree_leaves(plain.raw), jax.tree_util.tree_leaves(given.raw),
+                       jax.tree_util.tree_leaves(warm)):
+        np.testing.assert_array_equal(np.asarray(b)[:2], np.asarray(a)[:2])  # the seeded starts unchanged
+        np.testing.assert_array_equal(np.asarray(b)[2], np.asarray(w))  # the last one is the given point
+    alone = optimize.init(problem, opt, start, starts=1, seed=5, also=also)
+    assert float(np.asarray(alone.raw.frequency)[0]) == float(np.asarray(warm.frequency))
+    with pytest.raises(ValueError, match="2 given starts .* do not fit in starts = 1"):
+        two = jax.tree_util.tree_map(lambda a: jnp.stack([a, a]), warm)
+        optimize.init(problem, opt, start, starts=1, also=two)
+
+
+class _Gait:
+    def __init__(self, values):
+        self.values = np.asarray(values, dtype=float)
+
+
+def _choice(robust_values, nominal_values, start=0, starts=4):
+    """``robust_choice`` on a problem whose per-draw objective reads each gait's own values."""
+    problem = type("P", (), {})()
+    problem.objective = type("O", (), {})()
+    problem.objective.robust = (None, lambda g: g.values)
+    result = type("R", (), {"final_loss": np.zeros(starts), "steps": 10, "start": start})()
+    return optimize_job.robust_choice(problem, _Gait(robust_values), _Gait(nominal_values), result, True)
+
+
+def test_the_robust_run_s_gait_is_kept_where_its_mean_is_at_least_the_nominal_s():
+    c = _choice([1.0, 2.0, 3.0], [1.5, 1.5, 3.0], start=3)
+    assert c["kept"] == "robust" and c["robust_run_mean"] == c["nominal_mean"] == 2.0  # a tie keeps the robust one
+    assert c["from_nominal_start"] and "from its last start, the nominal optimum" in c["note"]
+    c = _choice([1.0, 2.0, 3.1], [1.5, 1.5, 3.0], start=0)
+    assert c["kept"] == "robust" and not c["from_nominal_start"] and "from start 0, the baseline;" in c["note"]
+
+
+def test_the_nominal_optimum_is_returned_where_the_robust_run_ends_below_it_and_says_so():
+    c = _choice([1.0, 2.0, 2.9], [1.5, 1.5, 3.0])
+    assert c["kept"] == "nominal" and c["robust_run_mean"] < c["nominal_mean"]
+    assert "scored below the nominal optimum" in c["note"] and "returned as the robust optimum" in c["note"]
+    # a robust gait that gives no number on some draw loses to a nominal one that gives one on every draw
+    assert _choice([np.nan, 9.0, 9.0], [1.0, 1.0, 1.0])["kept"] == "nominal"
+    assert _choice([1.0, 1.0, 1.0], [np.nan, 9.0, 9.0])["kept"] == "robust"
 
 
 # ---- the report ---------------------------------------------------------------------------
@@ -160,13 +218,42 @@ def test_the_report_gives_both_optima_over_the_same_draws(job):
                 float(np.percentile(v, 10))) and st["sd"] == pytest.approx(float(np.std(v)))
         assert st["min"] <= st["p10"] <= st["mean"] <= st["max"] and st["sd"] > 0
     assert doc["optimised"]["objective"] == pytest.approx(r["robust_optimum"]["mean"])
-    # the robust run maximises the mean over the draws: at its optimum the mean is at least the
-    # ordinary run's (same steps, same start), and so is the low tail here
+    # the nominal optimum is a start and the floor: on these draws the robust mean is at least its own, exactly
     assert r["robust_optimum"]["mean"] >= r["nominal_optimum"]["mean"]
-    assert r["robust_optimum"]["p10"] >= r["nominal_optimum"]["p10"]
+    assert r["choice"]["kept"] in ("robust", "nominal") and r["choice"]["robust_run_mean"] <= r["robust_optimum"]["mean"]
+    v = np.asarray(per_draw(job["final"])) - np.asarray(per_draw(job["nominal"]["final"]))
+    assert r["difference"]["mean"] == pytest.approx(float(np.mean(v)), abs=1e-12)
+    assert r["difference"]["se"] == pytest.approx(float(np.std(v, ddof=1) / np.sqrt(K)), abs=1e-12)
     table = optimize_job.summary_table(doc)
     assert "robust optimum" in table and "nominal optimum" in table and "not calibrated" in table
+    assert "robust - nominal" in table and "the same draws, paired" in table and "returned: " in table
     assert "averaged over 4 drawn sets" in doc["objective_label"]
+
+
+FRESH = 64
+"""Fresh draws (another seed) on which a calibrated robot's robust optimum is checked against the nominal one."""
+
+
+@pytest.mark.slow
+def test_on_a_calibrated_robot_the_robust_optimum_holds_up_on_fresh_draws(tmp_path):
+    """On the draws it optimised the robust optimum is never below the nominal one (by construction);
+    on FRESH (64) draws with another seed, its mean is within one standard error of the paired
+    difference (robust - nominal, per draw) of the nominal's, or above it."""
+    cov = np.diag([0.04, 0.09, 0.04])  # 20 %, 30 %, 20 % in the logs of C_N, C_T, S
+    path = tmp_path / "fin.toml"
+    path.write_text(robots.dump(_calibrated(KF, cov)))
+    config = optimize_job.JobConfig(robot=str(path), robust=True, robust_samples=16, steps=20, starts=2,
+                                    checkpoint_every=20)
+    job = optimize_job.run_job(config)
+    r = job["json"]["robust"]
+    assert r["spread_source"] == "calibration"
+    assert r["robust_optimum"]["mean"] >= r["nominal_optimum"]["mean"]
+    fresh = optimize_job.robust_draws(job["preset"], "fin", FRESH, seed=config.seed + 1)
+    assert not np.allclose(fresh.values[:16], job["problem"].objective.robust[0].values)
+    per_fresh = optimize_job.robust_objective(config, job["preset"], fresh)
+    d = np.asarray(per_fresh(job["final"])) - np.asarray(per_fresh(job["nominal"]["final"]))
+    se = np.std(d, ddof=1) / np.sqrt(FRESH)
+    assert np.all(np.isfinite(d)) and np.mean(d) >= -se, (np.mean(d), se)
 
 
 # ---- the command line ---------------------------------------------------------------------

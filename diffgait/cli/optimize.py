@@ -38,7 +38,8 @@ def register(sub) -> None:
     r = p.add_argument_group("robust (the mean over drawn water coefficients)")
     r.add_argument("--robust", action="store_true", default=None,
                    help="optimise the mean of the objective over coefficient sets drawn from the calibration's "
-                        "posterior (uncalibrated: within a factor 2 of the robot file's); reports the mean, the 10th "
+                        "posterior (uncalibrated: within a factor 2 of the robot file's), starting from the ordinary "
+                        "optimum too and never returning a gait below it on those draws; reports the mean, the 10th "
                         "percentile and the spread beside the ordinary optimum's")
     r.add_argument("--samples", type=int, default=None, metavar="K",
                    help="--robust: coefficient sets drawn with --seed (default 16, 2 to 256)")
