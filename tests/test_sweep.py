@@ -347,7 +347,7 @@ def test_fit_objective_recovers_the_gait_file(tmp_path, capsys):
     bad.write_text("time_s,ray1_deg\n0,1\n")
     with pytest.raises(ValueError, match="not the joints"):
         sweep.make_objective(f"fit:{bad}", PRESET)
-    with pytest.raises(ValueError, match="cannot read target"):
+    with pytest.raises(ValueError, match=r"target .*missing.json: No such file"):
         sweep.make_objective(f"fit:{tmp_path / 'missing.json'}", PRESET)
     bad.write_text("t,a\n")
     with pytest.raises(ValueError, match="not a gait CSV"):
