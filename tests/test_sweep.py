@@ -370,7 +370,7 @@ def test_cli_sweep(tmp_path, capsys, monkeypatch):
         assert out.with_suffix(suffix).stat().st_size > 0
     assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     for bad, msg in ((["--grid", "m=3"], "shape parameter"), ([], "nothing to sweep"),
-                     (["--grid", "m=1", "--objective", "fit:/nonexistent.json"], "cannot read target"),
+                     (["--grid", "m=1", "--objective", "fit:/nonexistent.json"], "target /nonexistent.json: No such file"),
                      (["--grid", "m=1", "--max-memory", "10B"], "too small")):
         assert cli.main(["sweep", "--preset", "knifefish8", "--out", str(tmp_path / "x.npz")] + bad) == 2
         err = capsys.readouterr().err
