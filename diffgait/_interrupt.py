@@ -106,9 +106,11 @@ def install(message=None) -> None:
 
 
 def uninstall() -> None:
-    """Put back the SIGINT handler ``install`` replaced; a watchdog still running stops."""
+    """Put back the SIGINT handler ``install`` replaced; a watchdog still running stops, and the
+    request is forgotten (a later write in this process, outside a command, is not refused)."""
     with _lock:
         _state["generation"] += 1
+        _state.update(requested=False, claimed=False, ending=False)
         previous, _state["previous"], _state["installed"] = _state["previous"], None, False
     if previous is not None:
         try:

@@ -162,6 +162,8 @@ def test_a_swallowed_ctrl_c_is_raised_again_and_nothing_is_written_after_it(tmp_
     finally:
         _interrupt.uninstall()
     assert out.read_text() == "old\n" and os.listdir(tmp_path) == ["out.csv"]  # no temporary left
+    _io.atomic_write_text(out, "new\n")  # the command over, writes are the library's again
+    assert out.read_text() == "new\n"
 
 
 def _interrupt_at(argv, delay, cwd):
