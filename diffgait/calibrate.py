@@ -30,25 +30,37 @@ Residuals, one per measured value: ``(log |predicted| - log |measured|) / sd`` f
 (self-propelled), tethered thrust (at rest) and mechanical power (at the self-propelled speed),
 ``(predicted - measured) / sd`` for the heading rate (rad/s). ``sd``: the trial's ``*_sd``
 column (as a relative error for the logs), else one scatter per quantity estimated from the
-residuals (``sigma_k^2 = RSS_k / (n_k - p n_k / n)``, two passes). Electrical power is reported,
-not fitted (the models predict the power on the water; the drive's losses are unknown).
+residuals (``sigma_k^2 = RSS_k / (n_k - p_eff n_k / n)``, two passes, ``p_eff`` below).
+Electrical power is reported, not fitted (the models predict the power on the water; the
+drive's losses are unknown).
 
-The fit: Levenberg-Marquardt on the JAX Jacobian of the residuals (one compiled function,
-vmapped over the trials that share a gait's static form), ``ITERATIONS`` steps at most.
-Intervals (Laplace): the covariance of the log coefficients is the inverse Gauss-Newton
-Hessian ``(J^T J)^-1`` of the scaled residuals (so scaled by the estimated residual variance),
-the 95 % interval ``exp(log c +- q sd)`` with ``q`` Student's t quantile on ``n - p`` degrees
-of freedom where a scatter was estimated (the normal's 1.96 where every value had its sd).
-Where a Laplace interval is poor (half-width above ``POOR`` in log space, where the model's
-curvature across it matters) a parametric bootstrap replaces it: ``BOOTSTRAP`` refits to the
-fitted predictions plus Gaussian noise of the trials' scatter, their 2.5 and 97.5 percentiles.
-Leave-one-out: each trial left out in turn, refitted by one Gauss-Newton step from the fit (the
-linearised refit, exact for a model linear in the log coefficients), and predicted.
+The prior: each log coefficient normal about the log of its uncalibrated default
+(``prior_centre``: the model's default, never a calibrated file's value, which would count the
+trials behind it twice) with sd ``ln prior_width`` (``PRIOR_WIDTH``, a factor 3 at one sd),
+independent; its rows ``(log c - log c0) / ln prior_width`` join the residuals. The fit is the
+posterior's mode (MAP): Levenberg-Marquardt on the JAX Jacobian of the residuals (one compiled
+function, vmapped over the trials that share a gait's static form), ``ITERATIONS`` steps at
+most. The covariance of the log coefficients is the inverse Gauss-Newton Hessian of all the
+rows, ``(J^T J + I / ln^2 prior_width)^-1`` (the trials' rows scaled by the estimated scatter).
+What the trials determine is read off it: coefficient i is *held by the prior* where the
+trials shrink its prior variance by less than ``HELD_SHRINK`` (75 %); ``p_eff``, the trace of
+the hat matrix ``(J^T J + I / s0^2)^-1 J^T J``, counts the coefficients they determine (p
+where they determine all), ``dof = n - p_eff``. A coefficient held by the prior keeps about
+its default and the prior's interval, and is reported so; where every coefficient is held, or
+with ``strict`` where any is, the fit is refused (``ValueError`` naming them).
 
-Identifiability is checked, never papered over: fewer informative trials (with a measured
-value the parameters move) than parameters, or a flat direction (a parameter whose 95 %
-interval spans more than ``FLAT_FACTOR`` times, or a Jacobian of numerical rank below p), is a
-``ValueError`` naming the parameters.
+Intervals, 95 %: the profile posterior's (``diffgait._lsq``: the values of the coefficient at
+which the cost minimised over the others rises by ``q^2 / 2``, Bates and Watts' profile-t
+interval), ``q`` Student's t quantile on ``dof`` degrees of freedom where a scatter was
+estimated (the normal's 1.96 where every value had its sd). The Laplace interval
+``exp(log c +- q sd)`` reads the curvature at the estimate alone: on a free-swimming chain the
+added mass and the edge flux trade off along a curved valley (correlation about -0.995), over
+which the quadratic model of the cost is wrong several times over (at the truth it predicts a
+rise of 13.6 where the cost rises 0.3), and its intervals held the truth in 68-80 % of seeds
+(``tests/test_calibrate_prior.py``); the profile follows the valley. ``profile=False`` keeps
+the Laplace intervals (no evaluation more). Leave-one-out: each trial left out in turn,
+refitted by one Gauss-Newton step from the fit (the linearised refit, exact for a model linear
+in the log coefficients), and predicted.
 """
 
 from __future__ import annotations
@@ -61,9 +73,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from diffgait import hydro, trials as trials_mod
+from diffgait import _lsq, hydro, trials as trials_mod
 
-__all__ = ["MODELS", "DEFAULTS", "FIELDS", "START_IF_ZERO", "ITERATIONS", "FLAT_FACTOR", "Fit", "model_of",
+__all__ = ["MODELS", "DEFAULTS", "FIELDS", "START_IF_ZERO", "ITERATIONS", "PRIOR_WIDTH", "MAX_PRIOR_WIDTH",
+           "HELD_SHRINK", "Fit", "model_of", "check_prior_width", "prior_centre",
            "parameters", "gait_of", "check_trials", "fit", "calibrated", "preset_fluid", "fin_coefficients",
            "t_quantile", "figure_intervals", "PREDICTS", "evaluate_intervals", "swim_intervals"]
 
@@ -84,13 +97,17 @@ BYTES_PER_TRIAL = {"fin": 8e6, "fin_heading_rate": 2.4e7, "multibody": 2e6}
 fin, 0.5 MB for carangiform4's free body on speed alone, a towed thrust about doubling it; a
 fin's heading rate from its hull, ``fin_heading_rate``: knifefish8's 14.8 MB per trial swum from
 rest, 18.4 MB on the periodic state, the XLA buffers of the compiled Jacobian)."""
-BOOTSTRAP = 40
-"""Refits of the parametric bootstrap where the Laplace interval is poor."""
-POOR = 0.25
-"""The Laplace interval is poor beyond this half-width in log space (about +-28 %): the model's
-curvature across it then matters, and a bootstrap's percentiles replace it."""
-FLAT_FACTOR = 100.0
-"""A parameter whose 95 % interval spans more than this factor (high / low) is not identified."""
+PRIOR_WIDTH = 3.0
+"""The prior's width: each log coefficient normal about its uncalibrated default (``prior_centre``)
+with sd ``ln PRIOR_WIDTH`` (a factor 3 either way at one standard deviation, about 2 in 3 times;
+a factor 8.6 at 95 %): weak beside what a dozen trials say, firm enough that a direction they do
+not determine stays where the model's default puts it."""
+MAX_PRIOR_WIDTH = 1000.0
+"""The widest prior ``--prior-width`` takes (sd of the log about 6.9)."""
+HELD_SHRINK = 0.75
+"""A coefficient is "held by the prior" where the trials shrink its prior variance by less than this
+fraction (its posterior sd above half the prior's): the prior, not the trials, sets its value and
+its interval."""
 Z95 = 1.959963984540054
 _T975 = (12.7062047, 4.30265273, 3.18244631, 2.77644511, 2.57058184, 2.44691185, 2.36462425, 2.30600414,
          2.26215716, 2.22813885)
@@ -337,15 +354,20 @@ def _prepared(preset, model, names, quantities, angle, source, gaits_only):
 
 @dataclasses.dataclass(frozen=True)
 class Fit:
-    """A calibration: ``names`` (``[hydro]`` keys), ``values`` and ``low`` / ``high`` (their 95 %
-    intervals) in those keys' units, ``method`` each interval's ("laplace" or "bootstrap"), ``log_covariance`` (p, p), ``correlation`` (p, p), the
-    measured and ``predicted`` values (n, Q) of ``quantities`` (m/s, rad/s, N, W; NaN where not
-    measured), ``fitted`` (n, Q) which of them the fit used, ``loo`` (n, Q) each value predicted
-    with its trial left out, ``residual_sd`` quantity -> the scatter (log units; rad/s for the
-    heading rate), ``estimated`` whether a scatter was estimated, ``dof``, ``quantile`` (the
-    interval's), ``iterations``, ``cost`` (half the sum of squared scaled residuals), ``heading`` (n,)
-    each trial's heading model on a fin (``heading_models``: "periodic" or "as_swum"; None where
-    no heading rate is predicted)."""
+    """A calibration: ``names`` (``[hydro]`` keys), ``values`` (the MAP estimate) and ``low`` /
+    ``high`` (their 95 % intervals) in those keys' units, ``method`` each interval's ("profile", or
+    "laplace" where not asked for or not found), ``log_covariance`` (p, p, the posterior's at the
+    MAP, prior included), ``correlation`` (p, p), the measured and ``predicted`` values (n, Q) of
+    ``quantities`` (m/s, rad/s, N, W; NaN where not measured), ``fitted`` (n, Q) which of them the
+    fit used, ``loo`` (n, Q) each value predicted with its trial left out, ``residual_sd`` quantity
+    -> the scatter (log units; rad/s for the heading rate), ``estimated`` whether a scatter was
+    estimated, ``dof`` (the values less the coefficients the trials determine, rounded),
+    ``quantile`` (the interval's), ``iterations``, ``cost`` (half the sum of squared scaled
+    residuals, the prior's rows included), ``heading`` (n,) each trial's heading model on a fin
+    (``heading_models``: "periodic" or "as_swum"; None where no heading rate is predicted);
+    ``prior_width`` (a factor at one sd) and ``prior_centre`` (p,, the keys' units) the prior's,
+    ``shrink`` (p,) the fraction of each prior variance the trials removed, ``held`` the
+    coefficients held by the prior (``HELD_SHRINK``)."""
 
     model: str
     names: tuple[str, ...]
@@ -367,6 +389,10 @@ class Fit:
     iterations: int
     cost: float
     heading: tuple = ()
+    prior_width: float = PRIOR_WIDTH
+    prior_centre: np.ndarray | None = None
+    shrink: np.ndarray | None = None
+    held: tuple[str, ...] = ()
 
     def loo_error(self, quantity: str):
         """(median, worst) leave-one-out error of a quantity: % for speed, thrust, power (of the
@@ -378,41 +404,6 @@ class Fit:
         m, p = self.measured[ok, k], self.loo[ok, k]
         err = np.abs(p - m) if quantity == "heading_rate" else 100 * np.abs(p / m - 1)
         return float(np.median(err)), float(np.max(err))
-
-
-def _lm(evaluate, theta, y, w, iterations):
-    """Levenberg-Marquardt on ``r = (pred - y) w``; returns (theta, pred, jac, cost, steps)."""
-    def cost_of(pred):
-        r = np.where(w > 0, (pred - y) * w, 0.0)
-        return 0.5 * float(np.sum(r * r)) if np.all(np.isfinite(r)) else math.inf
-
-    pred, jac = evaluate(theta)
-    cost, lam, steps = cost_of(pred), 1e-3, 0
-    for steps in range(1, iterations + 1):
-        r = np.where(w > 0, (pred - y) * w, 0.0).ravel()
-        J = np.where((w > 0)[..., None], jac * w[..., None], 0.0).reshape(r.size, -1)
-        g, H = J.T @ r, J.T @ J
-        if not np.all(np.isfinite(H)):
-            break
-        gn = np.linalg.lstsq(H, -g, rcond=None)[0]
-        gain = -float(g @ gn) - 0.5 * float(gn @ H @ gn)  # the cost a Gauss-Newton step would save
-        if np.max(np.abs(gn)) < 1e-10 or gain <= 1e-12 * cost:  # at the optimum (to round-off)
-            break
-        accepted = False
-        for _ in range(12):
-            step = np.linalg.solve(H + lam * np.diag(np.diag(H) + 1e-12), -g)
-            step = np.clip(step, -2.0, 2.0)  # at most a factor e^2 per step
-            p2, j2 = evaluate(theta + step)
-            c2 = cost_of(p2)
-            if c2 < cost:
-                theta, pred, jac, accepted = theta + step, p2, j2, True
-                small = cost - c2 < 1e-14 * max(cost, 1e-30) or np.max(np.abs(step)) < 1e-10
-                cost, lam = c2, max(lam / 10, 1e-12)
-                break
-            lam *= 10
-        if not accepted or small:
-            break
-    return theta, pred, jac, cost, steps
 
 
 def _transformed(data, quantities):
@@ -443,18 +434,66 @@ def _to_raw(pred, quantities, data):
     return out
 
 
-def fit(preset, data: trials_mod.Trials, *, names=None, angle: str = "paper", iterations: int = ITERATIONS,
-        leave_one_out: bool = True, bootstrap: int = BOOTSTRAP, poor: float = POOR) -> Fit:
-    """Fit the robot's model coefficients ``names`` (default ``DEFAULTS``) to the trials (module doc).
+def check_prior_width(width, what: str = "--prior-width") -> float:
+    """The prior's width (a factor at one standard deviation), checked: a finite number above 1
+    and at most ``MAX_PRIOR_WIDTH``; ``ValueError`` in one line."""
+    if isinstance(width, bool) or not isinstance(width, (int, float)) or not math.isfinite(width) \
+            or not 1.0 < width <= MAX_PRIOR_WIDTH:
+        raise ValueError(f"{what} {width!r} must be a factor above 1 and at most {MAX_PRIOR_WIDTH:g} (the prior's "
+                         f"width at one standard deviation: {PRIOR_WIDTH:g} means each coefficient within a factor "
+                         f"{PRIOR_WIDTH:g} of its default, about 2 in 3 times)")
+    return float(width)
 
-    ``bootstrap``: refits of the parametric bootstrap, run where the Laplace interval is poor
-    (its half-width in log space above ``poor``); 0 keeps the Laplace intervals everywhere."""
+
+def prior_centre(preset, names) -> np.ndarray:
+    """Each coefficient's prior centre, SI (n,): its uncalibrated default, never a calibrated
+    file's value (which would count the trials behind it twice).
+
+    A dimensionless coefficient: the model's default (``robots.Preset``'s, 0 as ``START_IF_ZERO``).
+    The drag area: the robot's own (the file's, a chain's default pi/4 max width x max height
+    where it has been calibrated). A calibrated file that records its prior (``[calibration]
+    prior_centre``) keeps that centre for the coefficients it fitted."""
+    cal = preset.calibration
+    kept = dict(zip(cal.parameters, cal.prior_centre)) if cal is not None and cal.prior_centre else {}
+    calibrated_ = set(cal.parameters) if cal is not None else set()
+    default = {f.name: f.default for f in dataclasses.fields(type(preset))}
+    out = []
+    for n in names:
+        field, unit = FIELDS[n]
+        if n in kept:
+            v = float(kept[n]) / unit
+        elif field == "drag_area":
+            ch = preset.chain
+            if n in calibrated_ and ch is not None and ch.widths is not None and ch.heights is not None:
+                v = math.pi / 4 * max(ch.widths) * max(ch.heights)
+            else:
+                v = float(preset.drag_area)
+        else:
+            v = float(default[field])
+        out.append(v if v > 0 else START_IF_ZERO[n] / unit)
+    return np.asarray(out, dtype=float)
+
+
+def fit(preset, data: trials_mod.Trials, *, names=None, angle: str = "paper", iterations: int = ITERATIONS,
+        leave_one_out: bool = True, prior_width: float = PRIOR_WIDTH, strict: bool = False,
+        profile: bool = True) -> Fit:
+    """The MAP fit of the robot's model coefficients ``names`` (default ``DEFAULTS``) to the
+    trials, under a log-normal prior about each one's uncalibrated default (module doc).
+
+    ``prior_width``: the prior's factor at one standard deviation (``PRIOR_WIDTH``). ``strict``:
+    refuse (``ValueError``) unless the trials determine every coefficient (none held by the
+    prior, as many informative trials as coefficients). ``profile``: the intervals from the
+    profile posterior (False: the Laplace intervals, at no extra cost). ``ValueError`` where the
+    trials determine none of them."""
     model = model_of(preset)
     names = parameters(model, names)
+    prior_width = check_prior_width(prior_width, "prior_width")
     quantities = data.quantities
-    if len(data.trials) < len(names):
-        raise ValueError(f"{len(data.trials)} trials for {len(names)} parameters ({', '.join(names)}): the parameters "
-                         f"are not identifiable; give --params with at most {len(data.trials)} of them, or more trials")
+    p = len(names)
+    if strict and len(data.trials) < p:
+        raise ValueError(f"{len(data.trials)} trials for {p} parameters ({', '.join(names)}): the parameters "
+                         f"are not identifiable; give --params with at most {len(data.trials)} of them, or more trials "
+                         "(or drop --strict: the prior then holds what the trials do not determine)")
     from diffgait import _budget
 
     heavy = "fin_heading_rate" if model == "fin" and "heading_rate" in quantities else model
@@ -466,7 +505,10 @@ def fit(preset, data: trials_mod.Trials, *, names=None, angle: str = "paper", it
     if not use.any():
         raise ValueError(f"{data.source}: nothing to fit: every measured value is an electrical power (the models "
                          "predict the mechanical power on the water)")
-    p = len(names)
+    units = np.array([FIELDS[n][1] for n in names])
+    centre = prior_centre(preset, names)
+    mu = np.log(centre)
+    s0 = math.log(prior_width)
     start = []
     for n in names:
         field, unit = FIELDS[n]
@@ -482,96 +524,104 @@ def fit(preset, data: trials_mod.Trials, *, names=None, angle: str = "paper", it
                          "this gait (it does not swim); leave the cell empty or change the gait")
     informative = [i for i in range(len(data.trials))
                    if np.any(use[i] & (np.max(np.abs(jac0[i]), axis=-1) > 1e-9))]
-    if len(informative) < p:
+    if not informative or (strict and len(informative) < p):
         raise ValueError(f"{len(informative)} informative trial(s) for {p} parameters ({', '.join(names)}): the "
-                         f"parameters are not identifiable; give --params with at most {len(informative)} of them, "
-                         "or more trials")
+                         f"trials do not determine them; give --params with at most {len(informative)} of them, "
+                         "or more trials" + (" (or drop --strict)" if strict and informative else ""))
     estimated = bool(np.any(use & ~np.isfinite(sd)))
-    dof = int(use.sum()) - p
-    if estimated and dof < 1:
-        raise ValueError(f"{int(use.sum())} measured value(s) for {p} parameters ({', '.join(names)}): the scatter "
-                         "cannot be estimated; give more trials, fewer --params, or *_sd columns")
+    n_used = int(use.sum())
     sigma = {q: 0.1 for q in quantities}  # first pass: 10 % (0.1 rad/s) where no sd is given
-    theta = theta0
     kinds = [k for k in range(len(quantities)) if np.any(use[:, k] & ~np.isfinite(sd[:, k]))]
     passes = 2 if len(kinds) > 1 or (kinds and np.isfinite(sd[use]).any()) else 1  # the estimated scales weigh in
+
     def weights():
         w = np.zeros_like(y)
         for k, q in enumerate(quantities):
             w[:, k] = np.where(use[:, k], 1.0 / np.where(np.isfinite(sd[:, k]), sd[:, k], sigma[q]), 0.0)
         return w
 
+    def residuals_of(w):
+        def residuals(theta):  # the trials' scaled residuals, then the prior's rows
+            pred, jac = evaluate(theta)
+            r = np.where(use, (pred - y) * w, 0.0).ravel()
+            J = np.where(use[..., None], jac * w[..., None], 0.0).reshape(-1, p)
+            return np.concatenate([r, (theta - mu) / s0]), np.vstack([J, np.eye(p) / s0]), (pred, jac)
+        return residuals
+
+    def effective(J_data):  # the parameters the trials determine: the trace of the hat matrix
+        H = J_data.T @ J_data
+        return float(np.trace(np.linalg.solve(H + np.eye(p) / s0**2, H)))
+
+    theta, p_eff = theta0, float(p)
     for _ in range(passes):
-        theta, pred, jac, cost, steps = _lm(evaluate, theta, y, weights(), iterations)
+        theta, r, J, (pred, jac), cost, steps = _lsq.levenberg_marquardt(residuals_of(weights()), theta, iterations)
+        p_eff = effective(J[:-p])
         if estimated:
             for k, q in enumerate(quantities):
                 free = use[:, k] & ~np.isfinite(sd[:, k])
                 nk = int(free.sum())
                 if nk:
                     rss = float(np.sum((pred[free, k] - y[free, k]) ** 2))
-                    sigma[q] = math.sqrt(max(rss / max(nk - p * nk / int(use.sum()), 1e-9), 1e-30))
-    w = weights()  # the final scatter's: the covariance is scaled by the estimated residual variance
-    r_w = np.where(use, (pred - y) * w, 0.0)
-    cost = 0.5 * float(np.sum(r_w * r_w))
-    J = np.where(use[..., None], jac * w[..., None], 0.0).reshape(-1, p)
-    scale = np.sqrt(np.sum(J * J, axis=0))
-    s = np.linalg.svd(J / np.where(scale > 0, scale, 1.0), compute_uv=False)
-    if np.any(scale == 0) or s[-1] < 1e-8 * s[0]:
-        _, _, vt = np.linalg.svd(J / np.where(scale > 0, scale, 1.0))
-        flat = [names[i] for i in np.argsort(-np.abs(vt[-1]))[:2] if abs(vt[-1][i]) > 0.2]
-        raise ValueError(f"the trials do not tell {' and '.join(flat)} apart (a flat direction of the fit); fit fewer "
-                         "--params, or add trials that vary the gait more (or measure thrust or power too)")
+                    sigma[q] = math.sqrt(max(rss / max(nk - p_eff * nk / n_used, 1e-9), 1e-30))
+    dof_real = n_used - p_eff
+    if estimated and dof_real < 0.5:
+        raise ValueError(f"{n_used} measured value(s) for the {p_eff:.2g} coefficient(s) the trials determine of "
+                         f"{', '.join(names)}: the scatter cannot be estimated; give more trials, fewer --params, or "
+                         "*_sd columns")
+    dof = max(1, int(round(dof_real)))
+    residuals = residuals_of(weights())  # the final scatter's: the covariance is scaled by the estimated variance
+    r, J, (pred, jac) = residuals(theta)
+    cost = 0.5 * float(r @ r)
     cov = np.linalg.inv(J.T @ J)
     cov = 0.5 * (cov + cov.T)  # symmetric to the last digit (the file's table is checked for it)
-    quantile = t_quantile(dof) if estimated else Z95
     sd_log = np.sqrt(np.diag(cov))
-    wide = [names[i] for i in range(p) if 2 * quantile * sd_log[i] > math.log(FLAT_FACTOR)]
-    if wide:
-        raise ValueError(f"the trials do not determine {', '.join(wide)}: the 95 % interval spans more than a factor "
-                         f"{FLAT_FACTOR:g} (a flat direction); fit fewer --params, or add trials that vary the gait more")
-    units = np.array([FIELDS[n][1] for n in names])
+    shrink = 1.0 - sd_log**2 / s0**2  # how much the trials shrank each prior variance
+    held = tuple(n for i, n in enumerate(names) if shrink[i] < HELD_SHRINK)
+    if len(held) == p:
+        raise ValueError(f"the trials do not determine any of {', '.join(names)}: each keeps more than "
+                         f"{100 * (1 - HELD_SHRINK):.0f} % of its prior variance (a factor {prior_width:g}); add trials "
+                         "that vary the gait more (or measure thrust or power too), or fit fewer --params")
+    if strict and held:
+        raise ValueError(f"the trials do not determine {', '.join(held)} (held by the prior: the trials shrink its "
+                         f"variance by less than {100 * HELD_SHRINK:.0f} %); fit fewer --params, add trials that vary "
+                         "the gait more, or drop --strict to keep them at their prior")
+    quantile = t_quantile(dof) if estimated else Z95
     values = np.exp(theta) * units
     corr = cov / np.outer(sd_log, sd_log)
     residual_sd = {}  # the scatter of one trial about the fit, for a prediction interval
     for k, q in enumerate(quantities):
         nk = int(use[:, k].sum())
         if nk:
-            r = pred[use[:, k], k] - y[use[:, k], k]
-            residual_sd[q] = math.sqrt(float(np.sum(r * r)) / max(nk - p * nk / int(use.sum()), 1e-9))
+            rk = pred[use[:, k], k] - y[use[:, k], k]
+            residual_sd[q] = math.sqrt(float(np.sum(rk * rk)) / max(nk - p_eff * nk / n_used, 1e-9))
     low, high = np.exp(theta - quantile * sd_log) * units, np.exp(theta + quantile * sd_log) * units
     method = ["laplace"] * p
-    if bootstrap and np.any(quantile * sd_log > poor):  # the model's curvature matters across the interval
-        rng = np.random.default_rng(0)  # reproducible: the same trials give the same intervals
-        spread = np.where(use, 1.0 / np.where(w > 0, w, 1.0), 0.0)
-        draws = []
-        estimate = _budget.Estimate("calibrate: the bootstrap's refits")  # said once, if over a minute
-        for b in range(int(bootstrap)):
-            estimate.update(b, int(bootstrap))
-            # noise at the trials' scatter, widened by t / z where that was estimated (as the Laplace quantile is)
-            y_b = pred + spread * rng.standard_normal(pred.shape) * (quantile / Z95 if estimated else 1.0)
-            th_b, *_ = _lm(evaluate, theta, y_b, w, 10)
-            draws.append(th_b)
-        lo_b, hi_b = np.percentile(np.asarray(draws), [2.5, 97.5], axis=0)
+    if profile:  # the profile posterior's ends: they follow the model's curvature (module doc)
+        estimate = _budget.Estimate("calibrate: the profile intervals")  # said once, if over a minute
         for i in range(p):
-            if quantile * sd_log[i] > poor:
-                low[i], high[i], method[i] = math.exp(lo_b[i]) * units[i], math.exp(hi_b[i]) * units[i], "bootstrap"
+            estimate.update(i, p)
+            ends = [_lsq.profile_end(residuals, theta, cost, cov, i, quantile, side) for side in (-1, 1)]
+            if all(ok for _, ok in ends):
+                low[i], high[i] = math.exp(ends[0][0]) * units[i], math.exp(ends[1][0]) * units[i]
+                method[i] = "profile"
     loo = np.full_like(pred, np.nan)
     if leave_one_out:  # one Gauss-Newton step from the fit without the trial (exact for a linear model)
-        r_all = np.where(use, (pred - y) * w, 0.0)
-        Jt = np.where(use[..., None], jac * w[..., None], 0.0)
+        Jt = J[:-p].reshape(len(data.trials), len(quantities), p)
+        rt = r[:-p].reshape(len(data.trials), len(quantities))
         H = J.T @ J
         for i in range(len(data.trials)):
-            Ji, ri = Jt[i], r_all[i]
+            Ji, ri = Jt[i], rt[i]
             Hi = H - Ji.T @ Ji
             if np.linalg.matrix_rank(Hi) < p:
                 continue
             step = np.linalg.solve(Hi, Ji.T @ ri)  # the gradient of the others' cost is -Ji^T ri at the fit
             loo[i] = pred[i] + jac[i] @ step
-    return Fit(model=model, names=names, values=values, low=low, high=high, method=tuple(method), log_covariance=cov, correlation=corr,
-               quantities=quantities, measured=raw, predicted=_to_raw(pred, quantities, data), fitted=use,
-               loo=np.where(np.isfinite(loo), _to_raw(np.nan_to_num(loo), quantities, data), np.nan),
+    return Fit(model=model, names=names, values=values, low=low, high=high, method=tuple(method), log_covariance=cov,
+               correlation=corr, quantities=quantities, measured=raw, predicted=_to_raw(pred, quantities, data),
+               fitted=use, loo=np.where(np.isfinite(loo), _to_raw(np.nan_to_num(loo), quantities, data), np.nan),
                residual_sd=residual_sd, estimated=estimated, dof=dof, quantile=quantile, iterations=steps,
-               cost=float(cost), heading=heading)
+               cost=float(cost), heading=heading, prior_width=prior_width, prior_centre=centre * units,
+               shrink=shrink, held=held)
 
 
 def calibrated(preset, result: Fit, data: trials_mod.Trials, source: str | None = None):
@@ -584,7 +634,8 @@ def calibrated(preset, result: Fit, data: trials_mod.Trials, source: str | None 
         model=result.model, parameters=result.names, values=values,
         log_covariance=tuple(float(v) for v in result.log_covariance.ravel()), trials=len(data.trials), dof=result.dof,
         residual_sd=tuple((q, float(v)) for q, v in result.residual_sd.items()),
-        source=source if source is not None else data.source, source_sha256=data.sha256)
+        source=source if source is not None else data.source, source_sha256=data.sha256,
+        prior_width=result.prior_width, prior_centre=tuple(float(v) for v in result.prior_centre), held=result.held)
     return dataclasses.replace(out, calibration=cal)
 
 

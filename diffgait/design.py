@@ -328,7 +328,7 @@ def suggest(preset, n: int, data: trials_mod.Trials | None = None, *, names=None
         if progress:
             progress(0, None, f"fitting the {len(data.trials)} trials so far")
         try:
-            result = calibrate.fit(preset, data, names=names, angle=angle, leave_one_out=False, bootstrap=0)
+            result = calibrate.fit(preset, data, names=names, angle=angle, leave_one_out=False, profile=False)
         except ValueError as e:
             if not any(w in str(e) for w in ("identif", "flat direction", "do not determine", "cannot be estimated")):
                 raise  # a malformed trial, not too few of them

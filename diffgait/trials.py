@@ -320,8 +320,11 @@ class Calibration:
     units (they must equal the file's ``[hydro]`` values); ``log_covariance``: the covariance of
     their natural logs, row-major (p x p); ``residual_sd``: quantity -> the scatter of one trial
     about the fit (log units for speed, thrust and power; rad/s for the heading rate);
-    ``trials`` and ``dof`` (trials' residuals less parameters); ``source`` and ``source_sha256``:
-    the trials file.
+    ``trials`` and ``dof`` (trials' residuals less the parameters they determine); ``source`` and
+    ``source_sha256``: the trials file; ``prior_width`` (a factor at one sd), ``prior_centre``
+    (the keys' units) the fit's prior, ``held`` the parameters the prior held (the trials did not
+    determine them: their covariance is about the prior's); None and () in a file written
+    before the fit had a prior.
     """
 
     model: str
@@ -333,6 +336,9 @@ class Calibration:
     residual_sd: tuple[tuple[str, float], ...]
     source: str
     source_sha256: str
+    prior_width: float | None = None
+    prior_centre: tuple[float, ...] = ()
+    held: tuple[str, ...] = ()
 
     def covariance(self):
         import numpy as np
@@ -351,6 +357,8 @@ _FIN_HULL_CHANGED = ("was fitted on the fin hull before it had a keel; the hull 
                      "hold: calibrate again ('diffgait calibrate TRIALS --robot FILE') or delete [calibration]")
 _CAL_TYPES = {"model": str, "parameters": list, "values": list, "log_covariance": list, "trials": int, "dof": int,
               "source": str, "source_sha256": str}
+_CAL_OPTIONAL = {"prior_width": float, "prior_centre": list, "held_by_prior": list}
+"""Keys a calibration written with a prior has (an older file has none of them)."""
 _RESIDUAL_KEYS = {"residual_sd_log_speed": "speed", "residual_sd_heading_rate_rad_s": "heading_rate",
                   "residual_sd_log_thrust": "thrust", "residual_sd_log_power": "power"}
 FITTABLE = {"fin": ("fin_normal_coefficient", "fin_tangential_coefficient", "drag_area_mm2"),
@@ -372,9 +380,10 @@ def read_calibration(where: str, table: dict, hydro_value) -> Calibration:
                 raise ValueError(f"{at} fin_hull = {value!r} is not this version's fin hull ({FIN_HULL!r}): it "
                                  + _FIN_HULL_CHANGED)
             continue
-        if key not in _CAL_TYPES and key not in _RESIDUAL_KEYS:
-            raise ValueError(f"{at} {key} is not a known key; known keys: {', '.join(list(_CAL_TYPES) + list(_RESIDUAL_KEYS))}")
-        kind = _CAL_TYPES.get(key, float)
+        if key not in _CAL_TYPES and key not in _RESIDUAL_KEYS and key not in _CAL_OPTIONAL:
+            raise ValueError(f"{at} {key} is not a known key; known keys: "
+                             f"{', '.join(list(_CAL_TYPES) + list(_CAL_OPTIONAL) + list(_RESIDUAL_KEYS))}")
+        kind = _CAL_TYPES.get(key, _CAL_OPTIONAL.get(key, float))
         ok = (isinstance(value, (int, float)) and not isinstance(value, bool)) if kind is float else (
             isinstance(value, kind) and not isinstance(value, bool))
         if not ok:
@@ -431,8 +440,20 @@ def read_calibration(where: str, table: dict, hydro_value) -> Calibration:
             if not (math.isfinite(v) and 0 <= v <= top):
                 raise ValueError(f"{at} {key} = {v:.6g} must be a finite number from 0 to {top:g} (docs/limits.md)")
             residual.append((q, float(v)))
+    width, centre, held = table.get("prior_width"), table.get("prior_centre", []), table.get("held_by_prior", [])
+    if width is not None and not (math.isfinite(width) and 1.0 < width <= 1000.0):
+        raise ValueError(f"{at} prior_width = {width} must be a factor above 1 and at most 1000")
+    if centre and (len(centre) != p or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                and math.isfinite(x) and 0 < x < 1e300 for x in centre)):
+        raise ValueError(f"{at} prior_centre must be {p} finite numbers > 0 (one per parameter)")
+    if (centre or held) and width is None:
+        raise ValueError(f"{at} prior_centre and held_by_prior need prior_width (the prior they belong to)")
+    if not all(isinstance(x, str) and x in params for x in held) or len(set(held)) != len(held):
+        raise ValueError(f"{at} held_by_prior must list distinct parameters of the calibration "
+                         f"({', '.join(params)})")
     return Calibration(model, tuple(params), tuple(float(v) for v in values), tuple(float(v) for v in cov),
-                       int(table["trials"]), int(table["dof"]), tuple(residual), table["source"], sha)
+                       int(table["trials"]), int(table["dof"]), tuple(residual), table["source"], sha,
+                       None if width is None else float(width), tuple(float(x) for x in centre), tuple(held))
 
 
 def calibration_lines(cal: Calibration, number, strings) -> list[str]:
@@ -447,5 +468,9 @@ def calibration_lines(cal: Calibration, number, strings) -> list[str]:
            f"log_covariance = [{', '.join(number(v) for v in cal.log_covariance)}]   # of their natural logs, row by row",
            f"trials = {cal.trials}", f"dof = {cal.dof}"]
     out += [f"{keys[q]} = {number(v)}" for q, v in cal.residual_sd]
+    if cal.prior_width is not None:
+        out += [f"prior_width = {number(cal.prior_width)}   # the prior's factor at one sd, about prior_centre",
+                f"prior_centre = [{', '.join(number(v) for v in cal.prior_centre)}]   # the uncalibrated defaults",
+                f"held_by_prior = {strings(list(cal.held))}   # not determined by the trials: the prior's interval"]
     out += [f"source = {strings([cal.source])[1:-1]}", f"source_sha256 = {strings([cal.source_sha256])[1:-1]}"]
     return out

@@ -104,35 +104,32 @@ def fit_sd(noise):
 
 
 @pytest.mark.slow
-def test_a_bootstrap_replaces_a_poor_laplace_interval_and_agrees_on_a_near_linear_fit():
+def test_profile_intervals_agree_with_laplace_on_a_near_linear_fit_and_are_the_profiles_ends():
     q = ("speed", "thrust")
     rows, logs = _truth_log_predictions(q)
     data = _data(rows, logs, q, np.random.default_rng(11), noise=0.05)
-    laplace = calibrate.fit(KF, data, names=NAMES, leave_one_out=False)
+    laplace = calibrate.fit(KF, data, names=NAMES, leave_one_out=False, profile=False)
     assert laplace.method == ("laplace", "laplace")
-    boot = calibrate.fit(KF, data, names=NAMES, leave_one_out=False, bootstrap=16, poor=0.0)  # every interval "poor"
-    assert boot.method == ("bootstrap", "bootstrap")
-    np.testing.assert_allclose(boot.values, laplace.values, rtol=1e-12)
-    assert np.all(boot.low < boot.values) and np.all(boot.values < boot.high)
-    ratio = np.log(boot.high / boot.low) / np.log(laplace.high / laplace.low)
-    assert np.all((0.5 < ratio) & (ratio < 1.6)), ratio
-
-
+    prof = calibrate.fit(KF, data, names=NAMES, leave_one_out=False)
+    assert prof.method == ("profile", "profile")
+    np.testing.assert_allclose(prof.values, laplace.values, rtol=1e-12)
+    assert np.all(prof.low < prof.values) and np.all(prof.values < prof.high)
+    ratio = np.log(prof.high / prof.low) / np.log(laplace.high / laplace.low)
+    assert np.all((0.8 < ratio) & (ratio < 1.25)), ratio
 @pytest.mark.slow
-def test_a_flat_direction_is_named_not_fitted():
+def test_a_flat_direction_is_held_by_the_prior_and_refused_when_nothing_is_determined():
     # speed alone: with C_T = 0 the self-propelled speed depends on C_N / S only
     q = ("speed",)
     rows, logs = _truth_log_predictions(("speed", "thrust"))
     data = _data(_rows(q), logs[:, :1], q)
-    with pytest.raises(ValueError, match=r"do not tell (fin_normal_coefficient and drag_area_mm2|drag_area_mm2 and "
-                                         r"fin_normal_coefficient) apart"):
+    with pytest.raises(ValueError, match=r"do not determine any of fin_normal_coefficient, drag_area_mm2"):
         calibrate.fit(KF, data, names=NAMES)
 
 
-def test_more_parameters_than_trials_is_refused_before_any_work():
+def test_more_parameters_than_trials_is_refused_before_any_work_when_strict():
     data = _data(_rows(("speed",), GAITS[:2]), np.log(np.full((2, 1), 0.1)), ("speed",))
-    with pytest.raises(ValueError, match=r"2 trials for 3 parameters .*at most 2 of them"):
-        calibrate.fit(KF, data)
+    with pytest.raises(ValueError, match=r"2 trials for 3 parameters .*at most 2 of them.*drop --strict"):
+        calibrate.fit(KF, data, strict=True)
 
 
 def test_traced_fin_coefficients_give_the_robots_own_figures():
@@ -151,7 +148,8 @@ def test_trials_the_parameters_do_not_move_are_not_informative():
     # the thrust at rest does not see the body's drag area
     rows, logs = _truth_log_predictions(("speed", "thrust"))
     data = _data(_rows(("thrust",)), logs[:, 1:], ("thrust",))
-    with pytest.raises(ValueError, match=r"0 informative trial\(s\) for 1 parameters \(drag_area_mm2\)"):
+    with pytest.raises(ValueError, match=r"0 informative trial\(s\) for 1 parameters \(drag_area_mm2\): the trials do "
+                                         r"not determine"):
         calibrate.fit(KF, data, names=("drag_area_mm2",))
 
 

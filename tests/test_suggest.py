@@ -89,7 +89,7 @@ def test_the_next_trials_are_c_optimal_for_the_optimum_s_speed():
     assert not old & {(t.frequency, t.wavelength, t.m, t.envelope_scale) for t in s.trials}
     assert all(_within_every_limit(FIN, t) for t in s.trials)
     # the first pick, by direct inversion: no other candidate leaves the optimum's variance lower
-    fit = calibrate.fit(FIN, data, names=names, leave_one_out=False, bootstrap=0)
+    fit = calibrate.fit(FIN, data, names=names, leave_one_out=False, profile=False)
     base = calibrate.calibrated(FIN, fit, data)
     theta = np.log([float(getattr(base, calibrate.FIELDS[k][0])) for k in names])
     pool = design.candidates(FIN)

@@ -22,8 +22,9 @@ __all__ = ["register", "run"]
 def register(sub) -> None:
     """Add the ``calibrate`` sub-command to an argparse sub-parser set."""
     p = sub.add_parser("calibrate", help="fit the model's water coefficients to tank trials (a calibrated robot file)",
-                       description="Fit the robot's hydrodynamic coefficients to measured trials (Levenberg-Marquardt "
-                                   "on JAX Jacobians, 95 % Laplace intervals, leave-one-out error) and write a "
+                       description="Fit the robot's hydrodynamic coefficients to measured trials (the posterior's "
+                                   "mode under a weak log-normal prior about each default, Levenberg-Marquardt on "
+                                   "JAX Jacobians, 95 % profile intervals, leave-one-out error) and write a "
                                    "calibrated robot file. Trials file: docs/calibration.md.")
     _common.add_robot_options(p)
     p.add_argument("--template", action="store_true",
@@ -33,6 +34,12 @@ def register(sub) -> None:
                    help="the [hydro] coefficients to fit (default: all of the model's: fin_normal_coefficient, "
                         "fin_tangential_coefficient, drag_area_mm2 for a fin; multibody_normal_drag, "
                         "multibody_tangential_drag, multibody_added_mass, multibody_edge_flux for a serial body)")
+    p.add_argument("--prior-width", type=float, default=None, metavar="FACTOR",
+                   help="the prior's width: each coefficient log-normal about its uncalibrated default, within this "
+                        "factor at one standard deviation (default 3); what the trials do not determine stays at "
+                        "the prior and is reported as held by it")
+    p.add_argument("--strict", action="store_true",
+                   help="refuse unless the trials determine every coefficient (none held by the prior)")
     p.add_argument("--out", default=None, metavar="FILE.toml", help="the calibrated robot file to write")
     p.add_argument("--figure", default=None, metavar="FILE", help="also draw measured against predicted (png, svg, pdf)")
     p.add_argument("--angle", choices=("paper", "exact"), default="paper", help="ray angle form (as the gait commands)")
@@ -45,7 +52,8 @@ def run(args) -> int:
     """Run ``diffgait calibrate``; user errors are ``ValueError`` (one line, exit 2 in ``cli.main``)."""
     if args.template:
         extra = [f for f, v in (("--trials", args.trials), ("--out", args.out), ("--figure", args.figure),
-                                ("--params", args.params)) if v is not None]
+                                ("--params", args.params), ("--prior-width", args.prior_width),
+                                ("--strict", args.strict or None)) if v is not None]
         if extra:
             raise _common.UsageError(f"--template prints a trials file to fill in; it takes no {', '.join(extra)}")
         from diffgait import calibrate, trials
@@ -61,6 +69,9 @@ def run(args) -> int:
     same = [Path(p).resolve() for p in (args.trials, args.robot) if p]
     if Path(args.out).resolve() in same:
         raise _common.UsageError(f"--out {args.out} is an input of this command; write the calibrated robot elsewhere")
+    from diffgait import calibrate
+
+    width = calibrate.check_prior_width(calibrate.PRIOR_WIDTH if args.prior_width is None else args.prior_width)
     _common.check_writable(args.out, "--out")
     if Path(args.out).suffix.lower() != ".toml":
         raise _common.UsageError(f"--out {args.out}: a robot file ends in .toml")
@@ -79,7 +90,7 @@ def run(args) -> int:
     data = trials.read(args.trials)
     with _progress.Progress("calibrate", quiet=args.quiet) as bar:
         bar(0, None, f"fitting {', '.join(names)} to {len(data.trials)} trials")
-        result = calibrate.fit(preset, data, names=names, angle=args.angle)
+        result = calibrate.fit(preset, data, names=names, angle=args.angle, prior_width=width, strict=args.strict)
         out = calibrate.calibrated(preset, result, data, source=Path(args.trials).name)
         text = robots.dump(out)
         robots.loads(text, f"--out {args.out}")  # what is written reads back (and its [calibration] matches)
@@ -110,6 +121,8 @@ def _report(preset, result, data, args) -> dict:
         field, unit = calibrate.FIELDS[name]
         params.append({"name": name, "value": float(result.values[i]), "low": float(result.low[i]),
                        "high": float(result.high[i]), "interval_method": result.method[i],
+                       "held_by_prior": name in result.held, "variance_shrink": float(result.shrink[i]),
+                       "prior_centre": float(result.prior_centre[i]),
                        "robot_file_value": float(getattr(preset, field)) * unit})
     rows = []
     for i, t in enumerate(data.trials):
@@ -129,20 +142,29 @@ def _report(preset, result, data, args) -> dict:
             loo[_KEY[q]] = {"median": e[0], "worst": e[1], "unit": "rad/s" if q == "heading_rate" else "percent"}
     return {"robot": preset.name, "model": result.model, "trials_file": str(args.trials), "trials": len(data.trials),
             "parameters": params, "correlation": result.correlation.tolist(),
-            "interval": "95 %: Laplace (inverse Gauss-Newton Hessian" + (", residual variance, Student t"
-                                                                           if result.estimated else ", the trials' sd")
-                        + "); a parametric bootstrap where that is poor (interval_method)",
+            "interval": "95 %: the profile posterior's (interval_method profile; laplace: the inverse Gauss-Newton "
+                        "Hessian's" + (", residual variance, Student t" if result.estimated else ", the trials' sd")
+                        + "); held_by_prior: the trials shrink the prior's variance by less than "
+                        f"{100 * calibrate.HELD_SHRINK:.0f} %, so the prior sets the value and the interval",
+            "prior": {"width": result.prior_width, "about": "each coefficient log-normal about its uncalibrated "
+                      "default (prior_centre), this factor at one standard deviation"},
+            "held_by_prior": list(result.held),
             "dof": result.dof, "residual_sd": result.residual_sd, "leave_one_out_error": loo, "rows": rows,
             "iterations": result.iterations, "out": str(args.out)}
 
 
 def _table(doc) -> str:
     lines = [f"calibrated {doc['robot']} ({doc['model']} model) on {doc['trials']} trials from {doc['trials_file']}",
-             f"{'coefficient':<28} {'fitted':>11}  {'95 % interval':<25} {'was':>11}"]
+             f"{'coefficient':<28} {'fitted':>11}  {'95 % interval':<38} {'prior':>9} {'was':>11}"]
     for p in doc["parameters"]:
-        how = " bootstrap" if p["interval_method"] == "bootstrap" else ""
-        lines.append(f"{p['name']:<28} {p['value']:>11.5g}  [{p['low']:.4g}, {p['high']:.4g}]{how}".ljust(67)
-                     + f" {p['robot_file_value']:>11.5g}")
+        how = " held by the prior" if p["held_by_prior"] else ""
+        lines.append(f"{p['name']:<28} {p['value']:>11.5g}  [{p['low']:.4g}, {p['high']:.4g}]{how}".ljust(80)
+                     + f" {p['prior_centre']:>9.4g} {p['robot_file_value']:>11.5g}")
+    said = f"prior: each coefficient log-normal about its default, a factor {doc['prior']['width']:g} at one sd"
+    if doc["held_by_prior"]:
+        said += (f"; held by the prior (the trials do not determine it, and its value and interval are the "
+                 f"prior's): {', '.join(doc['held_by_prior'])}")
+    lines.append(said)
     if len(doc["parameters"]) > 1:
         names = [p["name"] for p in doc["parameters"]]
         pairs = [f"{names[i]} ~ {names[j]} {doc['correlation'][i][j]:+.2f}"
