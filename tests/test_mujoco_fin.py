@@ -146,3 +146,24 @@ def test_cli_swims_a_fin_robot_in_mujoco_and_writes_its_model(tmp_path, capsys):
     doc = json.loads(capsys.readouterr().out)
     assert doc["engine"] == "mujoco" and doc["speed_m_s"] > 0 and math.isfinite(doc["heading_rate_rad_s"])
     assert mujoco.MjModel.from_xml_path(str(xml)).nu == 14
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("added_mass", ["complete", "mujoco"])
+def test_the_keeled_hull_turns_as_finbody_says_in_sign_and_rank_over_offsets(knife, added_mass):
+    """knifefish8 with its keel, steered by one offset of every ray, in MuJoCo (as it ships, and
+    completed) and in ``finbody``: the same sign at every offset, the same order (Spearman 1), the
+    mirror offset the other way at the same speed. Measured: +15 deg, +0.0187 rad/s (complete),
+    +0.0165 (as shipped), +0.0169 (finbody)."""
+    from scipy.stats import spearmanr
+
+    offsets = (-15.0, -5.0, 5.0, 15.0)
+    mj = [mf.simulate(knife, knife.gait_params(m=1.0, bias=math.radians(b)), seconds=40, timestep=2e-3,
+                      min_cycles=10, average_cycles=4, added_mass=added_mass) for b in offsets]
+    fb = [float(dg.finbody.swim_gait(knife, knife.gait_params(m=1.0, bias=math.radians(b))).heading_rate)
+          for b in offsets]
+    rates = [r.heading_rate for r in mj]
+    assert np.all(np.sign(rates) == np.sign(offsets)) and np.all(np.sign(fb) == np.sign(offsets))
+    assert spearmanr(rates, fb).statistic == pytest.approx(1.0)
+    assert rates[3] == pytest.approx(-rates[0], rel=1e-3) and mj[3].speed == pytest.approx(mj[0].speed, rel=1e-3)
+    assert 0.5 < rates[3] / fb[3] < 2  # the same turn within a factor of two (measured 1.1 and 0.98)
