@@ -251,18 +251,18 @@ class Progress:
 
     def _draw(self, new_part: bool) -> None:
         desc = f"diffgait {self.command}" + (f": {self.what}" if self.what else "")
+        stage = "{desc}[{elapsed}]" if self.total is None and not self.done else None  # a stage: no count
         if self._bar is None:
             from tqdm import tqdm
 
             self._bar = tqdm(total=self.total, desc=desc, unit=f" {self.unit}", file=self.stream, leave=False,
-                             dynamic_ncols=True, mininterval=0.2)
+                             dynamic_ncols=True, mininterval=0.2, bar_format=stage)
         elif new_part:
-            self._bar.reset(total=self.total)
+            self._bar.bar_format, self._bar.unit = stage, f" {self.unit}"
             self._bar.set_description(desc, refresh=False)
-            self._bar.unit = f" {self.unit}"
+            self._bar.reset(total=self.total)
         elif self._bar.total != self.total:  # a bound raised as the run goes (a route's time)
             self._bar.total = self.total
-        self._bar.bar_format = "{desc} [{elapsed}]" if self.total is None and not self.done else None  # a stage
         step = self.done - self._bar.n
         if step:
             self._bar.update(step)
