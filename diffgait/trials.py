@@ -375,10 +375,7 @@ def read_calibration(where: str, table: dict, hydro_value) -> Calibration:
 
     at = f"{where}: [calibration]"
     for key, value in table.items():
-        if key == "fin_hull" and table.get("model") == "fin":
-            if value != FIN_HULL:
-                raise ValueError(f"{at} fin_hull = {value!r} is not this version's fin hull ({FIN_HULL!r}): it "
-                                 + _FIN_HULL_CHANGED)
+        if key == "fin_hull":  # checked with the model, below
             continue
         if key not in _CAL_TYPES and key not in _RESIDUAL_KEYS and key not in _CAL_OPTIONAL:
             raise ValueError(f"{at} {key} is not a known key; known keys: "
@@ -394,8 +391,12 @@ def read_calibration(where: str, table: dict, hydro_value) -> Calibration:
     model, params = table["model"], table["parameters"]
     if model not in FITTABLE:
         raise ValueError(f"{at} model = {model!r} is not one of {', '.join(FITTABLE)}")
-    if model == "fin" and "fin_hull" not in table:
-        raise ValueError(f"{at} " + _FIN_HULL_CHANGED)
+    if model == "fin" and table.get("fin_hull") != FIN_HULL:
+        said = f"fin_hull = {table['fin_hull']!r} is not this version's fin hull ({FIN_HULL!r}): it " \
+            if "fin_hull" in table else ""
+        raise ValueError(f"{at} {said}" + _FIN_HULL_CHANGED)
+    if model != "fin" and "fin_hull" in table:
+        raise ValueError(f"{at} fin_hull belongs to a fin calibration; this one is model = {model!r}")
     if not params or not all(isinstance(p, str) for p in params) or len(set(params)) != len(params):
         raise ValueError(f"{at} parameters must be a list of distinct [hydro] keys")
     for key in params:

@@ -133,11 +133,18 @@ def test_a_serial_robot_on_the_reactive_model_is_refused(capsys):
 
 def _calibrated_text(**change):
     base = robots.dump(robots.get_preset("knifefish8"))
-    table = {"model": '"fin"', "parameters": '["fin_normal_coefficient"]', "values": "[1.5]",
+    table = {"model": '"fin"', "fin_hull": '"keel"', "parameters": '["fin_normal_coefficient"]', "values": "[1.5]",
              "log_covariance": "[0.0004]", "trials": "6", "dof": "5", "residual_sd_log_speed": "0.05",
              "source": '"t.csv"', "source_sha256": '"' + "a" * 64 + '"'}
     table.update(change)
     return base + "\n[calibration]\n" + "".join(f"{k} = {v}\n" for k, v in table.items() if v is not None)
+
+
+def test_a_fin_calibration_from_before_the_keel_is_refused_saying_what_changed_and_how_to_recalibrate():
+    for fin_hull in (None, '"spheroid"'):
+        with pytest.raises(ValueError, match=r"before it had a keel.*calibrate again .*or delete \[calibration\]") as e:
+            robots.loads(_calibrated_text(fin_hull=fin_hull), "old.toml")
+        assert "\n" not in str(e.value) and str(e.value).startswith("old.toml: [calibration]")
 
 
 def test_a_calibration_table_round_trips():
