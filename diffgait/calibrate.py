@@ -46,8 +46,12 @@ What the trials determine is read off it: coefficient i is *held by the prior* w
 trials shrink its prior variance by less than ``HELD_SHRINK`` (75 %); ``p_eff``, the trace of
 the hat matrix ``(J^T J + I / s0^2)^-1 J^T J``, counts the coefficients they determine (p
 where they determine all), ``dof = n - p_eff``. A coefficient held by the prior keeps about
-its default and the prior's interval, and is reported so; where every coefficient is held, or
-with ``strict`` where any is, the fit is refused (``ValueError`` naming them).
+its default and the prior's interval, and is reported so. The trials may determine a
+combination of coefficients that each alone they do not (speed trials the overall drag, not
+how it splits): the fit then follows them along it, the coefficients each held. Where they
+determine no direction at all (each eigen-direction of their information keeps more than a
+quarter of the prior's variance), or with ``strict`` where any coefficient is held, the fit is
+refused (``ValueError`` naming them).
 
 Intervals, 95 %: the profile posterior's (``diffgait._lsq``: the values of the coefficient at
 which the cost minimised over the others rises by ``q^2 / 2``, Bates and Watts' profile-t
@@ -367,7 +371,9 @@ class Fit:
     (``heading_models``: "periodic" or "as_swum"; None where no heading rate is predicted);
     ``prior_width`` (a factor at one sd) and ``prior_centre`` (p,, the keys' units) the prior's,
     ``shrink`` (p,) the fraction of each prior variance the trials removed, ``held`` the
-    coefficients held by the prior (``HELD_SHRINK``)."""
+    coefficients held by the prior (``HELD_SHRINK``), ``directions`` how many independent
+    combinations of the log coefficients the trials determine (by the same measure; 1 to p),
+    ``p_eff`` the effective number of coefficients they determine (the hat matrix's trace)."""
 
     model: str
     names: tuple[str, ...]
@@ -393,6 +399,8 @@ class Fit:
     prior_centre: np.ndarray | None = None
     shrink: np.ndarray | None = None
     held: tuple[str, ...] = ()
+    directions: int = 0
+    p_eff: float = 0.0
 
     def loo_error(self, quantity: str):
         """(median, worst) leave-one-out error of a quantity: % for speed, thrust, power (of the
@@ -577,10 +585,14 @@ def fit(preset, data: trials_mod.Trials, *, names=None, angle: str = "paper", it
     sd_log = np.sqrt(np.diag(cov))
     shrink = 1.0 - sd_log**2 / s0**2  # how much the trials shrank each prior variance
     held = tuple(n for i, n in enumerate(names) if shrink[i] < HELD_SHRINK)
-    if len(held) == p:
-        raise ValueError(f"the trials do not determine any of {', '.join(names)}: each keeps more than "
-                         f"{100 * (1 - HELD_SHRINK):.0f} % of its prior variance (a factor {prior_width:g}); add trials "
-                         "that vary the gait more (or measure thrust or power too), or fit fewer --params")
+    # the directions the trials determine: the trials' information in the prior's units, eigenvalue
+    # lam shrinks the prior variance along its direction by lam / (1 + lam)
+    lam = np.linalg.eigvalsh(s0**2 * (J[:-p].T @ J[:-p]))
+    directions = int(np.sum(lam / (1 + lam) >= HELD_SHRINK))
+    if directions == 0:
+        raise ValueError(f"the trials do not determine any of {', '.join(names)}, nor a combination of them: each "
+                         f"direction keeps more than {100 * (1 - HELD_SHRINK):.0f} % of its prior variance (a factor "
+                         f"{prior_width:g}); add trials that vary the gait more (or measure thrust or power too)")
     if strict and held:
         raise ValueError(f"the trials do not determine {', '.join(held)} (held by the prior: the trials shrink its "
                          f"variance by less than {100 * HELD_SHRINK:.0f} %); fit fewer --params, add trials that vary "
@@ -621,7 +633,7 @@ def fit(preset, data: trials_mod.Trials, *, names=None, angle: str = "paper", it
                fitted=use, loo=np.where(np.isfinite(loo), _to_raw(np.nan_to_num(loo), quantities, data), np.nan),
                residual_sd=residual_sd, estimated=estimated, dof=dof, quantile=quantile, iterations=steps,
                cost=float(cost), heading=heading, prior_width=prior_width, prior_centre=centre * units,
-               shrink=shrink, held=held)
+               shrink=shrink, held=held, directions=directions, p_eff=p_eff)
 
 
 def calibrated(preset, result: Fit, data: trials_mod.Trials, source: str | None = None):
