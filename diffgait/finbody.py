@@ -171,7 +171,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from diffgait import gaits, hydro, nonharmonic, robots
+from diffgait import _aot, gaits, hydro, nonharmonic, robots
 
 __all__ = ["Hull", "FinTables", "FinSwim", "FinState", "FinTransient", "STEPS_PER_BEAT", "NEWTON", "RELAX", "RTOL",
            "hull_defaults", "preset_hull", "check_fin_robot", "check_stable", "fin_tables", "instant_loads", "rhs", "swim_gait",
@@ -555,8 +555,16 @@ def swim_gait(preset, params: gaits.GaitParams, *, angle: str = "paper", steps_p
     if f is not None and not (np.all(np.isfinite(f)) and np.all(f > 0)):
         raise ValueError(f"frequency = {float(np.ravel(f)[0]):g} Hz must be a finite number > 0")
     hull = preset_hull(preset, coefficients) if hull is None else hull
-    return _swim(preset, params, hull, angle, steps, int(newton), int(relax), int(subdivisions), bool(locked),
-                 float(rtol), coefficients)
+    statics = (angle, steps, int(newton), int(relax), int(subdivisions), bool(locked), float(rtol))
+
+    def solve(p, h, c):
+        return _swim(preset, p, h, *statics, c)
+
+    args = (params, hull, coefficients)
+    if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(args)):
+        return solve(*args)  # inside a trace (jit, grad, vmap): the program is the caller's
+    # concrete: traced once per machine (diffgait._aot), the same numbers as the plain call
+    return FinSwim(*_aot.call("finbody-swim", solve, args, static=f"{preset.fingerprint}|{statics}"))
 
 
 OBJECTIVES = ("speed", "efficiency", "cost_of_transport", "turn")
