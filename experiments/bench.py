@@ -58,6 +58,11 @@ rate is the best of several repeats (``reps``; the machine may be shared with ot
   figure). The interpreter's start is ``python_s``. The fit and the optimiser's loop are traced
   once per machine (``diffgait._aot``), so their warm runs show little tracing.
 
+``--only SECTIONS`` runs only the sections named (``SECTIONS``; ``core`` for the tables,
+roofline, grad over forward, scan over Python and the sweeps, under 3 minutes on two cores), and
+reports and checks only their figures. ``over_import_jax_s``: each phased command's seconds over a
+bare ``import jax``; the main job's target is under ``MAIN_JOB_OVER_JAX_S`` (3 s), warm.
+
 ``--quick`` shrinks every size (for tests); the numbers are then not the published ones.
 Writes ``DIR/bench.json`` and ``DIR/bench.png``; prints a table, or one JSON line with --json.
 """
@@ -356,6 +361,8 @@ COMMANDS = {
     "robot_check": ["robot", "check", "knifefish8"],
 }
 COMMAND_TARGETS = {"gait": 1.5, "evaluate": 2.0, "fit": 4.0, "main_job": 4.0}
+MAIN_JOB_OVER_JAX_S = 3.0
+"""The main job's target, warm: within this many seconds of a bare ``import jax`` (``command_phases_s``)."""
 
 
 def _wall(argv, env, cwd) -> float:
@@ -485,7 +492,33 @@ def bench_calibration(n_trials: int = 12) -> dict:
     return out
 
 
-def run(quick: bool) -> dict:
+SECTIONS = ("tables", "roofline", "grad", "scan", "compile", "sweep", "commands", "calibration", "multibody")
+"""What ``--only`` may name (module doc): the table kernel, its roofline (a copy of its working
+set; needs the tables), grad over forward, scan over a Python loop, the compile cache, the
+sweeps at scale, the commands' wall times and phases, calibration (full runs), the multibody
+body (full runs)."""
+CORE = ("tables", "roofline", "grad", "scan", "sweep")
+"""``--only core``: the figures that come in under 3 minutes on two cores."""
+
+
+def parse_only(text: str | None) -> tuple[str, ...]:
+    """The sections ``--only`` names (comma-separated; ``core`` for ``CORE``), in run order."""
+    if text is None:
+        return SECTIONS
+    names = set()
+    for part in (p.strip() for p in text.split(",")):
+        if part == "core":
+            names.update(CORE)
+        elif part in SECTIONS:
+            names.add(part)
+        else:
+            raise SystemExit(f"bench.py: error: --only {part!r} is not a section; known: core, {', '.join(SECTIONS)}")
+    if "roofline" in names:
+        names.add("tables")  # the roofline is the tables' bytes over a copy's
+    return tuple(n for n in SECTIONS if n in names)
+
+
+def run(quick: bool, only: tuple[str, ...] = SECTIONS) -> dict:
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -501,74 +534,92 @@ def run(quick: bool) -> dict:
         sections[name] = time.perf_counter() - t
         return out
 
-    tables = timed("tables", bench_tables, size["sets"], size["reps"])
-    # the roofline: a copy of one call's tables (the kernel's working set), and a large one
-    copy = timed("copy", bench_copy, tables["table_batch"] * N_SAMPLES * N_RAYS * 8, size["reps"])
-    big_copy = timed("large_copy", bench_copy, size["copy"], max(2, size["reps"] // 2))
-    grad = timed("grad", bench_grad, size["grad"], size["reps"])
-    steps = timed("steps", bench_steps, size["steps"], size["reps"])
-    comp = timed("compile", bench_compile)
-    sw = timed("sweeps", bench_sweeps, size["big"], size["small"])
-
-    methods = tables["methods"]
-    ok = {k for k, v in methods.items() if v["float64"]["max_abs_err_rad"] < 1e-12 and v["float32"]["max_abs_err_rad"] < 1e-5}
-    fastest = {dt: max(ok, key=lambda k: methods[k][dt]["sets_per_s"]) for dt in ("float64", "float32")}
-    head = methods[fastest["float64"]]["float64"]
     dev = jax.devices()[0]
     kind = getattr(dev, "device_kind", "")
     res = {
         "quick": quick,
+        "sections": list(only),
         "device": dev.platform + (f" ({kind})" if kind and kind != dev.platform else "")
         + (f", {os.cpu_count()} cores" if dev.platform == "cpu" else ""),
         "device_count": jax.device_count(),
         "cpu_count": os.cpu_count(),
         "machine": platform.platform(),
         "jax": jax.__version__,
-        "table_shape": [N_SAMPLES, N_RAYS, N_HARM],
-        "table_method": fastest["float64"],
-        "table_sets_per_s": head["sets_per_s"],
-        "numpy_sets_per_s": tables["numpy_sets_per_s"],
-        "table_over_numpy": head["sets_per_s"] / tables["numpy_sets_per_s"],
-        "table_float32_sets_per_s": methods[fastest["float32"]]["float32"]["sets_per_s"],
-        "fastest_method": fastest,
-        "table_methods": methods,
-        "table_batch": tables["table_batch"],
-        "numpy_batch": tables["numpy_batch"],
-        "roofline_fraction": head["bytes_per_s"] / copy["copy_bytes_per_s"],
-        "roofline_fraction_large_copy": head["bytes_per_s"] / big_copy["copy_bytes_per_s"],
-        "table_bytes_per_s": head["bytes_per_s"],
-        **copy,
-        "large_copy": big_copy,
-        **grad,
-        **steps,
-        "scan_over_python": steps["scan_steps_per_s"] / steps["python_steps_per_s"],
-        **comp,
-        **sw,
     }
-    key = "1e6" if sw["sweep_big_n"] == 1_000_000 else "big"
-    res[f"sweep_{key}_s"] = sw["sweep_big_s"]
-    res[f"sweep_{key}_peak_rss_mb"] = sw["sweep_big_peak_rss_mb"]
-    key = "2e5" if sw["sweep_small_n"] == 200_000 else "small"
-    res[f"sweep_{key}_s"] = sw["sweep_small_s"]
-    res[f"sweep_{key}_peak_rss_mb"] = sw["sweep_small_peak_rss_mb"]
-    rss = res.get("sweep_1e6_peak_rss_mb", res["sweep_big_peak_rss_mb"])
+    if "tables" in only:
+        tables = timed("tables", bench_tables, size["sets"], size["reps"])
+        methods = tables["methods"]
+        ok = {k for k, v in methods.items()
+              if v["float64"]["max_abs_err_rad"] < 1e-12 and v["float32"]["max_abs_err_rad"] < 1e-5}
+        fastest = {dt: max(ok, key=lambda k: methods[k][dt]["sets_per_s"]) for dt in ("float64", "float32")}
+        head = methods[fastest["float64"]]["float64"]
+        res.update({
+            "table_shape": [N_SAMPLES, N_RAYS, N_HARM],
+            "table_method": fastest["float64"],
+            "table_sets_per_s": head["sets_per_s"],
+            "numpy_sets_per_s": tables["numpy_sets_per_s"],
+            "table_over_numpy": head["sets_per_s"] / tables["numpy_sets_per_s"],
+            "table_float32_sets_per_s": methods[fastest["float32"]]["float32"]["sets_per_s"],
+            "fastest_method": fastest,
+            "table_methods": methods,
+            "table_batch": tables["table_batch"],
+            "numpy_batch": tables["numpy_batch"],
+            "table_bytes_per_s": head["bytes_per_s"],
+        })
+    if "roofline" in only:
+        # the roofline: a copy of one call's tables (the kernel's working set), and a large one
+        copy = timed("copy", bench_copy, res["table_batch"] * N_SAMPLES * N_RAYS * 8, size["reps"])
+        big_copy = timed("large_copy", bench_copy, size["copy"], max(2, size["reps"] // 2))
+        res.update({"roofline_fraction": res["table_bytes_per_s"] / copy["copy_bytes_per_s"],
+                    "roofline_fraction_large_copy": res["table_bytes_per_s"] / big_copy["copy_bytes_per_s"],
+                    **copy, "large_copy": big_copy})
+    if "grad" in only:
+        res.update(timed("grad", bench_grad, size["grad"], size["reps"]))
+    if "scan" in only:
+        steps = timed("steps", bench_steps, size["steps"], size["reps"])
+        res.update({**steps, "scan_over_python": steps["scan_steps_per_s"] / steps["python_steps_per_s"]})
+    if "compile" in only:
+        res.update(timed("compile", bench_compile))
+    if "sweep" in only:
+        sw = timed("sweeps", bench_sweeps, size["big"], size["small"])
+        res.update(sw)
+        key = "1e6" if sw["sweep_big_n"] == 1_000_000 else "big"
+        res[f"sweep_{key}_s"] = sw["sweep_big_s"]
+        res[f"sweep_{key}_peak_rss_mb"] = sw["sweep_big_peak_rss_mb"]
+        key = "2e5" if sw["sweep_small_n"] == 200_000 else "small"
+        res[f"sweep_{key}_s"] = sw["sweep_small_s"]
+        res[f"sweep_{key}_peak_rss_mb"] = sw["sweep_small_peak_rss_mb"]
     checks = {}
     for name, (op, target) in TARGETS.items():
-        v = rss if name == "sweep_1e6_peak_rss_mb" else res[name]
+        v = res.get("sweep_1e6_peak_rss_mb", res.get("sweep_big_peak_rss_mb")) if name == "sweep_1e6_peak_rss_mb" \
+            else res.get(name)
+        if v is None:  # a section --only left out
+            continue
         checks[name] = {"value": v, "target": f"{op} {target:g}",
                         "met": bool(v >= target if op == ">=" else v <= target if op == "<=" else v < target)}
-    t1 = time.perf_counter()
-    res.update(bench_commands(["gait", "evaluate"] if quick else None))
-    res["command_phases_s"] = bench_phases(("fit",) if quick else ("fit", "main_job"))
-    sections["commands"] = time.perf_counter() - t1
-    if not quick:  # six fresh processes of a minute or less each: full runs only
+    if "commands" in only:
+        t1 = time.perf_counter()
+        res.update(bench_commands(["gait", "evaluate"] if quick else None))
+        res["command_phases_s"] = bench_phases(("fit",) if quick else ("fit", "main_job"))
+        sections["commands"] = time.perf_counter() - t1
+        for name, c in res["command_s"].items():
+            if c["target_warm"] is not None:
+                checks[f"command_{name}_warm_s"] = {"value": c["warm"], "target": f"< {c['target_warm']:g}",
+                                                     "met": bool(c["warm"] < c["target_warm"])}
+        for name, ph in res["command_phases_s"].items():  # the main job's own target: within 3 s of a bare import
+            over = ph["total_in_process_s"] - ph["import_jax_s"]
+            res.setdefault("over_import_jax_s", {})[name] = over
+            if name == "main_job":
+                checks["main_job_over_import_jax_s"] = {"value": over, "target": f"< {MAIN_JOB_OVER_JAX_S:g}",
+                                                        "met": bool(over < MAIN_JOB_OVER_JAX_S)}
+    if "calibration" in only and not quick:  # six fresh processes of a minute or less each: full runs only
         t1 = time.perf_counter()
         res["calibration"] = bench_calibration(12)
         sections["calibration"] = time.perf_counter() - t1
         for name, c in res["calibration"]["command_s"].items():
             checks[f"{name}_{res['calibration']['trials']}_trials_warm_s"] = {
                 "value": c["warm"], "target": f"< {c['target_warm']:g}", "met": bool(c["warm"] < c["target_warm"])}
-    if not quick:  # the free-swimming serial body (experiments/bench_multibody.py; its --quick alone for a check)
+    if "multibody" in only and not quick:  # the free-swimming serial body (its --quick alone for a check)
         sys.path.insert(0, str(Path(__file__).resolve().parent))
         import bench_multibody
 
@@ -583,10 +634,6 @@ def run(quick: bool) -> dict:
         res["multibody_fraction_converged"] = mb["fraction_converged"]
         checks["multibody_fraction_converged"] = {"value": mb["fraction_converged"], "target": ">= 1",
                                                   "met": bool(mb["fraction_converged"] >= 1)}
-    for name, c in res["command_s"].items():
-        if c["target_warm"] is not None:
-            checks[f"command_{name}_warm_s"] = {"value": c["warm"], "target": f"< {c['target_warm']:g}",
-                                                 "met": bool(c["warm"] < c["target_warm"])}
     res["targets"] = checks
     res["bench_s"] = time.perf_counter() - t0
     res["section_s"] = sections
@@ -594,6 +641,10 @@ def run(quick: bool) -> dict:
 
 
 def plot(res: dict, path: Path) -> None:
+    """The tables' throughput by method and the sweeps' wall time against size; only where both
+    sections ran (``--only`` may leave them out: then no figure)."""
+    if "table_methods" not in res or "sweep_big_n" not in res:
+        return
     import matplotlib
 
     matplotlib.use("Agg")
@@ -637,28 +688,29 @@ def plot(res: dict, path: Path) -> None:
 
 
 def _table(res: dict) -> str:
-    rows = [
-        ("table_sets_per_s", f"{res['table_sets_per_s']:.4g}"),
-        ("numpy_sets_per_s", f"{res['numpy_sets_per_s']:.4g}"),
-        ("table_over_numpy", f"{res['table_over_numpy']:.3g}"),
-        ("roofline_fraction", f"{res['roofline_fraction']:.3g}"),
-        ("grad_over_forward", f"{res['grad_over_forward']:.3g}"),
-        ("scan_steps_per_s", f"{res['scan_steps_per_s']:.4g}"),
-        ("python_steps_per_s", f"{res['python_steps_per_s']:.4g}"),
-        ("compile_s_first", f"{res['compile_s_first']:.3g}"),
-        ("compile_s_cached", f"{res['compile_s_cached']:.3g}"),
-        (f"sweep_{res['sweep_big_n']:.0e}_s", f"{res['sweep_big_s']:.3g}"),
-        (f"sweep_{res['sweep_big_n']:.0e}_peak_rss_mb", f"{res['sweep_big_peak_rss_mb']:.4g}"),
-        (f"sweep_{res['sweep_small_n']:.0e}_s", f"{res['sweep_small_s']:.3g}"),
-        (f"sweep_{res['sweep_small_n']:.0e}_peak_rss_mb", f"{res['sweep_small_peak_rss_mb']:.4g}"),
-    ]
+    def row(key, fmt, label=None):
+        if key in res:
+            rows.append((label or key, format(res[key], fmt)))
+
+    rows = []
+    for key, fmt in (("table_sets_per_s", ".4g"), ("numpy_sets_per_s", ".4g"), ("table_over_numpy", ".3g"),
+                     ("roofline_fraction", ".3g"), ("grad_over_forward", ".3g"), ("scan_steps_per_s", ".4g"),
+                     ("python_steps_per_s", ".4g"), ("scan_over_python", ".3g"), ("compile_s_first", ".3g"),
+                     ("compile_s_cached", ".3g")):
+        row(key, fmt)
+    if "sweep_big_n" in res:
+        for size in ("big", "small"):
+            n = res[f"sweep_{size}_n"]
+            row(f"sweep_{size}_s", ".3g", f"sweep_{n:.0e}_s")
+            row(f"sweep_{size}_peak_rss_mb", ".4g", f"sweep_{n:.0e}_peak_rss_mb")
     if "multibody" in res:
         mb = res["multibody"]
         rows += [("multibody evals/s (batched)", f"{mb['evals_per_s']:.4g}"),
                  ("multibody 1e4-gait sweep, s", f"{mb['sweep_1e4_s']:.3g}"),
                  ("multibody grad / forward", f"{mb['grad_over_forward']:.3g}")]
-    rows.append(("import_s (python -c pass)", f"{res['import_s']:.3g} ({res['python_s']:.3g})"))
-    for name, c in res["command_s"].items():
+    if "import_s" in res:
+        rows.append(("import_s (python -c pass)", f"{res['import_s']:.3g} ({res['python_s']:.3g})"))
+    for name, c in res.get("command_s", {}).items():
         rows.append((f"{name} warm / cold, s", f"{c['warm']:.3g} / {c['cold']:.3g}"))
     for name, ph in res.get("command_phases_s", {}).items():
         rows.append((f"{name} phases, s", ", ".join(f"{k.removesuffix('_s')} {v:.2f}" for k, v in ph.items()
@@ -666,6 +718,7 @@ def _table(res: dict) -> str:
     lines = [f"{k:32s} {v}" for k, v in rows]
     lines.append("targets: " + ", ".join(f"{k} {c['target']}: {'met' if c['met'] else 'MISSED'}"
                                          for k, c in res["targets"].items()))
+    lines.append(f"sections: {', '.join(res['sections'])}; {res['bench_s']:.0f} s in all")
     return "\n".join(lines)
 
 
@@ -674,8 +727,10 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="small sizes, for tests")
     ap.add_argument("--json", action="store_true", help="print one JSON line instead of the table")
     ap.add_argument("--out", default="results", metavar="DIR", help="where bench.json and bench.png go")
+    ap.add_argument("--only", metavar="SECTIONS", help="comma-separated sections to run (core = "
+                    f"{','.join(CORE)}; known: {', '.join(SECTIONS)}); default all")
     args = ap.parse_args(argv)
-    res = run(args.quick)
+    res = run(args.quick, parse_only(args.only))
     out = Path(args.out)
     from diffgait._io import atomic_write_text
 

@@ -44,6 +44,18 @@ def test_bench_quick_prints_one_json_line(tmp_path):
 
 
 @pytest.mark.slow
+def test_bench_only_runs_the_sections_named_and_reports_their_targets(tmp_path):
+    stdout = _run("bench.py", tmp_path, "--json", "--only", "grad,scan")
+    doc = json.loads(stdout.strip().splitlines()[-1])
+    assert doc["sections"] == ["grad", "scan"] and set(doc["section_s"]) == {"grad", "steps"}
+    assert doc["scan_over_python"] == pytest.approx(doc["scan_steps_per_s"] / doc["python_steps_per_s"])
+    assert set(doc["targets"]) == {"grad_over_forward", "scan_over_python"} and "table_sets_per_s" not in doc
+    r = subprocess.run([sys.executable, str(ROOT / "experiments" / "bench.py"), "--only", "tabels"], cwd=ROOT,
+                       env=ENV, capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0 and "'tabels' is not a section" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("script,name", [("optimise_knifefish.py", "optimise_knifefish"),
                                          ("optimise_manta.py", "optimise_manta")])
 def test_optimisation_experiments_beat_the_analytic_gait(tmp_path, script, name):
