@@ -961,6 +961,29 @@ def objective_label(config: JobConfig, preset, free: bool) -> str:
     return text
 
 
+STRAIGHT_RAD_S = 1e-9
+"""A free body's heading rate below this (rad/s) is a straight course: round-off, not a turn."""
+
+
+def _heading_lines(b: dict, o: dict) -> list[str]:
+    """The summary's heading-rate line for a free body: the two gaits' rates (+ left) where either
+    turns; "swims straight" where both are round-off; a gait whose periodic state was not solved
+    is named as such, with no number."""
+    where = "the hull swimming free" if "floquet_multiplier" in b else "the free body"
+    gaits = (("baseline", b), ("optimised", o))
+    unsolved = [name for name, d in gaits if d["heading_rate_rad_s"] is None]
+    solved = [(name, d["heading_rate_rad_s"]) for name, d in gaits if d["heading_rate_rad_s"] is not None]
+    out = []
+    if any(abs(r) >= STRAIGHT_RAD_S for _, r in solved):
+        out.append(f"heading rate ({where}; + left): " + ", ".join(f"{n} {r:+.4g} rad/s" for n, r in solved))
+    elif solved:
+        out.append(f"{' and '.join(n for n, _ in solved)} swim{'s' if len(solved) == 1 else ''} straight ({where})")
+    if unsolved:
+        out.append(f"{' and '.join(unsolved)}: no heading rate ({where}: its periodic steady state was not reached "
+                   "to the solver's tolerance, so no number is given)")
+    return out
+
+
 def summary_table(doc: dict) -> str:
     """A short text table of a report: what is optimised in words and units, the baseline and the
     optimised gait, the improvement, the servo limits and a manoeuvre's asks, each met or NOT met."""
@@ -987,11 +1010,7 @@ def summary_table(doc: dict) -> str:
             " (no percentage: the baseline's score is about zero)" if rel is None else f" ({100 * rel:+.1f} %)")
     lines.append(f"{change}; servo limits {'all met' if doc['constraints']['satisfied'] else 'NOT met'}")
     if "heading_rate_rad_s" in b and "manoeuvre" not in doc:
-        rates = ", ".join(f"{name} " + ("not converged" if d["heading_rate_rad_s"] is None
-                                        else f"{d['heading_rate_rad_s']:+.4g} rad/s")
-                          for name, d in (("baseline", b), ("optimised", o)))
-        where = "the hull swimming free" if "floquet_multiplier" in b else "the free body"
-        lines.append(f"heading rate ({where}; + left): {rates}")
+        lines += _heading_lines(b, o)
     if "manoeuvre" in doc:
         got = doc["manoeuvre"]["optimised_loads"]
         if "heading_rate_rad_s" in got:

@@ -274,7 +274,21 @@ def test_optimize_on_a_fin_robot_reports_its_hulls_heading_rates():
     for key in ("baseline", "optimised"):
         assert np.isfinite(doc[key]["heading_rate_rad_s"]) and doc[key]["turning_model"].startswith("finbody")
     assert abs(doc["baseline"]["heading_rate_rad_s"]) < 1e-9  # the paper's harmonic gait swims straight
-    assert "heading rate (the hull swimming free" in optimize_job.summary_table(doc)
+    assert "(the hull swimming free" in optimize_job.summary_table(doc)
+
+
+def test_the_summary_gives_heading_rates_where_a_gait_turns_and_no_number_where_unsolved():
+    from diffgait import optimize_job
+
+    fin = {"floquet_multiplier": 0.75}
+    line = optimize_job._heading_lines({"heading_rate_rad_s": 4e-17, **fin}, {"heading_rate_rad_s": 0.061, **fin})
+    assert line == ["heading rate (the hull swimming free; + left): baseline +4e-17 rad/s, optimised +0.061 rad/s"]
+    assert optimize_job._heading_lines({"heading_rate_rad_s": -4e-17}, {"heading_rate_rad_s": 5e-17}) == [
+        "baseline and optimised swim straight (the free body)"]
+    lines = optimize_job._heading_lines({"heading_rate_rad_s": 0.0, **fin}, {"heading_rate_rad_s": None, **fin})
+    assert lines[0] == "baseline swims straight (the hull swimming free)"
+    assert lines[1].startswith("optimised: no heading rate") and "not reached" in lines[1]
+    assert not any(ch.isdigit() for ch in lines[1])  # no unconverged figure
 
 
 @pytest.mark.slow
