@@ -29,8 +29,8 @@ PROFILE_STEPS = 16
 """Newton steps an end of a profile interval takes before the slower refitting search takes over."""
 PROFILE_CAP = 20.0
 """The farthest an end is sought from the estimate (in theta's units: log coefficients, e^20)."""
-_TOL_COST = 1e-3  # an end's cost within this of its target (a 0.05 % change of q for q = 1.96)
-_TOL_INNER = 1e-3  # and the others' Gauss-Newton step would save less than this
+_TOL_COST = 1e-5  # an end's cost within this of its target (q within 5e-6 for q = 1.96)
+_TOL_INNER = 1e-5  # and the others' Gauss-Newton step would save less than this
 
 
 def _cost(r) -> float:

@@ -30,7 +30,7 @@ Residuals, one per measured value: ``(log |predicted| - log |measured|) / sd`` f
 (self-propelled), tethered thrust (at rest) and mechanical power (at the self-propelled speed),
 ``(predicted - measured) / sd`` for the heading rate (rad/s). ``sd``: the trial's ``*_sd``
 column (as a relative error for the logs), else one scatter per quantity estimated from the
-residuals (``sigma_k^2 = RSS_k / (n_k - p_eff n_k / n)``, two passes, ``p_eff`` below).
+residuals (``sigma_k^2 = RSS_k / (n_k - p_eff n_k / n)``, three passes, ``p_eff`` below).
 Electrical power is reported, not fitted (the models predict the power on the water; the
 drive's losses are unknown).
 
@@ -55,8 +55,10 @@ refused (``ValueError`` naming them).
 
 Intervals, 95 %: the profile posterior's (``diffgait._lsq``: the values of the coefficient at
 which the cost minimised over the others rises by ``q^2 / 2``, Bates and Watts' profile-t
-interval), ``q`` Student's t quantile on ``dof`` degrees of freedom where a scatter was
-estimated (the normal's 1.96 where every value had its sd). The Laplace interval
+interval), ``q`` Student's t quantile where a scatter was estimated (the normal's 1.96 where
+every value had its sd), on the fewest degrees of freedom of the scatters estimated (quantity
+k's ``n_k (1 - p_eff / n)``, rounded down; ``dof`` where one scatter is pooled): each weight
+knows its quantity's scatter only as well as its own values tell it. The Laplace interval
 ``exp(log c +- q sd)`` reads the curvature at the estimate alone: on a free-swimming chain the
 added mass and the edge flux trade off along a curved valley (correlation about -0.995), over
 which the quadratic model of the cost is wrong several times over (at the truth it predicts a
@@ -540,7 +542,7 @@ def fit(preset, data: trials_mod.Trials, *, names=None, angle: str = "paper", it
     n_used = int(use.sum())
     sigma = {q: 0.1 for q in quantities}  # first pass: 10 % (0.1 rad/s) where no sd is given
     kinds = [k for k in range(len(quantities)) if np.any(use[:, k] & ~np.isfinite(sd[:, k]))]
-    passes = 2 if len(kinds) > 1 or (kinds and np.isfinite(sd[use]).any()) else 1  # the estimated scales weigh in
+    passes = 3 if kinds else 1  # the estimated scales weigh the trials against each other and the prior
 
     def weights():
         w = np.zeros_like(y)
@@ -556,9 +558,13 @@ def fit(preset, data: trials_mod.Trials, *, names=None, angle: str = "paper", it
             return np.concatenate([r, (theta - mu) / s0]), np.vstack([J, np.eye(p) / s0]), (pred, jac)
         return residuals
 
+    def whitened(J_data):  # the trials' information in the prior's units: eigenvalues lam, directions V
+        lam, V = np.linalg.eigh(s0**2 * (J_data.T @ J_data))
+        return np.maximum(lam, 0.0), V
+
     def effective(J_data):  # the parameters the trials determine: the trace of the hat matrix
-        H = J_data.T @ J_data
-        return float(np.trace(np.linalg.solve(H + np.eye(p) / s0**2, H)))
+        lam, _ = whitened(J_data)
+        return float(np.sum(lam / (1 + lam)))
 
     theta, p_eff = theta0, float(p)
     for _ in range(passes):
@@ -570,7 +576,7 @@ def fit(preset, data: trials_mod.Trials, *, names=None, angle: str = "paper", it
                 nk = int(free.sum())
                 if nk:
                     rss = float(np.sum((pred[free, k] - y[free, k]) ** 2))
-                    sigma[q] = math.sqrt(max(rss / max(nk - p_eff * nk / n_used, 1e-9), 1e-30))
+                    sigma[q] = math.sqrt(max(rss / max(nk - p_eff * nk / n_used, 1e-9), 1e-24))  # round-off at least
     dof_real = n_used - p_eff
     if estimated and dof_real < 0.5:
         raise ValueError(f"{n_used} measured value(s) for the {p_eff:.2g} coefficient(s) the trials determine of "
@@ -580,14 +586,14 @@ def fit(preset, data: trials_mod.Trials, *, names=None, angle: str = "paper", it
     residuals = residuals_of(weights())  # the final scatter's: the covariance is scaled by the estimated variance
     r, J, (pred, jac) = residuals(theta)
     cost = 0.5 * float(r @ r)
-    cov = np.linalg.inv(J.T @ J)
+    lam, V = whitened(J[:-p])
+    cov = s0**2 * (V / (1 + lam)) @ V.T  # (J^T J + I / s0^2)^-1, well conditioned however much the trials know
     cov = 0.5 * (cov + cov.T)  # symmetric to the last digit (the file's table is checked for it)
     sd_log = np.sqrt(np.diag(cov))
     shrink = 1.0 - sd_log**2 / s0**2  # how much the trials shrank each prior variance
     held = tuple(n for i, n in enumerate(names) if shrink[i] < HELD_SHRINK)
     # the directions the trials determine: the trials' information in the prior's units, eigenvalue
     # lam shrinks the prior variance along its direction by lam / (1 + lam)
-    lam = np.linalg.eigvalsh(s0**2 * (J[:-p].T @ J[:-p]))
     directions = int(np.sum(lam / (1 + lam) >= HELD_SHRINK))
     if directions == 0:
         raise ValueError(f"the trials do not determine any of {', '.join(names)}, nor a combination of them: each "
@@ -597,7 +603,10 @@ def fit(preset, data: trials_mod.Trials, *, names=None, angle: str = "paper", it
         raise ValueError(f"the trials do not determine {', '.join(held)} (held by the prior: the trials shrink its "
                          f"variance by less than {100 * HELD_SHRINK:.0f} %); fit fewer --params, add trials that vary "
                          "the gait more, or drop --strict to keep them at their prior")
-    quantile = t_quantile(dof) if estimated else Z95
+    # the quantile's degrees of freedom: each estimated scatter rests on its own quantity's values
+    # (n_k - p_eff n_k / n), so the fewest of them, not the pooled n - p_eff, bound what the weights know
+    dof_q = min([dof_real] + [int(np.sum(use[:, k] & ~np.isfinite(sd[:, k]))) * (1 - p_eff / n_used) for k in kinds])
+    quantile = t_quantile(max(1, int(dof_q))) if estimated else Z95
     values = np.exp(theta) * units
     corr = cov / np.outer(sd_log, sd_log)
     residual_sd = {}  # the scatter of one trial about the fit, for a prediction interval

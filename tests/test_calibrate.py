@@ -61,7 +61,7 @@ def test_recovers_known_coefficients_and_the_synthetic_trials_are_the_models():
     assert math.exp(logs[1, 0]) == pytest.approx(float(hydro.self_propelled_speed(true_robot, g)), rel=1e-9)
     assert math.exp(logs[1, 1]) == pytest.approx(float(hydro.performance(true_robot, g, 0.0).thrust), rel=1e-9)
     fit = calibrate.fit(KF, _data(rows, logs, q), names=NAMES)
-    np.testing.assert_allclose(fit.values, TRUTH, rtol=1e-6)
+    np.testing.assert_allclose(fit.values, TRUTH, rtol=1e-5)  # the MAP: the prior pulls by (scatter / its sd)^2
     assert fit.dof == 2 * len(GAITS) - 2 and fit.estimated
     assert np.all(fit.high / fit.low < 1 + 1e-5)  # no scatter: the intervals close in on the truth
     assert fit.loo_error("speed")[1] < 1e-4  # noise-free: every trial is predicted from the others
@@ -117,13 +117,16 @@ def test_profile_intervals_agree_with_laplace_on_a_near_linear_fit_and_are_the_p
     ratio = np.log(prof.high / prof.low) / np.log(laplace.high / laplace.low)
     assert np.all((0.8 < ratio) & (ratio < 1.25)), ratio
 @pytest.mark.slow
-def test_a_flat_direction_is_held_by_the_prior_and_refused_when_nothing_is_determined():
+def test_a_flat_direction_is_held_by_the_prior_and_the_combination_fitted():
     # speed alone: with C_T = 0 the self-propelled speed depends on C_N / S only
     q = ("speed",)
     rows, logs = _truth_log_predictions(("speed", "thrust"))
     data = _data(_rows(q), logs[:, :1], q)
-    with pytest.raises(ValueError, match=r"do not determine any of fin_normal_coefficient, drag_area_mm2"):
-        calibrate.fit(KF, data, names=NAMES)
+    fit = calibrate.fit(KF, data, names=NAMES)
+    assert fit.held == NAMES and fit.directions == 1  # neither alone, their ratio determined
+    assert fit.values[0] / fit.values[1] == pytest.approx(TRUTH[0] / TRUTH[1], rel=1e-5)
+    with pytest.raises(ValueError, match=r"do not determine fin_normal_coefficient, drag_area_mm2 \(held by the prior"):
+        calibrate.fit(KF, data, names=NAMES, strict=True)
 
 
 def test_more_parameters_than_trials_is_refused_before_any_work_when_strict():

@@ -76,7 +76,7 @@ def _synthetic_trials(rows: int = 5) -> trials.Trials:
 def test_the_next_trials_are_c_optimal_for_the_optimum_s_speed():
     data = _synthetic_trials()
     both = design.suggest(FIN, 3, data, names=("fin_normal_coefficient", "drag_area_mm2"))
-    assert "do not identify" in both.note and "weak prior" in both.note  # speed alone: C_N and S are one ratio
+    assert both.note == ""  # speed alone fixes C_N / S; calibrate's prior holds the rest (its posterior)
     assert both.after[1] - both.after[0] < both.before[1] - both.before[0]
     names = ("fin_normal_coefficient",)
     s = design.suggest(FIN, 3, data, names=names)
