@@ -206,5 +206,6 @@ def _coverage(seeds, trials_count=12):
 @pytest.mark.slow
 def test_the_95_percent_intervals_cover_the_truth_in_90_to_99_percent_of_100_seeds():
     profile, laplace = _coverage(100)
+    print(f"coverage over 100 seeds, profile {profile.round(2).tolist()}, Laplace {laplace.round(2).tolist()}")
     assert np.all((0.90 <= profile) & (profile <= 0.99)), profile
     assert laplace[2] < 0.9 or laplace[3] < 0.9, laplace  # the quadratic interval under-covers the curved pair
