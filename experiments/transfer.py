@@ -334,8 +334,8 @@ def coverage(preset, settings: Settings, parts: Parts) -> dict:
         t0 = time.time()
         # Laplace intervals (bootstrap=0) over every seed; the intervals as calibrate reports them
         # (a bootstrap where the Laplace one is poor) over the first bootstrap_seeds
-        for label, seeds, bootstrap in (("laplace", settings.coverage_seeds, 0),
-                                        ("as_reported", settings.bootstrap_seeds, calibrate.BOOTSTRAP)):
+        for label, seeds, profile in (("laplace", settings.coverage_seeds, False),
+                                      ("as_reported", settings.bootstrap_seeds, True)):  # the profile intervals
             inside = np.zeros(len(names))
             fits, refused, bootstrapped = 0, [], 0
             for seed in range(seeds):
@@ -347,12 +347,12 @@ def coverage(preset, settings: Settings, parts: Parts) -> dict:
                         for i, r in enumerate(rows)]
                 try:
                     f = calibrate.fit(preset, trials.Trials(tuple(data), f"synthetic seed {seed}", "0" * 64),
-                                      names=names, leave_one_out=False, bootstrap=bootstrap)
+                                      names=names, leave_one_out=False, profile=profile)
                 except ValueError as e:
                     refused.append(f"seed {seed}: {e}")
                     continue
                 fits += 1
-                bootstrapped += int("bootstrap" in f.method)
+                bootstrapped += int("profile" in f.method)
                 inside += (f.low <= t) & (t <= f.high)
                 if (seed + 1) % 10 == 0:
                     print(f"transfer: {preset.name} coverage ({label}): {seed + 1}/{seeds} seeds, "
