@@ -276,23 +276,27 @@ def _as_measured(rows, pred, quantities):
 @pytest.mark.slow
 def test_recovers_fin_coefficients_from_heading_rates_as_swum_by_the_hull():
     q = ("speed", "heading_rate")  # speed alone cannot tell C_N from S (test above): the heading rate does
+    bare = dataclasses.replace(KF, hull_keel_span=0.0)  # knifefish8 without its keel: an unstable hull
     rows = _fin_rows(q, FIN_GAITS)
-    ev, heading = calibrate._prepared(KF, "fin", NAMES, q, "paper", "synthetic", rows)
-    gaits_ = calibrate.check_trials(KF, trials.Trials(rows, "synthetic", ""), "fin")
-    # decided at the file's coefficients: knifefish8's periodic state is unstable (finbody's Stability)
+    ev, heading = calibrate._prepared(bare, "fin", NAMES, q, "paper", "synthetic", rows)
+    gaits_ = calibrate.check_trials(bare, trials.Trials(rows, "synthetic", ""), "fin")
+    # decided at the file's coefficients: the keel-less periodic state is unstable (finbody's Stability)
     assert heading == ("as_swum",) * 3
-    assert min(float(finbody.swim_gait(KF, g).multiplier) for g in gaits_) > 1
+    assert min(float(finbody.swim_gait(bare, g).multiplier) for g in gaits_) > 1
     pred = ev(np.log(TRUTH / np.array([1.0, 1e6])))[0]
-    true_robot = dataclasses.replace(KF, fin_normal_coefficient=TRUTH[0], drag_area=TRUTH[1] / 1e6)
+    true_robot = dataclasses.replace(bare, fin_normal_coefficient=TRUTH[0], drag_area=TRUTH[1] / 1e6)
     for i, g in enumerate(gaits_):  # finbody's own number for a robot file with those coefficients
         assert pred[i, 1] == pytest.approx(float(finbody.as_swum(true_robot, g).heading_rate), rel=1e-9, abs=1e-15)
     # the mirror: m and 1/m swim at one speed and turn opposite ways
     assert abs(pred[0, 1]) > 1e-2 and pred[1, 1] == pytest.approx(-pred[0, 1], rel=1e-9)
     assert pred[1, 0] == pytest.approx(pred[0, 0], rel=1e-12)
-    fit = calibrate.fit(KF, _as_measured(rows, pred, q), names=NAMES)
-    np.testing.assert_allclose(fit.values, TRUTH, rtol=1e-5)
+    wide = calibrate.fit(bare, _as_measured(rows, pred, q), names=NAMES, prior_width=1e3)
+    np.testing.assert_allclose(wide.values, TRUTH, rtol=1e-5)  # the data alone: the truth
+    fit = calibrate.fit(bare, _as_measured(rows, pred, q), names=NAMES)
+    np.testing.assert_allclose(fit.values, TRUTH, rtol=1e-3)  # the default prior pulls a little (MAP)
     assert fit.heading == ("as_swum",) * 3
-    np.testing.assert_allclose(fit.predicted[:, 1], pred[:, 1], rtol=1e-5)
+    np.testing.assert_allclose(wide.predicted[:, 1], pred[:, 1], rtol=1e-5)
+    np.testing.assert_allclose(fit.predicted[:, 1], pred[:, 1], rtol=1e-3)
 
 
 @pytest.mark.slow
@@ -310,6 +314,6 @@ def test_a_stable_fin_trial_is_predicted_on_the_hulls_periodic_state_and_mirrors
     res = finbody.swim_gait(dataclasses.replace(manta, drag_area=area), g[0])
     assert float(res.multiplier) < 1 and bool(res.ok)
     assert pred[0, 0] == pytest.approx(float(res.heading_rate), rel=1e-9)
-    assert abs(pred[0, 0]) > 1e-2 and pred[1, 0] == pytest.approx(-pred[0, 0], rel=1e-9)
+    assert abs(pred[0, 0]) > 5e-3 and pred[1, 0] == pytest.approx(-pred[0, 0], rel=1e-9)  # the keel damps its yaw
     fit = calibrate.fit(manta, _as_measured(rows, pred, q), names=names)
     assert fit.values[0] == pytest.approx(area * 1e6, rel=1e-5) and fit.heading == ("periodic", "periodic")
