@@ -61,7 +61,7 @@ def levenberg_marquardt(residuals, theta, iterations: int, free=None, max_step: 
             trial[free] += step
             r2, J2, e2 = residuals(trial)
             c2 = _cost(r2)
-            if c2 < cost:
+            if c2 < cost and np.all(np.isfinite(J2)):  # a point the model cannot differentiate is a failed step
                 small = cost - c2 < 1e-14 * max(cost, 1e-30) or np.max(np.abs(step)) < 1e-10
                 theta, r, J, extra, cost, lam, accepted = trial, r2, J2, e2, c2, max(lam / 10, 1e-12), True
                 break

@@ -577,6 +577,10 @@ def fit(preset, data: trials_mod.Trials, *, names=None, angle: str = "paper", it
                 if nk:
                     rss = float(np.sum((pred[free, k] - y[free, k]) ** 2))
                     sigma[q] = math.sqrt(max(rss / max(nk - p_eff * nk / n_used, 1e-9), 1e-24))  # round-off at least
+    if not (math.isfinite(p_eff) and np.all(np.isfinite(theta))):
+        raise ValueError(f"the {model} model gave no finite prediction or derivative near the fitted "
+                         f"{', '.join(names)}: the trials ask for coefficients far from the robot file's; check the "
+                         "trials' units, or fit fewer --params")
     dof_real = n_used - p_eff
     if estimated and dof_real < 0.5:
         raise ValueError(f"{n_used} measured value(s) for the {p_eff:.2g} coefficient(s) the trials determine of "

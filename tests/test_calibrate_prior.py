@@ -209,3 +209,18 @@ def test_the_95_percent_intervals_cover_the_truth_in_90_to_99_percent_of_100_see
     print(f"coverage over 100 seeds, profile {profile.round(2).tolist()}, Laplace {laplace.round(2).tolist()}")
     assert np.all((0.90 <= profile) & (profile <= 0.99)), profile
     assert laplace[2] < 0.9 or laplace[3] < 0.9, laplace  # the quadratic interval under-covers the curved pair
+
+
+def test_levenberg_marquardt_steps_around_a_point_the_model_cannot_differentiate():
+    """A trial point whose Jacobian is not finite (the hull's solve failing far out) is a failed
+    step: the damping grows and a shorter step is taken, so the fit ends at the finite minimum."""
+    from diffgait import _lsq
+
+    def residuals(theta):  # minimum at theta = 1; beyond 1.5 the model's derivative is NaN
+        r = np.array([theta[0] - 1.0])
+        J = np.array([[0.5 if theta[0] < 1.5 else np.nan]])  # half the slope: Gauss-Newton overshoots
+        return r, J, None
+
+    # from -5 the first step lands at 5, a lower cost (8 against 18) where the derivative is NaN
+    theta, r, J, _, cost, _ = _lsq.levenberg_marquardt(residuals, np.array([-5.0]), 50, max_step=10.0)
+    assert np.all(np.isfinite(J)) and theta[0] == pytest.approx(1.0, abs=1e-8) and cost < 1e-15
