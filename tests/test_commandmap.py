@@ -352,7 +352,7 @@ def test_a_fin_robots_map_turns_both_ways_and_its_mirror_pairs_mirror(fin_ev):
     state is unstable) fills columns left and right; the mirror
     (m, b) <-> (1/m, -b) swims the same speed at the opposite heading rate (finbody's mirror
     symmetry, to 1e-9); each cell's prediction is its candidate's; a gait whose solve is not
-    ``ok`` is not kept; the multiplier is the hull's (knifefish8's straight swimming unstable)."""
+    ``ok`` is not kept; the multiplier is the hull's (knifefish8's straight swimming stable, its keel)."""
     ev = fin_ev
     f, m, b = FIN_TABLE[:, 0], FIN_TABLE[:, 2], FIN_TABLE[:, 3]
     for k in range(len(FIN_TABLE)):
@@ -362,13 +362,14 @@ def test_a_fin_robots_map_turns_both_ways_and_its_mirror_pairs_mirror(fin_ev):
         assert ev.heading_rate[twin] == pytest.approx(-ev.heading_rate[k], rel=1e-9, abs=1e-12)
         assert ev.power[twin] == pytest.approx(ev.power[k], rel=1e-9)
     straight = (m == 1) & (b == 0)
-    assert np.all(np.abs(ev.heading_rate[straight]) < 1e-12) and np.all(ev.multiplier[straight] > 1)
-    assert not np.all(ev.ok) and not np.any(ev.kept & ~ev.ok)  # some combinations do not converge: left out
+    assert np.all(np.abs(ev.heading_rate[straight]) < 1e-12) and np.all(ev.multiplier[straight] < 1)
+    assert not np.any(ev.kept & ~ev.ok)  # a combination that does not converge is left out
     fin = commandmap.command_map(K8, 3, 3, evaluated=ev)
-    assert fin.model == "fin" and fin.shape == (3, 3) and "unstable periodic state" in fin.note
+    unstable = bool(np.any(ev.kept & (ev.multiplier > 1)))
+    assert fin.model == "fin" and fin.shape == (3, 3) and ("unstable periodic state" in fin.note) == unstable
     from diffgait import finbody  # an unstable gait is mapped as swum from rest, a stable one by its periodic state
 
-    for k in np.flatnonzero(ev.ok & (m != 1))[:2]:  # (all 18 of these are unstable)
+    for k in np.flatnonzero(ev.ok & (m != 1))[:2]:
         g = commandmap._gait(K8, commandmap._base(K8), jnp.asarray(FIN_TABLE[k]))
         want = finbody.as_swum(K8, g) if ev.multiplier[k] > 1 else finbody.swim_gait(K8, g)
         assert ev.heading_rate[k] == pytest.approx(float(want.heading_rate), rel=1e-9, abs=1e-12)

@@ -424,17 +424,19 @@ def test_knifefish8_reaches_a_waypoint_ahead_and_left_in_its_hull_and_the_mirror
 
 
 @pytest.mark.slow
-def test_knifefish8_s_default_map_is_its_stable_gaits_and_its_hull_makes_the_sidestep():
-    """``default_map`` on knifefish8: the stable gaits alone (every cell's multiplier below 1);
-    the loop measures a slow yaw (lag over ``SLOW_BEATS`` beats), takes the slow gains, and the
-    hull reaches (5 L, 2 L) within its radius; the mirrored route with the mirrored map swims
-    the mirrored path."""
-    cmap = follow.default_map(K8)
+def test_an_unstable_fin_hull_s_default_map_is_its_stable_gaits_and_its_hull_makes_the_sidestep():
+    """``default_map`` on knifefish8 without its keel (an unstable straight course, finbody's
+    "Stability"): the stable gaits alone (every cell's multiplier below 1); the loop measures a
+    slow yaw (lag over ``SLOW_BEATS`` beats), takes the slow gains, and the hull reaches (5 L, 2 L)
+    within its radius; the mirrored route with the mirrored map swims the mirrored path."""
+    bare = dataclasses.replace(K8, hull_keel_span=0.0)
+    cmap = follow.default_map(bare)
     assert cmap.multiplier is not None and np.all(cmap.multiplier < 1) and "stable gaits only" in cmap.note
-    L = follow.body_length(K8)
+    L = follow.body_length(bare)
 
     def route(sign):
-        return follow.route_from_dict({"robot": "knifefish8", "waypoint": [{"x_mm": 5e3 * L, "y_mm": sign * 2e3 * L}]})
+        return follow.route_from_dict({"robot": "knifefish8", "waypoint": [{"x_mm": 5e3 * L, "y_mm": sign * 2e3 * L}]},
+                                      preset=bare)
 
     run = follow.follow_route(route(1), cmap, "multibody")
     assert run.yaw_lag > follow.SLOW_BEATS * 0.5 and run.lead == run.yaw_lag

@@ -192,8 +192,16 @@ def test_ctrl_c_under_load_ends_at_once_and_writes_nothing(command, tmp_path):
         rows += [f"t{i},{0.75 + 0.25 * (i % 3)},{350 + 25 * i},{0.8 + 0.025 * i},{0.05 + 0.01 * i}" for i in range(8)]
         (tmp_path / "trials.csv").write_text("\n".join(rows) + "\n")
         argv = ["calibrate", "--preset", "carangiform4", "--trials", str(tmp_path / "trials.csv"), "--out", str(out)]
+    # the instants: fractions of the command's own run here (warm), so that a fast machine's run
+    # is still interrupted, not over before the signal (fixed delays of 4-16 s missed a 10 s run)
+    out.write_text("old\n")
+    t0 = time.monotonic()
+    full = subprocess.run([sys.executable, "-m", "diffgait"] + argv, capture_output=True, text=True, cwd=tmp_path,
+                          timeout=600)
+    seconds = time.monotonic() - t0
+    assert full.returncode == 0, full.stderr
     working = 0
-    for delay in (4.0, 7.0, 11.0, 16.0):
+    for delay in (0.3 * seconds, 0.5 * seconds, 0.7 * seconds, 0.85 * seconds):
         out.write_text("old\n")
         code, stdout, err, after = _interrupt_at(argv, delay, tmp_path)
         lines = [line for line in err.splitlines() if line.strip()]
