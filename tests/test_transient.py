@@ -155,11 +155,10 @@ def test_options_the_plan_holds_are_refused_in_one_line(tmp_path, capsys, extra,
 
 def test_a_fin_plan_turns_the_way_its_m_says():
     """The manta's hull (diffgait.finbody) from rest: m > 1 turns a fin left, m < 1 right
-    (docs/turning.md: its fin sits off the reference point), forward along +x; slowly, its hull's
-    keel damping the yaw (finbody, "Hull")."""
+    (docs/turning.md: its fin sits off the reference point), forward along +x."""
     plans = [_plan({"duration_s": 8, "m": m}, robot="manta") for m in (1.5, 1 / 1.5)]
     left, right = (transient.run(p) for p in plans)
-    assert right.final.heading < -math.radians(2) and left.final.heading > math.radians(2)
+    assert right.final.heading < -math.radians(5) and left.final.heading > math.radians(5)
     assert left.final.x > 0 and right.final.x > 0  # (its side force slips it the other way first: y not asserted)
     assert left.points.shape == (left.times.size, 2, 2)  # the hull: its first ray to its last
     manta = robots.get_preset("manta")
