@@ -57,7 +57,22 @@ def _handler(signum, frame):
         return  # one is being unwound (a finally, an except): let its clean-up finish
     if first and _state["installed"]:
         threading.Thread(target=_watchdog, args=(generation,), name="diffgait-interrupt", daemon=True).start()
+    if _in_gc_callback(frame):
+        return  # raised there it is only printed ("Exception ignored in"): the watchdog raises it again shortly
     raise KeyboardInterrupt
+
+
+def _in_gc_callback(frame) -> bool:
+    """Whether the signal came inside a garbage-collector callback (XLA's ``_xla_gc_callback``), where
+    Python reports an exception as "ignored" and goes on."""
+    import gc
+
+    names = {getattr(cb, "__name__", "") for cb in gc.callbacks} | {"_xla_gc_callback"}
+    while frame is not None:
+        if frame.f_code.co_name in names:
+            return True
+        frame = frame.f_back
+    return False
 
 
 def _watchdog(generation: int) -> None:

@@ -186,12 +186,13 @@ def test_ctrl_c_under_load_ends_at_once_and_writes_nothing(command, tmp_path):
     this, about one in four was swallowed and the run went on, overwrote --out and said so."""
     out = tmp_path / ("plan.csv" if command == "suggest" else "cal.toml")
     if command == "suggest":
-        argv = ["suggest", "--preset", "carangiform4", "--n", "8", "--out", str(out)]
+        argv = ["suggest", "--preset", "carangiform4", "--n", "8", "--out", str(out), "--quiet"]
     else:  # a trials file of the shipped template's gaits, rehearsed by nobody: its values are made up
         rows = ["trial,frequency_hz,wavelength_mm,envelope_scale,speed_m_s"]
         rows += [f"t{i},{0.75 + 0.25 * (i % 3)},{350 + 25 * i},{0.8 + 0.025 * i},{0.05 + 0.01 * i}" for i in range(8)]
         (tmp_path / "trials.csv").write_text("\n".join(rows) + "\n")
-        argv = ["calibrate", "--preset", "carangiform4", "--trials", str(tmp_path / "trials.csv"), "--out", str(out)]
+        argv = ["calibrate", "--preset", "carangiform4", "--trials", str(tmp_path / "trials.csv"), "--out", str(out),
+                "--quiet"]  # no heartbeat: the one line is the interrupt's
     # the instants: fractions of the command's own run here (warm), so that a fast machine's run
     # is still interrupted, not over before the signal (fixed delays of 4-16 s missed a 10 s run)
     out.write_text("old\n")
@@ -201,7 +202,7 @@ def test_ctrl_c_under_load_ends_at_once_and_writes_nothing(command, tmp_path):
     seconds = time.monotonic() - t0
     assert full.returncode == 0, full.stderr
     working = 0
-    for delay in (0.3 * seconds, 0.5 * seconds, 0.7 * seconds, 0.85 * seconds):
+    for delay in (0.5 * seconds, 0.57 * seconds, 0.63 * seconds, 0.7 * seconds):  # past the imports, before the end
         out.write_text("old\n")
         code, stdout, err, after = _interrupt_at(argv, delay, tmp_path)
         lines = [line for line in err.splitlines() if line.strip()]
